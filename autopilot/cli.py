@@ -1,0 +1,87 @@
+"""The `autopilot` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+# The method is meant to run on one CPU core; threaded BLAS only slows its small matrices down.
+# Set before numpy is first imported (the subcommands import it lazily).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="autopilot",
+        description="RL-RCO drone companion: learns vehicle dynamics as sparse GPs and plans "
+        "constrained trajectories in real time (Andersson et al., AAAI 2015).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    demo = sub.add_parser("demo", help="run the most complete demonstration available (no hardware needed)")
+    demo.add_argument("--episodes", type=int, default=40, help="training episodes of random forces (default 40)")
+    demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    demo.add_argument("--json", action="store_true", help="also print the results as one JSON object")
+
+    train = sub.add_parser(
+        "train",
+        help="train a GP dynamics model from data files",
+        description="Train a dynamics model (one FITC GP per learned rate) from tables of named columns "
+        "(.npz of 1-D arrays or .csv with a header), one row per time step, an optional 'episode' column. "
+        "Column names are the layout's state and action names. Writes a portable .npz model and prints "
+        "a validation report (multi-step prediction error on the held-out last part of the data).",
+    )
+    train.add_argument("data", nargs="+", type=Path, help="data files (.npz or .csv)")
+    train.add_argument("--out", type=Path, required=True, help="model file to write (.npz)")
+    group = train.add_mutually_exclusive_group()
+    group.add_argument("--preset", default="cartpole", help="layout preset: cartpole, cartpole-manual, quadrotor")
+    group.add_argument(
+        "--layout", type=Path, help="layout JSON file (state_names, action_names, dt_s, learned, kinematics)"
+    )
+    train.add_argument("--inducing", type=int, default=None, help="inducing inputs m (default min(40, n))")
+    train.add_argument("--restarts", type=int, default=10, help="random restarts (default 10)")
+    train.add_argument("--holdout", type=float, default=0.2, help="fraction of rows held out for validation")
+    train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        if args.command == "demo":
+            from autopilot.demo import run_demo
+
+            run_demo(episodes=args.episodes, seed=args.seed, as_json=args.json)
+        elif args.command == "train":
+            from autopilot.train import run_train
+
+            run_train(args)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"autopilot {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"autopilot {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def load_layout_arg(args) -> DynamicsLayout:  # noqa: F821
+    """The layout named by --preset or read from --layout."""
+    from autopilot.learning.dynamics import DynamicsLayout
+    from autopilot.learning.presets import PRESETS
+
+    if args.layout is not None:
+        try:
+            return DynamicsLayout.from_dict(json.loads(args.layout.read_text()))
+        except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+            raise ValueError(f"{args.layout}: not a valid layout file: {e}") from None
+    if args.preset not in PRESETS:
+        raise ValueError(f"unknown preset {args.preset!r}; choose from {sorted(PRESETS)}")
+    return PRESETS[args.preset]()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,94 @@
+"""Training data as tables with named columns (npz or CSV), and transitions from them.
+
+A table is a time series sampled every dt_s: one row per sample, one column per state or
+action name (the names of the model's `DynamicsLayout`), plus an optional integer `episode`
+column; transitions (x_t, a_t) -> x_{t+1} never cross from one episode into the next.
+"""
+
+from __future__ import annotations
+
+import csv
+import zipfile
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.learning.dynamics import DynamicsLayout
+
+EPISODE_COLUMN = "episode"
+
+
+def load_table(path: str | Path) -> dict[str, NDArray]:
+    """Read a table of named numeric columns from .npz (one 1-D array each) or .csv (header row)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such data file")
+    if path.suffix == ".npz":
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                table = {k: np.asarray(z[k], dtype=float) for k in z.files}
+        except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
+            raise ValueError(f"{path}: cannot read as .npz of numeric columns: {e}") from None
+    elif path.suffix == ".csv":
+        table = _read_csv(path)
+    else:
+        raise ValueError(f"{path}: unknown data format {path.suffix!r} (use .npz or .csv)")
+    lengths = {k: v.shape for k, v in table.items()}
+    if not table or any(len(s) != 1 for s in lengths.values()) or len({s for s in lengths.values()}) != 1:
+        raise ValueError(f"{path}: columns must be 1-D arrays of equal length, got {lengths}")
+    return table
+
+
+def _read_csv(path: Path) -> dict[str, NDArray]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise ValueError(f"{path}: empty CSV file")
+    header = [h.strip() for h in rows[0]]
+    values = []
+    for line_no, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        if len(row) != len(header):
+            raise ValueError(f"{path}:{line_no}: {len(row)} fields, header has {len(header)}")
+        try:
+            values.append([float(v) for v in row])
+        except ValueError as e:
+            raise ValueError(f"{path}:{line_no}: {e}") from None
+    arr = np.array(values, dtype=float).reshape(-1, len(header))
+    return {name: arr[:, i] for i, name in enumerate(header)}
+
+
+def save_table(table: dict[str, NDArray], path: str | Path) -> Path:
+    """Write a table of named columns to .npz or .csv (by suffix)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".csv":
+        names = list(table)
+        np.savetxt(path, np.column_stack([table[n] for n in names]), delimiter=",", header=",".join(names), comments="")
+    else:
+        np.savez(path, **{k: np.asarray(v, dtype=float) for k, v in table.items()})
+    return path
+
+
+def transitions(table: dict[str, NDArray], layout: DynamicsLayout) -> tuple[NDArray, NDArray, NDArray]:
+    """(X [n, p], A [n, q], X_next [n, p]) from consecutive rows within each episode.
+
+    Raises ValueError naming a missing column or the first row with a NaN or inf.
+    """
+    missing = [n for n in layout.state_names + layout.action_names if n not in table]
+    if missing:
+        raise ValueError(f"data has no column(s) {missing}; it has {sorted(table)}")
+    S = np.column_stack([table[n] for n in layout.state_names])
+    U = np.column_stack([table[n] for n in layout.action_names])
+    bad = ~np.isfinite(np.concatenate([S, U], axis=1))
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        name = (layout.state_names + layout.action_names)[col]
+        raise ValueError(f"data row {row} has a NaN or inf in column {name!r}")
+    episode = table.get(EPISODE_COLUMN, np.zeros(len(S)))
+    same = episode[1:] == episode[:-1]
+    if not same.any():
+        raise ValueError(f"data has no transitions (rows: {len(S)}; need two consecutive rows of one episode)")
+    return S[:-1][same], U[:-1][same], S[1:][same]

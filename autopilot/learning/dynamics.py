@@ -1,0 +1,220 @@
+"""A learned dynamics model x_{t+1} = E[p(x_{t+1} | x_t, a_t)], eq. (7) of the paper.
+
+The model is a composition, described by names:
+- each `LearnedRate` is one FITC GP that predicts the rate of change of one state,
+  (x_{i,t+1} - x_{i,t}) / dt_s (an acceleration obtained by differencing), from its own
+  selection of named state and action inputs (full ARD or manual variable selection);
+- each kinematic pair (state, rate_state) is known physics, integrated by an explicit Euler
+  step: x_{t+1} = x_t + dt_s * rate_t (positions from velocities, angles from rates).
+
+Learned states are Euler-integrated too: x_{i,t+1} = x_{i,t} + dt_s * gp_i(z_t).
+
+This is the seam with the planner: `linearize(X, A)` and `std(X, A)` over a whole trajectory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.learning.fitc import FitcPredictor, FitcSettings, fit_fitc
+
+
+@dataclass(frozen=True)
+class LearnedRate:
+    """One GP: predicts d(state)/dt by differencing, from the named inputs (states or actions)."""
+
+    state: str
+    inputs: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class DynamicsLayout:
+    """Names, time step and composition of a dynamics model. Names carry units (`x_m`, `force_n`)."""
+
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    dt_s: float
+    learned: tuple[LearnedRate, ...]
+    kinematics: tuple[tuple[str, str], ...] = ()  # (state, rate_state): x' = x + dt_s * rate
+
+    def __post_init__(self) -> None:
+        names = self.state_names + self.action_names
+        if len(set(names)) != len(names):
+            raise ValueError(f"state and action names must be unique, got {names}")
+        if not (np.isfinite(self.dt_s) and self.dt_s > 0.0):
+            raise ValueError(f"dt_s must be a positive number, got {self.dt_s}")
+        covered = [r.state for r in self.learned] + [k for k, _ in self.kinematics]
+        for name in covered:
+            if name not in self.state_names:
+                raise ValueError(f"unknown state name {name!r}; states are {self.state_names}")
+        if sorted(covered) != sorted(self.state_names):
+            missing = set(self.state_names) - set(covered)
+            raise ValueError(
+                f"every state must be learned or kinematic exactly once; missing {sorted(missing)}"
+                if missing
+                else f"a state is both learned and kinematic or listed twice: {covered}"
+            )
+        for _, rate in self.kinematics:
+            if rate not in self.state_names:
+                raise ValueError(f"unknown rate state {rate!r} in kinematics; states are {self.state_names}")
+        for r in self.learned:
+            if not r.inputs:
+                raise ValueError(f"the GP for {r.state!r} has no inputs")
+            for name in r.inputs:
+                if name not in names:
+                    raise ValueError(f"unknown input name {name!r} for the GP of {r.state!r}; known: {names}")
+
+    @property
+    def p(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def q(self) -> int:
+        return len(self.action_names)
+
+    def index(self, name: str) -> int:
+        """Column of a name in the joint [state, action] vector."""
+        return (self.state_names + self.action_names).index(name)
+
+    def to_dict(self) -> dict:
+        return {
+            "state_names": list(self.state_names),
+            "action_names": list(self.action_names),
+            "dt_s": self.dt_s,
+            "learned": [{"state": r.state, "inputs": list(r.inputs)} for r in self.learned],
+            "kinematics": [list(k) for k in self.kinematics],
+        }
+
+    @staticmethod
+    def from_dict(d: dict) -> DynamicsLayout:
+        return DynamicsLayout(
+            state_names=tuple(d["state_names"]),
+            action_names=tuple(d["action_names"]),
+            dt_s=float(d["dt_s"]),
+            learned=tuple(LearnedRate(r["state"], tuple(r["inputs"])) for r in d["learned"]),
+            kinematics=tuple((k[0], k[1]) for k in d["kinematics"]),
+        )
+
+
+@dataclass(frozen=True)
+class DynamicsModel:
+    """Learned GPs plus Euler kinematics; predicts next states, Jacobians and uncertainty."""
+
+    layout: DynamicsLayout
+    gps: tuple[FitcPredictor, ...]  # one per layout.learned, same order
+    data_min: NDArray  # [p + q] smallest value of each state and action in the training data
+    data_max: NDArray  # [p + q] largest value
+    _cols: tuple[NDArray, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if len(self.gps) != len(self.layout.learned):
+            raise ValueError(f"{len(self.layout.learned)} learned rates but {len(self.gps)} GPs")
+        cols = tuple(np.array([self.layout.index(n) for n in r.inputs]) for r in self.layout.learned)
+        for r, gp, c in zip(self.layout.learned, self.gps, cols):
+            if gp.input_dim != len(c):
+                raise ValueError(f"GP for {r.state!r} takes {gp.input_dim} inputs, layout says {len(c)}")
+        object.__setattr__(self, "_cols", cols)
+
+    def _joint(self, X: NDArray, A: NDArray) -> NDArray:
+        return joint_inputs(self.layout, X, A)
+
+    def step(self, x: NDArray, a: NDArray) -> NDArray:
+        """Predicted next state [p] for one state x [p] and action a [q]."""
+        return self.linearize(np.atleast_2d(x), np.atleast_2d(a))[2][0]
+
+    def predict(self, X: NDArray, A: NDArray) -> NDArray:
+        """Predicted next states [T, p] for states X [T, p] and actions A [T, q] (no Jacobians)."""
+        Z = self._joint(X, A)
+        f = Z[:, : self.layout.p].copy()
+        dt, idx = self.layout.dt_s, self.layout.index
+        for r, gp, c in zip(self.layout.learned, self.gps, self._cols):
+            f[:, idx(r.state)] += dt * gp.mean(Z[:, c])
+        for state, rate in self.layout.kinematics:
+            f[:, idx(state)] += dt * Z[:, idx(rate)]
+        return f
+
+    def linearize(self, X: NDArray, A: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """Linearize the model along a trajectory.
+
+        X [T, p] = x_0 .. x_{T-1}, A [T, q] = a_0 .. a_{T-1}. Returns F_x [T, p, p],
+        F_a [T, p, q] and f [T, p], where f_t is the predicted next state at (x_t, a_t) and
+        x_{t+1} ~ f_t + F_x,t dx_t + F_a,t da_t (the rows of eq. (8)).
+        """
+        Z = self._joint(X, A)
+        T, p = X.shape
+        dt, idx = self.layout.dt_s, self.layout.index
+        f = Z[:, :p].copy()
+        J = np.zeros((T, p, Z.shape[1]))
+        J[:, np.arange(p), np.arange(p)] = 1.0
+        for r, gp, c in zip(self.layout.learned, self.gps, self._cols):
+            mean, jac = gp.mean_and_jacobian(Z[:, c])
+            i = idx(r.state)
+            f[:, i] += dt * mean
+            J[:, i, c] += dt * jac
+        for state, rate in self.layout.kinematics:
+            i, j = idx(state), idx(rate)
+            f[:, i] += dt * Z[:, j]
+            J[:, i, j] += dt
+        return J[:, :, :p], J[:, :, p:], f
+
+    def std(self, X: NDArray, A: NDArray, include_noise: bool = True) -> NDArray:
+        """Predictive standard deviation [T, p] of each next-state component (0 for kinematics)."""
+        Z = self._joint(X, A)
+        out = np.zeros((Z.shape[0], self.layout.p))
+        for r, gp, c in zip(self.layout.learned, self.gps, self._cols):
+            out[:, self.layout.index(r.state)] = self.layout.dt_s * np.sqrt(gp.variance(Z[:, c], include_noise))
+        return out
+
+    def inside_data_bounds(self, x: NDArray, a: NDArray, margin: float = 0.0) -> bool:
+        """Whether (x, a) lies within the range of the training data, widened by `margin` x range."""
+        z = np.concatenate([np.asarray(x, float), np.asarray(a, float)])
+        span = self.data_max - self.data_min
+        return bool(np.all(z >= self.data_min - margin * span) and np.all(z <= self.data_max + margin * span))
+
+
+def joint_inputs(layout: DynamicsLayout, X: NDArray, A: NDArray) -> NDArray:
+    """[X, A] as one [T, p + q] array, after checking shapes and finiteness (ValueError)."""
+    X = np.asarray(X, dtype=float)
+    A = np.asarray(A, dtype=float)
+    p, q = layout.p, layout.q
+    if X.ndim != 2 or A.ndim != 2 or X.shape[1] != p or A.shape[1] != q or X.shape[0] != A.shape[0]:
+        raise ValueError(f"expected X [T, {p}] and A [T, {q}], got {X.shape} and {A.shape}")
+    Z = np.concatenate([X, A], axis=1)
+    if not np.all(np.isfinite(Z)):
+        raise ValueError("state or action contains NaN or inf")
+    return Z
+
+
+def train_dynamics(
+    layout: DynamicsLayout,
+    X: NDArray,
+    A: NDArray,
+    X_next: NDArray,
+    settings: FitcSettings = FitcSettings(),
+    progress=None,
+) -> DynamicsModel:
+    """Fit one FITC GP per learned rate on transitions (x_t, a_t) -> x_{t+1}.
+
+    X [n, p], A [n, q], X_next [n, p]. `progress(i, total, state_name)` is called before each GP.
+    Raises ValueError on bad input.
+    """
+    X_next = np.asarray(X_next, dtype=float)
+    Z = joint_inputs(layout, X, A)
+    if X_next.shape != (Z.shape[0], layout.p):
+        raise ValueError(f"X_next must be [{Z.shape[0]}, {layout.p}], got {X_next.shape}")
+    if not np.all(np.isfinite(X_next)):
+        raise ValueError("next states contain NaN or inf")
+    if Z.shape[0] == 0:
+        raise ValueError("no transitions to train on")
+    gps = []
+    for k, r in enumerate(layout.learned):
+        if progress is not None:
+            progress(k, len(layout.learned), r.state)
+        i = layout.index(r.state)
+        rate = (X_next[:, i] - Z[:, i]) / layout.dt_s
+        cols = [layout.index(n) for n in r.inputs]
+        gps.append(fit_fitc(Z[:, cols], rate, settings))
+    return DynamicsModel(layout, tuple(gps), Z.min(0), Z.max(0))

@@ -1,0 +1,370 @@
+"""FITC sparse Gaussian process (Snelson and Ghahramani 2006), eqs. (4)-(6) of the paper.
+
+With inducing inputs X_u [m, d], K_uu = k(X_u, X_u), K_uf = k(X_u, X):
+
+    Q_AB   = K_Au K_uu^-1 K_uB                      (the paper's text drops the inverse)
+    Lambda = diag(K_ff - Q_ff) + sigma_n^2 I
+    C      = Q_ff + Lambda                          (the FITC prior covariance of y)
+    log p(y | X, theta) = -1/2 y' C^-1 y - 1/2 log|C| - n/2 log 2 pi      (6)
+
+Everything is computed through the m x m matrix B = I + V Lambda^-1 V' with V = L_u^-1 K_uf,
+so one evaluation costs O(m^2 n) and no n x n matrix is ever formed.
+
+`fit_fitc` standardizes the data, fixes X_u to a random subset of the data (as the paper does),
+learns theta = (log sigma_f, log l_1..l_d, log sigma_n) by L-BFGS-B on the analytic gradient of
+(6) with random restarts, and returns an immutable `FitcPredictor`.
+
+Restart strategy: all R restarts are run on a random subsample (default 2000 points, with the
+same X_u) and the best `polish_top` of them are then polished on all the data; the best polished
+one wins. `scripts/bench_gp.py` checks this against R full restarts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import cholesky, solve_triangular
+from scipy.optimize import minimize
+
+from autopilot.learning.kernel import ArdSquaredExponential
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+@dataclass(frozen=True)
+class FitcSettings:
+    """How one FITC GP is trained."""
+
+    num_inducing: int | None = None  # m; None means min(40, n), the paper's 40
+    num_restarts: int = 10  # R random restarts of hyperparameter inference (the paper's 10)
+    screen_subsample: int = 2000  # restarts are screened on this many points (all if n is smaller)
+    polish_top: int = 2  # this many best screened restarts are polished on all the data
+    max_iter_screen: int = 150  # L-BFGS-B iterations per screening restart
+    max_iter_polish: int = 150  # L-BFGS-B iterations when polishing on all data
+    jitter: float = 1e-6  # initial diagonal jitter on K_uu, relative to sigma_f^2 (raised if needed)
+    min_noise_std: float = 1e-3  # lower bound on sigma_n, in standardized target units
+    seed: int = 0  # seeds the inducing subset and the restarts
+
+    def __post_init__(self) -> None:
+        if self.num_inducing is not None and self.num_inducing < 1:
+            raise ValueError(f"num_inducing must be >= 1, got {self.num_inducing}")
+        if self.num_restarts < 1:
+            raise ValueError(f"num_restarts must be >= 1, got {self.num_restarts}")
+        if self.polish_top < 1:
+            raise ValueError(f"polish_top must be >= 1, got {self.polish_top}")
+        if not 0.0 < self.jitter < 1.0:
+            raise ValueError(f"jitter must be in (0, 1), got {self.jitter}")
+
+
+@dataclass(frozen=True)
+class FitInfo:
+    """What training found: per-point negative log likelihood (standardized data) and restarts."""
+
+    nlml_per_point: float
+    restarts_run: int
+    restarts_failed: int
+    num_train: int
+
+
+def unpack_theta(theta: NDArray, d: int) -> tuple[float, NDArray, float]:
+    """theta = (log sigma_f, log l_1..l_d, log sigma_n) -> (log_sf, log_l [d], log_sn)."""
+    return float(theta[0]), np.asarray(theta[1 : 1 + d]), float(theta[1 + d])
+
+
+def cholesky_with_jitter(K: NDArray, jitter: float, scale: float) -> tuple[NDArray, float]:
+    """Lower Cholesky factor of K + jitter*scale*I, raising jitter by 100x until it works.
+
+    Returns (L, jitter used). Raises np.linalg.LinAlgError if even jitter 1e-2 fails.
+    """
+    eye = np.eye(K.shape[0])
+    while jitter <= 1e-2:
+        try:
+            return cholesky(K + jitter * scale * eye, lower=True, check_finite=False), jitter
+        except np.linalg.LinAlgError:
+            jitter *= 100.0
+    raise np.linalg.LinAlgError("K_uu is not positive definite even with jitter 1e-2")
+
+
+def fitc_nlml_and_grad(theta: NDArray, X: NDArray, y: NDArray, Xu: NDArray, jitter: float) -> tuple[float, NDArray]:
+    """Negative FITC log marginal likelihood -(6) and its analytic gradient with respect to theta.
+
+    X [n, d], y [n], Xu [m, d]. The jitter (relative to sigma_f^2) is held fixed, so the gradient
+    is exact for the objective actually computed. With W = C^-1 - alpha alpha', alpha = C^-1 y
+    and R = K_uu^-1 K_uf: d(-log p)/d theta_j = 1/2 tr(W dC/d theta_j), evaluated in O(m^2 n) as
+    sum(dK_uf * A) - 1/2 sum(dK_uu * M) + 1/2 w . d diag(K_ff) + 1/2 sum(w) d sigma_n^2,
+    where w = diag(W), A = R (W - diag w), M = A R'.
+    """
+    n, d = X.shape
+    m = Xu.shape[0]
+    log_sf, log_l, log_sn = unpack_theta(theta, d)
+    kern = ArdSquaredExponential(log_sf, log_l)
+    sf2, sn2, ell = kern.sigma_f2, float(np.exp(2.0 * log_sn)), kern.lengthscales
+    eye = np.eye(m)
+
+    Kuu = kern(Xu, Xu) + jitter * sf2 * eye
+    Kuf = kern(Xu, X)
+    Lu = cholesky(Kuu, lower=True, check_finite=False)
+    V = solve_triangular(Lu, Kuf, lower=True, check_finite=False)  # [m, n]
+    lam = sf2 - np.einsum("ij,ij->j", V, V) + sn2  # [n], Lambda's diagonal
+    if np.any(lam <= 0.0):
+        raise np.linalg.LinAlgError("FITC Lambda is not positive")
+    Vl = V / lam
+    LB = cholesky(eye + Vl @ V.T, lower=True, check_finite=False)
+    gamma = solve_triangular(LB, Vl @ y, lower=True, check_finite=False)
+    nlml = 0.5 * (y @ (y / lam) - gamma @ gamma) + np.log(np.diag(LB)).sum()
+    nlml += 0.5 * np.log(lam).sum() + 0.5 * n * LOG_2PI
+
+    # alpha = C^-1 y and diag(C^-1) by Woodbury through B.
+    LBinvVl = solve_triangular(LB, Vl, lower=True, check_finite=False)  # [m, n]
+    alpha = y / lam - LBinvVl.T @ gamma
+    w = 1.0 / lam - np.einsum("ij,ij->j", LBinvVl, LBinvVl) - alpha**2
+    # R C^-1 = L_u^-T B^-1 Vl (since R Vl' = L_u^-T (B - I)), so with R = L_u^-T V:
+    # A = R (W - diag w) = L_u^-T [B^-1 Vl - (V alpha) alpha' - V diag(w)].
+    LBinvT = solve_triangular(LB.T, eye, lower=False, check_finite=False)
+    bracket = LBinvT @ LBinvVl - np.outer(V @ alpha, alpha) - V * w
+    A = solve_triangular(Lu.T, bracket, lower=False, check_finite=False)  # [m, n]
+    # M = A R' = L_u^-T (bracket V') L_u^-1
+    M = solve_triangular(Lu.T, solve_triangular(Lu.T, bracket @ V.T, lower=False).T, lower=False)
+
+    grad = np.empty(d + 2)
+    KA = Kuf * A
+    grad[0] = 2.0 * KA.sum() - 0.5 * np.sum(2.0 * Kuu * M) + w.sum() * sf2
+    # sum(K_uf * A * (u_i - x_i)^2) expanded so that no [m, n, d] array is formed.
+    KA_rows, KA_cols = KA.sum(1), KA.sum(0)
+    cross = KA @ X  # [m, d]
+    s_uf = (Xu**2).T @ KA_rows - 2.0 * np.einsum("jd,jd->d", Xu, cross) + KA_cols @ X**2
+    Kuu0 = Kuu - jitter * sf2 * eye
+    KM = Kuu0 * M
+    s_uu = (Xu**2).T @ KM.sum(1) - 2.0 * np.einsum("jd,jd->d", Xu, KM @ Xu) + KM.sum(0) @ Xu**2
+    grad[1 : 1 + d] = (s_uf - 0.5 * s_uu) / ell**2
+    grad[1 + d] = w.sum() * sn2
+    if not (np.isfinite(nlml) and np.all(np.isfinite(grad))):
+        raise FloatingPointError("FITC likelihood is not finite")
+    return float(nlml), grad
+
+
+@dataclass(frozen=True)
+class FitcPredictor:
+    """A trained FITC GP: caches everything prediction needs; immutable.
+
+    Works in original units: inputs are standardized by (x_mean, x_std), outputs de-standardized
+    by (y_mean, y_std) internally. Predictive mean (4) costs O(m) per point, variance (5) O(m^2).
+    """
+
+    x_mean: NDArray  # [d]
+    x_std: NDArray  # [d]
+    y_mean: float
+    y_std: float
+    inducing_std: NDArray  # [m, d] inducing inputs, standardized
+    theta: NDArray  # [d + 2] (log sigma_f, log l_1..l_d, log sigma_n), standardized units
+    mean_weights: NDArray  # [m] K_uu-space weights: mean = k(x, X_u) @ mean_weights
+    Lu_inv: NDArray  # [m, m] L_u^-1 with K_uu = L_u L_u'
+    LB_inv_Lu_inv: NDArray  # [m, m] L_B^-1 L_u^-1, so K_*u Sigma K_u* = |LB_inv_Lu_inv k|^2
+    info: FitInfo | None = field(default=None, compare=False)
+
+    @property
+    def input_dim(self) -> int:
+        return int(self.x_mean.shape[0])
+
+    @property
+    def kernel(self) -> ArdSquaredExponential:
+        log_sf, log_l, _ = unpack_theta(self.theta, self.input_dim)
+        return ArdSquaredExponential(log_sf, log_l)
+
+    @property
+    def noise_std(self) -> float:
+        """sigma_n in original target units."""
+        return float(np.exp(self.theta[-1]) * self.y_std)
+
+    @property
+    def lengthscales(self) -> NDArray:
+        """ARD length-scales in original input units [d]."""
+        return self.kernel.lengthscales * self.x_std
+
+    def _check(self, X: NDArray) -> NDArray:
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.input_dim:
+            raise ValueError(f"expected inputs of shape [N, {self.input_dim}], got {X.shape}")
+        return X
+
+    def mean(self, X: NDArray) -> NDArray:
+        """Predictive mean (4) at X [N, d] -> [N]."""
+        Z = (self._check(X) - self.x_mean) / self.x_std
+        return self.y_mean + self.y_std * (self.kernel(Z, self.inducing_std) @ self.mean_weights)
+
+    def mean_and_jacobian(self, X: NDArray) -> tuple[NDArray, NDArray]:
+        """Predictive mean [N] and its Jacobian with respect to the input [N, d], in one pass."""
+        Z = (self._check(X) - self.x_mean) / self.x_std
+        kern = self.kernel
+        Kw = kern(Z, self.inducing_std) * self.mean_weights  # [N, m]
+        mean = self.y_mean + self.y_std * Kw.sum(1)
+        # d/dz sum_j w_j k(z, u_j) = -sum_j w_j k(z, u_j) (z - u_j) / l^2
+        jac_z = -(Kw.sum(1)[:, None] * Z - Kw @ self.inducing_std) / kern.lengthscales**2
+        return mean, jac_z * (self.y_std / self.x_std)
+
+    def variance(self, X: NDArray, include_noise: bool = False) -> NDArray:
+        """Predictive variance (5) at X [N, d] -> [N], original units.
+
+        Latent: diag(K_**) - Q_** + K_*u Sigma K_u*; plus sigma_n^2 for a noisy observation.
+        """
+        Z = (self._check(X) - self.x_mean) / self.x_std
+        kern = self.kernel
+        Ks = kern(Z, self.inducing_std)  # [N, m]
+        q = np.einsum("ij,ij->i", Ks @ self.Lu_inv.T, Ks @ self.Lu_inv.T)
+        s = np.einsum("ij,ij->i", Ks @ self.LB_inv_Lu_inv.T, Ks @ self.LB_inv_Lu_inv.T)
+        var = np.maximum(kern.sigma_f2 - q + s, 0.0)
+        if include_noise:
+            var = var + np.exp(2.0 * self.theta[-1])
+        return var * self.y_std**2
+
+
+def fitc_posterior(
+    X: NDArray,
+    y: NDArray,
+    Xu: NDArray,
+    theta: NDArray,
+    jitter: float = 1e-8,
+    standardize: bool = True,
+    info: FitInfo | None = None,
+) -> FitcPredictor:
+    """The FITC posterior for fixed hyperparameters theta (standardized units if `standardize`).
+
+    X [n, d], y [n], Xu [m, d] in original units. Raises ValueError on bad input.
+    """
+    X, y = check_data(X, y)
+    Xu = np.asarray(Xu, dtype=float)
+    if Xu.ndim != 2 or Xu.shape[1] != X.shape[1] or Xu.shape[0] < 1:
+        raise ValueError(f"inducing inputs must be [m, {X.shape[1]}], got {Xu.shape}")
+    x_mean, x_std, y_mean, y_std = standardization(X, y) if standardize else _identity(X)
+    Z, Zu, t = (X - x_mean) / x_std, (Xu - x_mean) / x_std, (y - y_mean) / y_std
+    d, m = X.shape[1], Zu.shape[0]
+    log_sf, log_l, log_sn = unpack_theta(np.asarray(theta, dtype=float), d)
+    kern = ArdSquaredExponential(log_sf, log_l)
+    sf2, sn2 = kern.sigma_f2, float(np.exp(2.0 * log_sn))
+    Lu, _ = cholesky_with_jitter(kern(Zu, Zu), jitter, sf2)
+    V = solve_triangular(Lu, kern(Zu, Z), lower=True)
+    lam = np.maximum(sf2 - np.einsum("ij,ij->j", V, V), 0.0) + sn2
+    Vl = V / lam
+    LB = cholesky(np.eye(m) + Vl @ V.T, lower=True)
+    # mean weights = Sigma K_uf Lambda^-1 y = L_u^-T B^-1 V Lambda^-1 t
+    gamma = solve_triangular(LB, Vl @ t, lower=True)
+    weights = solve_triangular(Lu.T, solve_triangular(LB.T, gamma, lower=False), lower=False)
+    Lu_inv = solve_triangular(Lu, np.eye(m), lower=True)
+    return FitcPredictor(
+        x_mean=x_mean,
+        x_std=x_std,
+        y_mean=y_mean,
+        y_std=y_std,
+        inducing_std=Zu,
+        theta=np.asarray(theta, dtype=float).copy(),
+        mean_weights=weights,
+        Lu_inv=Lu_inv,
+        LB_inv_Lu_inv=solve_triangular(LB, Lu_inv, lower=True),
+        info=info,
+    )
+
+
+def check_data(X: NDArray, y: NDArray) -> tuple[NDArray, NDArray]:
+    """Validate training data: X [n, d] and y [n], finite, n >= 1. Raises ValueError."""
+    X = np.asarray(X, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if X.ndim != 2 or X.shape[0] == 0 or X.shape[1] == 0:
+        raise ValueError(f"training inputs must be a non-empty [n, d] array, got shape {X.shape}")
+    if y.ndim != 1 or y.shape[0] != X.shape[0]:
+        raise ValueError(f"training targets must be [n] = [{X.shape[0]}], got shape {y.shape}")
+    for name, arr in (("inputs", X), ("targets", y)):
+        if not np.all(np.isfinite(arr)):
+            bad = np.argwhere(~np.isfinite(arr))[0]
+            raise ValueError(f"training {name} contain NaN or inf (first at index {tuple(bad)})")
+    return X, y
+
+
+def standardization(X: NDArray, y: NDArray) -> tuple[NDArray, NDArray, float, float]:
+    """Column means and stds of X and y; a constant column gets std 1."""
+    x_std = X.std(0)
+    y_std = float(y.std())
+    return X.mean(0), np.where(x_std > 1e-12, x_std, 1.0), float(y.mean()), y_std if y_std > 1e-12 else 1.0
+
+
+def _identity(X: NDArray) -> tuple[NDArray, NDArray, float, float]:
+    d = X.shape[1]
+    return np.zeros(d), np.ones(d), 0.0, 1.0
+
+
+def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) -> FitcPredictor:
+    """Learn a FITC GP from X [n, d], y [n] by maximizing (6) with random restarts.
+
+    Raises ValueError on bad data, RuntimeError if every restart failed.
+    """
+    X, y = check_data(X, y)
+    n, d = X.shape
+    m = min(40, n) if settings.num_inducing is None else settings.num_inducing
+    if m > n:
+        raise ValueError(f"num_inducing m = {m} is larger than the number of data points n = {n}")
+    rng = np.random.default_rng(settings.seed)
+    x_mean, x_std, y_mean, y_std = standardization(X, y)
+    Z, t = (X - x_mean) / x_std, (y - y_mean) / y_std
+    inducing_idx = rng.choice(n, size=m, replace=False)
+    Zu = Z[inducing_idx]
+
+    sub = np.arange(n) if n <= settings.screen_subsample else rng.choice(n, settings.screen_subsample, replace=False)
+    bounds = (
+        [(np.log(1e-2), np.log(1e2))]
+        + [(np.log(1e-2), np.log(1e3))] * d
+        + [(np.log(settings.min_noise_std), np.log(10.0))]
+    )
+    starts = [np.concatenate([[0.0], np.zeros(d), [np.log(0.1)]])]
+    for _ in range(settings.num_restarts - 1):
+        starts.append(
+            np.concatenate(
+                [
+                    rng.uniform(np.log(0.5), np.log(2.0), 1),
+                    rng.uniform(np.log(0.3), np.log(5.0), d),
+                    rng.uniform(np.log(0.01), np.log(0.5), 1),
+                ]
+            )
+        )
+
+    failed = 0
+
+    def optimize(theta0: NDArray, Zs: NDArray, ts: NDArray, max_iter: int) -> tuple[float, NDArray] | None:
+        nonlocal failed
+        jitter = settings.jitter
+        # Find a jitter that works at the start point; it is then held fixed for exact gradients.
+        try:
+            log_sf, log_l, _ = unpack_theta(theta0, d)
+            k0 = ArdSquaredExponential(log_sf, log_l)
+            _, jitter = cholesky_with_jitter(k0(Zu, Zu), jitter, k0.sigma_f2)
+            res = minimize(
+                fitc_nlml_and_grad,
+                theta0,
+                args=(Zs, ts, Zu, jitter),
+                jac=True,
+                method="L-BFGS-B",
+                bounds=bounds,
+                options={"maxiter": max_iter},
+            )
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError):
+            failed += 1
+            return None
+        if not np.isfinite(res.fun):
+            failed += 1
+            return None
+        return float(res.fun) / len(ts), res.x
+
+    screened = [r for r in (optimize(s, Z[sub], t[sub], settings.max_iter_screen) for s in starts) if r is not None]
+    if not screened:
+        raise RuntimeError(f"all {settings.num_restarts} FITC restarts failed")
+    screened.sort(key=lambda r: r[0])
+    if len(sub) == n:
+        best = screened[0]
+    else:
+        polished = [optimize(th, Z, t, settings.max_iter_polish) for _, th in screened[: settings.polish_top]]
+        polished = [r for r in polished if r is not None]
+        if not polished:
+            raise RuntimeError("every polished FITC restart failed on the full data")
+        best = min(polished, key=lambda r: r[0])
+    info = FitInfo(nlml_per_point=best[0], restarts_run=settings.num_restarts, restarts_failed=failed, num_train=n)
+    return fitc_posterior(X, y, X[inducing_idx], best[1], jitter=settings.jitter, info=info)

@@ -1,0 +1,66 @@
+"""Dynamics layouts of the paper's two systems, so that models are configurations, not code."""
+
+from __future__ import annotations
+
+from autopilot.learning.dynamics import DynamicsLayout, LearnedRate
+
+CARTPOLE_STATES = ("x_m", "xdot_mps", "theta_rad", "thetadot_radps")
+CARTPOLE_ACTIONS = ("force_n",)
+CARTPOLE_DT_S = 0.02
+
+QUAD_STATES = ("roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m")
+QUAD_ACTIONS = ("roll_target_rad", "pitch_target_rad")
+QUAD_DT_S = 0.04
+
+
+def cartpole_layout(selection: str = "ard") -> DynamicsLayout:
+    """Extended cart pole: GPs for the linear and angular accelerations, Euler kinematics.
+
+    selection `ard`: every state and the action are inputs (ARD sorts them out);
+    `manual`: only [force, theta], the paper's manual variable selection.
+    """
+    if selection == "ard":
+        inputs = CARTPOLE_STATES + CARTPOLE_ACTIONS
+    elif selection == "manual":
+        inputs = ("force_n", "theta_rad")
+    else:
+        raise ValueError(f"unknown variable selection {selection!r}: use 'ard' or 'manual'")
+    return DynamicsLayout(
+        state_names=CARTPOLE_STATES,
+        action_names=CARTPOLE_ACTIONS,
+        dt_s=CARTPOLE_DT_S,
+        learned=(LearnedRate("xdot_mps", inputs), LearnedRate("thetadot_radps", inputs)),
+        kinematics=(("x_m", "xdot_mps"), ("theta_rad", "thetadot_radps")),
+    )
+
+
+def quadrotor_layout() -> DynamicsLayout:
+    """Quadrotor lateral dynamics (the paper's 8 states, 2 actions), physics-informed inputs.
+
+    Angular rates depend on their own axis' angle, rate and target; lateral accelerations on
+    the tilt and the own-axis velocity (drag). x, y and the angles are Euler kinematics.
+    """
+    return DynamicsLayout(
+        state_names=QUAD_STATES,
+        action_names=QUAD_ACTIONS,
+        dt_s=QUAD_DT_S,
+        learned=(
+            LearnedRate("roll_rate_radps", ("roll_rad", "roll_rate_radps", "roll_target_rad")),
+            LearnedRate("pitch_rate_radps", ("pitch_rad", "pitch_rate_radps", "pitch_target_rad")),
+            LearnedRate("vx_mps", ("roll_rad", "pitch_rad", "vx_mps")),
+            LearnedRate("vy_mps", ("roll_rad", "pitch_rad", "vy_mps")),
+        ),
+        kinematics=(
+            ("roll_rad", "roll_rate_radps"),
+            ("pitch_rad", "pitch_rate_radps"),
+            ("x_m", "vx_mps"),
+            ("y_m", "vy_mps"),
+        ),
+    )
+
+
+PRESETS = {
+    "cartpole": lambda: cartpole_layout("ard"),
+    "cartpole-manual": lambda: cartpole_layout("manual"),
+    "quadrotor": quadrotor_layout,
+}

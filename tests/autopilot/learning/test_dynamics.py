@@ -1,0 +1,72 @@
+import numpy as np
+import pytest
+
+from autopilot.demo import random_force_episodes
+from autopilot.learning.dynamics import DynamicsLayout, LearnedRate, train_dynamics
+from autopilot.learning.fitc import FitcSettings
+from autopilot.learning.presets import cartpole_layout, quadrotor_layout
+from sim.cartpole import CartPoleEnv
+
+
+@pytest.fixture(scope="module")
+def cartpole_model():
+    S, U = random_force_episodes(CartPoleEnv(), 25, seed=1)
+    X = np.concatenate([s[:-1] for s in S])
+    A = np.concatenate([u[:-1] for u in U])
+    Xn = np.concatenate([s[1:] for s in S])
+    return train_dynamics(cartpole_layout("ard"), X, A, Xn, FitcSettings(num_restarts=3, seed=0))
+
+
+def test_linearize_matches_finite_differences(cartpole_model):
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(20, 4)) * [0.5, 0.5, 0.1, 0.5]
+    A = rng.uniform(-5, 5, size=(20, 1))
+    Fx, Fa, f = cartpole_model.linearize(X, A)
+    assert Fx.shape == (20, 4, 4) and Fa.shape == (20, 4, 1) and f.shape == (20, 4)
+    assert np.allclose(f, cartpole_model.predict(X, A))
+    eps = 1e-4  # central differences; smaller steps drown in the rounding of the GP's mean sum
+    for i in range(4):
+        e = np.zeros(4)
+        e[i] = eps
+        fd = (cartpole_model.predict(X + e, A) - cartpole_model.predict(X - e, A)) / (2 * eps)
+        assert np.allclose(Fx[:, :, i], fd, rtol=1e-5, atol=1e-8)
+    fd = (cartpole_model.predict(X, A + eps) - cartpole_model.predict(X, A - eps)) / (2 * eps)
+    assert np.allclose(Fa[:, :, 0], fd, rtol=1e-5, atol=1e-8)
+    # kinematics are exact Euler rows
+    assert np.allclose(Fx[:, 0, :], [1.0, 0.02, 0.0, 0.0])
+
+
+def test_model_predicts_the_true_cart_pole(cartpole_model):
+    env = CartPoleEnv()
+    x, _ = env.reset(seed=123)
+    for force in [3.0, -2.0, 5.0, 0.0, -4.0]:
+        pred = cartpole_model.step(x, [force])
+        x, *_ = env.step([force])
+        assert np.allclose(pred, x, atol=2e-3)
+
+
+def test_std_shape_and_kinematic_rows(cartpole_model):
+    X, A = np.zeros((7, 4)), np.zeros((7, 1))
+    s = cartpole_model.std(X, A)
+    assert s.shape == (7, 4)
+    assert np.all(s[:, [0, 2]] == 0.0) and np.all(s[:, [1, 3]] > 0.0)
+    assert cartpole_model.std(X + [0, 0, 3.0, 0], A)[0, 3] > s[0, 3]  # far from data: more uncertain
+
+
+def test_bad_inputs(cartpole_model):
+    with pytest.raises(ValueError, match="NaN"):
+        cartpole_model.linearize(np.full((3, 4), np.nan), np.zeros((3, 1)))
+    with pytest.raises(ValueError, match="expected"):
+        cartpole_model.linearize(np.zeros((3, 4)), np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="unknown input name"):
+        DynamicsLayout(("x_m", "v_mps"), ("f_n",), 0.1, (LearnedRate("v_mps", ("bogus",)),), (("x_m", "v_mps"),))
+    with pytest.raises(ValueError, match="missing"):
+        DynamicsLayout(("x_m", "v_mps"), ("f_n",), 0.1, (LearnedRate("v_mps", ("f_n",)),))
+    with pytest.raises(ValueError, match="no transitions"):
+        train_dynamics(cartpole_layout(), np.zeros((0, 4)), np.zeros((0, 1)), np.zeros((0, 4)))
+
+
+def test_quadrotor_layout_is_consistent():
+    layout = quadrotor_layout()
+    assert layout.p == 8 and layout.q == 2
+    assert DynamicsLayout.from_dict(layout.to_dict()) == layout

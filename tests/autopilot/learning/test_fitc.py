@@ -1,0 +1,120 @@
+import numpy as np
+import pytest
+
+from autopilot.learning.fitc import FitcSettings, fit_fitc, fitc_nlml_and_grad, fitc_posterior
+
+
+def exact_gp(X, y, Xs, sf, ell, sn):
+    """Independent exact GP regression (Rasmussen and Williams, Alg. 2.1) with an ARD SE kernel."""
+
+    def k(A, B):
+        d = (A[:, None, :] - B[None, :, :]) / ell
+        return sf**2 * np.exp(-0.5 * (d**2).sum(-1))
+
+    K = k(X, X) + sn**2 * np.eye(len(X))
+    Ks = k(Xs, X)
+    mean = Ks @ np.linalg.solve(K, y)
+    var = sf**2 - np.einsum("ij,ji->i", Ks, np.linalg.solve(K, Ks.T))
+    return mean, var
+
+
+def test_likelihood_gradient_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(150, 3))
+    y = np.sin(2 * X[:, 0]) + 0.1 * rng.normal(size=150)
+    Xu = X[rng.choice(150, 12, replace=False)]
+    theta = np.array([0.1, -0.2, 0.4, 0.7, np.log(0.15)])
+    _, grad = fitc_nlml_and_grad(theta, X, y, Xu, 1e-6)
+    eps = 1e-6
+    fd = np.array(
+        [
+            (
+                fitc_nlml_and_grad(theta + eps * e, X, y, Xu, 1e-6)[0]
+                - fitc_nlml_and_grad(theta - eps * e, X, y, Xu, 1e-6)[0]
+            )
+            / (2 * eps)
+            for e in np.eye(len(theta))
+        ]
+    )
+    assert np.max(np.abs(grad - fd) / np.abs(fd)) < 1e-5
+
+
+def test_fitc_with_all_points_inducing_equals_exact_gp():
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-2, 2, size=(40, 2))
+    y = np.sin(X[:, 0]) * np.cos(X[:, 1]) + 0.05 * rng.normal(size=40)
+    Xs = rng.uniform(-2, 2, size=(25, 2))
+    sf, ell, sn = 1.3, np.array([0.8, 1.4]), 0.1
+    theta = np.concatenate([[np.log(sf)], np.log(ell), [np.log(sn)]])
+    post = fitc_posterior(X, y, X, theta, jitter=1e-13, standardize=False)
+    mean_ref, var_ref = exact_gp(X, y, Xs, sf, ell, sn)
+    assert np.max(np.abs(post.mean(Xs) - mean_ref) / np.abs(mean_ref)) < 1e-6
+    assert np.max(np.abs(post.variance(Xs) - var_ref) / var_ref) < 1e-6
+    assert np.allclose(post.variance(Xs, include_noise=True), var_ref + sn**2, rtol=1e-6)
+
+
+def test_ard_finds_irrelevant_input_and_predicts_nonlinear_function():
+    rng = np.random.default_rng(2)
+    n = 800
+    X = rng.uniform(-3, 3, size=(n, 3))
+    f = lambda Z: np.sin(Z[:, 0]) + 0.5 * np.cos(1.5 * Z[:, 1])  # noqa: E731  (input 2 is irrelevant)
+    y = f(X) + 0.05 * rng.normal(size=n)
+    gp = fit_fitc(X, y, FitcSettings(seed=0))
+    ls = gp.lengthscales
+    assert ls[2] > 10 * max(ls[0], ls[1])
+    Xt = rng.uniform(-2.8, 2.8, size=(500, 3))
+    rmse = np.sqrt(np.mean((gp.mean(Xt) - f(Xt)) ** 2))
+    assert rmse < 0.05
+    assert gp.info.restarts_run == 10 and gp.info.restarts_failed == 0
+    # variance: small inside the data, back to the prior far away
+    assert gp.variance(Xt).max() < 0.01
+    assert gp.variance(np.array([[30.0, 30.0, 0.0]]))[0] > 0.5 * gp.y_std**2
+
+
+def test_mean_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(300, 4)) * np.array([1.0, 2.0, 0.5, 3.0]) + 5.0
+    y = np.tanh(X[:, 0] - 5) * X[:, 1] + 0.01 * rng.normal(size=300)
+    gp = fit_fitc(X, y, FitcSettings(num_restarts=2, seed=1))
+    Xs = X[:50] + 0.1
+    mean, jac = gp.mean_and_jacobian(Xs)
+    assert np.allclose(mean, gp.mean(Xs), rtol=1e-9, atol=1e-9)
+    eps = 1e-4  # central differences; smaller steps drown in the rounding of the mean's weighted sum
+    fd = np.stack([(gp.mean(Xs + eps * e) - gp.mean(Xs - eps * e)) / (2 * eps) for e in np.eye(4)], axis=1)
+    assert np.max(np.abs(jac - fd)) < 1e-6 * np.max(np.abs(jac))
+
+
+def test_subsample_screening_matches_full_restarts():
+    rng = np.random.default_rng(4)
+    X = rng.uniform(-3, 3, size=(3000, 2))
+    y = np.sin(X[:, 0]) * X[:, 1] + 0.1 * rng.normal(size=3000)
+    screened = fit_fitc(X, y, FitcSettings(num_restarts=4, screen_subsample=800, seed=0))
+    full = fit_fitc(X, y, FitcSettings(num_restarts=4, screen_subsample=10**9, seed=0))
+    assert screened.info.nlml_per_point <= full.info.nlml_per_point + 1e-3
+
+
+@pytest.mark.parametrize(
+    "X, y, settings, message",
+    [
+        (np.array([[0.0], [np.nan]]), np.zeros(2), FitcSettings(), "NaN"),
+        (np.array([[0.0], [1.0]]), np.array([0.0, np.inf]), FitcSettings(), "NaN or inf"),
+        (np.zeros((0, 2)), np.zeros(0), FitcSettings(), "non-empty"),
+        (np.zeros((5, 2)), np.zeros(4), FitcSettings(), r"\[n\]"),
+        (np.random.default_rng(0).normal(size=(5, 2)), np.zeros(5), FitcSettings(num_inducing=6), "larger than"),
+    ],
+)
+def test_bad_input_raises_clear_value_error(X, y, settings, message):
+    with pytest.raises(ValueError, match=message):
+        fit_fitc(X, y, settings)
+
+
+def test_predictor_rejects_wrong_input_width():
+    rng = np.random.default_rng(5)
+    gp = fit_fitc(rng.normal(size=(30, 2)), rng.normal(size=30), FitcSettings(num_restarts=1))
+    with pytest.raises(ValueError, match="shape"):
+        gp.mean(np.zeros((3, 3)))
+
+
+def test_settings_validation():
+    with pytest.raises(ValueError):
+        FitcSettings(num_restarts=0)

@@ -1,0 +1,34 @@
+import numpy as np
+import pytest
+
+from sim.cartpole import CartPoleEnv, CartPoleParams
+
+
+def test_reset_is_seeded_and_within_start_box():
+    env = CartPoleEnv()
+    a, _ = env.reset(seed=5)
+    b, _ = env.reset(seed=5)
+    assert np.array_equal(a, b)
+    assert abs(a[0]) <= 1.0 and abs(a[2]) <= np.deg2rad(10) and a[1] == a[3] == 0.0
+
+
+def test_euler_step_and_termination():
+    env = CartPoleEnv()
+    env.reset(state=np.array([0.0, 1.0, 0.0, 0.0]))
+    x, r, term, trunc, info = env.step([100.0])
+    assert info["force_n"] == 10.0  # clipped
+    assert np.isclose(x[0], 0.02) and x[1] > 1.0 and x[3] < 0.0  # pushing right tips the pole left
+    assert r == pytest.approx(-(0.02**2))
+    env.reset(state=np.array([2.39, 1.0, 0.0, 0.0]))
+    assert env.step([0.0])[2] is True
+    env = CartPoleEnv(CartPoleParams(max_steps=3))
+    env.reset(state=np.zeros(4))
+    results = [env.step([0.0]) for _ in range(3)]
+    assert [r[3] for r in results] == [False, False, True]
+
+
+def test_non_finite_action_is_refused():
+    env = CartPoleEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError):
+        env.step([np.nan])
