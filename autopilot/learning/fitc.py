@@ -21,6 +21,7 @@ one wins. `scripts/bench_gp.py` checks this against R full restarts.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,6 +67,8 @@ class FitInfo:
     restarts_run: int
     restarts_failed: int
     num_train: int
+    screen_s: float = 0.0  # time spent on the restarts on the subsample
+    polish_s: float = 0.0  # time spent polishing on all the data
 
 
 def unpack_theta(theta: NDArray, d: int) -> tuple[float, NDArray, float]:
@@ -212,9 +215,9 @@ class FitcPredictor:
         Z = (self._check(X) - self.x_mean) / self.x_std
         kern = self.kernel
         Ks = kern(Z, self.inducing_std)  # [N, m]
-        q = np.einsum("ij,ij->i", Ks @ self.Lu_inv.T, Ks @ self.Lu_inv.T)
-        s = np.einsum("ij,ij->i", Ks @ self.LB_inv_Lu_inv.T, Ks @ self.LB_inv_Lu_inv.T)
-        var = np.maximum(kern.sigma_f2 - q + s, 0.0)
+        P = Ks @ self.Lu_inv.T  # Q_** = |L_u^-1 k|^2
+        S = Ks @ self.LB_inv_Lu_inv.T  # K_*u Sigma K_u* = |L_B^-1 L_u^-1 k|^2
+        var = np.maximum(kern.sigma_f2 - np.einsum("ij,ij->i", P, P) + np.einsum("ij,ij->i", S, S), 0.0)
         if include_noise:
             var = var + np.exp(2.0 * self.theta[-1])
         return var * self.y_std**2
@@ -354,10 +357,12 @@ def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) ->
             return None
         return float(res.fun) / len(ts), res.x
 
+    t0 = time.perf_counter()
     screened = [r for r in (optimize(s, Z[sub], t[sub], settings.max_iter_screen) for s in starts) if r is not None]
     if not screened:
         raise RuntimeError(f"all {settings.num_restarts} FITC restarts failed")
     screened.sort(key=lambda r: r[0])
+    t1 = time.perf_counter()
     if len(sub) == n:
         best = screened[0]
     else:
@@ -366,5 +371,12 @@ def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) ->
         if not polished:
             raise RuntimeError("every polished FITC restart failed on the full data")
         best = min(polished, key=lambda r: r[0])
-    info = FitInfo(nlml_per_point=best[0], restarts_run=settings.num_restarts, restarts_failed=failed, num_train=n)
+    info = FitInfo(
+        nlml_per_point=best[0],
+        restarts_run=settings.num_restarts,
+        restarts_failed=failed,
+        num_train=n,
+        screen_s=t1 - t0,
+        polish_s=time.perf_counter() - t1,
+    )
     return fitc_posterior(X, y, X[inducing_idx], best[1], jitter=settings.jitter, info=info)

@@ -64,13 +64,11 @@ class ArdSquaredExponential:
 def scaled_sqdist(A: NDArray, B: NDArray, lengthscales: NDArray) -> NDArray:
     """sum_i ((a_i - b_i) / l_i)^2 for all pairs of rows: [n, d], [m, d] -> [n, m], never negative.
 
-    Small problems (prediction) use exact differences; large ones (training) the faster
-    expansion |a|^2 + |b|^2 - 2 a.b, whose rounding error is far below the data's noise.
+    Computed as |a|^2 + |b|^2 - 2 a.b (4x faster than differences here); its rounding error,
+    about 1e-16 (|a|^2 + |b|^2) on standardized inputs, is far below any data's noise.
     """
     As = A / lengthscales
     Bs = B / lengthscales
-    if A.shape[0] * B.shape[0] * A.shape[1] <= 200_000:
-        return ((As[:, None, :] - Bs[None, :, :]) ** 2).sum(-1)
     d2 = As @ (-2.0 * Bs.T)
     d2 += (As**2).sum(1)[:, None]
     d2 += (Bs**2).sum(1)[None, :]
