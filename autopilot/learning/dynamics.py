@@ -160,6 +160,17 @@ class DynamicsModel:
             J[:, i, j] += dt
         return J[:, :, :p], J[:, :, p:], f
 
+    def jacobian_pattern(self) -> NDArray:
+        """Structural nonzeros [p, p + q] of [F_x, F_a]: identity, each GP's inputs, kinematics."""
+        p, idx = self.layout.p, self.layout.index
+        mask = np.zeros((p, p + self.layout.q), dtype=bool)
+        mask[np.arange(p), np.arange(p)] = True
+        for r, c in zip(self.layout.learned, self._cols):
+            mask[idx(r.state), c] = True
+        for state, rate in self.layout.kinematics:
+            mask[idx(state), idx(rate)] = True
+        return mask
+
     def std(self, X: NDArray, A: NDArray, include_noise: bool = True) -> NDArray:
         """Predictive standard deviation [T, p] of each next-state component (0 for kinematics)."""
         Z = self._joint(X, A)

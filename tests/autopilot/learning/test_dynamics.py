@@ -34,6 +34,9 @@ def test_linearize_matches_finite_differences(cartpole_model):
     assert np.allclose(Fa[:, :, 0], fd, rtol=1e-5, atol=1e-8)
     # kinematics are exact Euler rows
     assert np.allclose(Fx[:, 0, :], [1.0, 0.02, 0.0, 0.0])
+    # the declared pattern covers every nonzero
+    outside = np.concatenate([Fx, Fa], axis=2)[:, ~cartpole_model.jacobian_pattern()]
+    assert np.all(outside == 0.0)
 
 
 def test_model_predicts_the_true_cart_pole(cartpole_model):

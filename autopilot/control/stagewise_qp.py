@@ -1,0 +1,327 @@
+"""The delta-form QP of eq. (8) with a sparsity pattern built once, solved by Clarabel.
+
+Variables z = [da_0, dx_1, da_1, dx_2, ..., da_{T-1}, dx_T, slacks], the
+step from the current trajectory (xbar, abar). Clarabel solves min 1/2 z'Pz + c'z subject to
+A z + s = b, s in {0}^(eq) x R+^(ineq). Rows:
+
+  dynamics   dx_{t+1} - F_x,t dx_t - F_a,t da_t = f_t - xbar_{t+1}        (t = 0..T-1, dx_0 = 0)
+  equalities H_x dx_t + H_a da_t = -(h + H_x xbar_t + H_a abar_t)
+  states     +-dx_t <= (ub_t - xbar_t) or (xbar_t - lb_t), finite bounds only  (t = 1..T)
+  general    G_x dx_t + G_a da_t <= -(g + G_x xbar_t + G_a abar_t)
+  actions    +-da_t <= (ub - abar_t) or (abar_t - lb)
+
+Relaxation (the paper's, 5 % of the horizon at a time from the first stages) makes the state
+and general rows of stages 1..k soft: each (stage, state) and (stage, general row) has a slack
+sigma >= 0 with an exact L1 penalty, x <= ub + sigma, -x <= -lb + sigma, costing
+penalty * sigma. A relaxed stage may leave its bounds only as far as it has to, never to gain
+utility (dropping the rows instead lets the plan exploit them). The slacks of the first
+`soft_stages` stages are in the pattern from the start; a stage is relaxed by writing -1 rather
+than 0 as its slack's coefficient, so the pattern never changes. With soft_stages = T and every
+stage relaxed this is the last-resort exact-penalty form. Only true structural nonzeros of
+F_x, F_a are in the pattern (`jac_mask`).
+Each SQP iteration writes numbers into preallocated arrays and calls `solver.update`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from autopilot.control.problem import Objective, PlannerProblem, PlannerSettings
+
+OK = {clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved}
+
+
+class CscPattern:
+    """A fixed CSC pattern from triplets: `data(values)` reorders triplet-ordered values to CSC."""
+
+    def __init__(self, rows: NDArray, cols: NDArray, shape: tuple[int, int]) -> None:
+        ids = np.arange(1, len(rows) + 1, dtype=float)
+        M = sp.coo_matrix((ids, (rows, cols)), shape=shape).tocsc()
+        M.sort_indices()
+        if M.nnz != len(rows):
+            raise ValueError("duplicate entries in a QP pattern")
+        self.order = M.data.astype(np.int64) - 1
+        self.indices, self.indptr, self.shape = M.indices.copy(), M.indptr.copy(), shape
+
+    def matrix(self, values: NDArray) -> sp.csc_matrix:
+        return sp.csc_matrix((values[self.order], self.indices, self.indptr), shape=self.shape)
+
+    def data(self, values: NDArray) -> NDArray:
+        return values[self.order]
+
+
+@dataclass
+class QpResult:
+    ok: bool
+    infeasible: bool
+    timed_out: bool
+    dX: NDArray | None  # [T, p] steps of x_1 .. x_T
+    dA: NDArray | None  # [T, q] steps of a_0 .. a_{T-1}
+    iterations: int
+    status: str
+    slack_stages: int = 0  # relaxed stages that actually leave their bounds (positive slack)
+    last_slack_stage: int = 0  # the last stage with a positive slack (0: none)
+
+
+class StagewiseQp:
+    """One Clarabel instance for (8) over the horizon, with slacks for the first `soft_stages`."""
+
+    def __init__(
+        self, problem: PlannerProblem, jac_mask: NDArray, settings: PlannerSettings, soft_stages: int = 0
+    ) -> None:
+        pr, T, p, q = problem, problem.horizon, problem.p, problem.q
+        soft_stages = int(min(max(soft_stages, 0), T))
+        self.problem, self.settings, self.soft_stages = problem, settings, soft_stages
+        self.T, self.p, self.q = T, p, q
+        jac_mask = np.asarray(jac_mask, dtype=bool)
+        if jac_mask.shape != (p, p + q):
+            raise ValueError(f"jacobian pattern must be [{p}, {p + q}], got {jac_mask.shape}")
+        self.fx_i, self.fx_j = np.nonzero(jac_mask[:, :p])
+        self.fa_i, self.fa_j = np.nonzero(jac_mask[:, p:])
+        nx = T * (p + q)
+        xcol = lambda t, i: (t - 1) * (p + q) + q + i  # noqa: E731  column of dx_t[i], t = 1..T
+        acol = lambda t, j: t * (p + q) + j  # noqa: E731  column of da_t[j], t = 0..T-1
+        tt = np.arange(T)
+
+        rows, cols, self._segments = [], [], []
+        nrow = 0
+
+        def add(name, r, c, nrows_added):
+            nonlocal nrow
+            rows.append(np.asarray(r).ravel() + nrow)
+            cols.append(np.asarray(c).ravel())
+            self._segments.append((name, len(rows[-1])))
+            start = nrow
+            nrow += nrows_added
+            return start
+
+        # dynamics: identity on dx_{t+1}, -F_x on dx_t (t >= 1), -F_a on da_t
+        r_dyn = tt[:, None] * p + np.arange(p)[None, :]
+        add("dyn_I", r_dyn, xcol(tt[:, None] + 1, np.arange(p)[None, :]), 0)
+        t1 = tt[1:, None]
+        add("dyn_Fx", t1 * p + self.fx_i[None, :], xcol(t1, self.fx_j[None, :]), 0)
+        add("dyn_Fa", tt[:, None] * p + self.fa_i[None, :], acol(tt[:, None], self.fa_j[None, :]), T * p)
+        self.n_eq_dyn = T * p
+
+        # general equalities H at t = 0..T-1 (dx_0 = 0: no x part at t = 0)
+        ne = len(pr.h)
+        self.h_rows = self._general_rows(pr.H_x, pr.H_a, ne, add, xcol, acol, "H")
+        self.n_eq = nrow
+
+        # state bounds on x_1..x_T (finite ones only), then general inequalities, then actions
+        self.lb_T = np.array([pr.bounds_at(t)[0] for t in range(1, T + 1)])  # [T, p]
+        self.ub_T = np.array([pr.bounds_at(t)[1] for t in range(1, T + 1)])
+        self.ub_mask = np.isfinite(self.ub_T)
+        self.lb_mask = np.isfinite(self.lb_T)
+        ub_t, ub_i = np.nonzero(self.ub_mask)
+        lb_t, lb_i = np.nonzero(self.lb_mask)
+        self.state_row_stage = np.concatenate([ub_t + 1, lb_t + 1])  # stage of each state row
+        start_state = add("x_ub", np.arange(len(ub_t)), xcol(ub_t + 1, ub_i), len(ub_t))
+        add("x_lb", np.arange(len(lb_t)), xcol(lb_t + 1, lb_i), len(lb_t))
+        ng = len(pr.g)
+        self.g_start = nrow
+        self._general_rows(pr.G_x, pr.G_a, ng, add, xcol, acol, "G")
+        self.general_row_stage = np.repeat(np.maximum(tt, 1), ng)
+        self.n_soft = nrow - start_state  # rows that relaxation and slacks act on
+        self.soft_start = start_state
+        au_mask, al_mask = np.isfinite(pr.action_upper), np.isfinite(pr.action_lower)
+        au_t, au_j = np.nonzero(np.broadcast_to(au_mask, (T, q)))
+        al_t, al_j = np.nonzero(np.broadcast_to(al_mask, (T, q)))
+        self.au_mask, self.al_mask = au_mask, al_mask
+        add("a_ub", np.arange(len(au_t)), acol(au_t, au_j), len(au_t))
+        add("a_lb", np.arange(len(al_t)), acol(al_t, al_j), len(al_t))
+        self.relax_stage = np.concatenate([self.state_row_stage, self.general_row_stage])
+
+        # slacks: one per (stage, state with a finite bound) and per (stage, general row), for the
+        # first soft_stages stages; the upper and lower rows of a state share theirs
+        state_keys = np.concatenate([ub_t * p + ub_i, lb_t * p + lb_i])  # (stage-1, state) keys
+        soft_state = self.state_row_stage <= soft_stages
+        keys, state_slack = np.unique(state_keys[soft_state], return_inverse=True)
+        n_state_slack = len(keys)
+        gen_soft = np.flatnonzero(self.general_row_stage <= soft_stages)
+        slack_of_row = np.full(self.n_soft, -1)
+        slack_of_row[np.flatnonzero(soft_state)] = state_slack
+        n_state_rows = len(self.state_row_stage)
+        slack_of_row[n_state_rows + gen_soft] = n_state_slack + np.arange(len(gen_soft))
+        ns = n_state_slack + len(gen_soft)
+        slack_rows = np.flatnonzero(slack_of_row >= 0)
+        self.slack_row_stage = self.relax_stage[slack_rows]
+        self.slack_stage = np.zeros(ns, int)
+        self.slack_stage[slack_of_row[slack_rows]] = self.slack_row_stage
+        add("slack_in_rows", slack_rows - (nrow - start_state), nx + slack_of_row[slack_rows], 0)
+        add("slack_nonneg", np.arange(ns), nx + np.arange(ns), ns)
+        self.ns = ns
+        nz = nx + ns
+        self.nx, self.nz, self.nrow = nx, nz, nrow
+        self.A_pat = CscPattern(np.concatenate(rows), np.concatenate(cols), (nrow, nz))
+        self._A_vals = np.zeros(self.A_pat.order.shape[0])
+        self._seg_slices = {}
+        pos = 0
+        for name, n in self._segments:
+            self._seg_slices[name] = slice(pos, pos + n)
+            pos += n
+        self._A_vals[self._seg_slices["dyn_I"]] = 1.0
+        self._A_vals[self._seg_slices["x_ub"]] = 1.0
+        self._A_vals[self._seg_slices["x_lb"]] = -1.0
+        self._A_vals[self._seg_slices["a_ub"]] = 1.0
+        self._A_vals[self._seg_slices["a_lb"]] = -1.0
+        self._A_vals[self._seg_slices["slack_nonneg"]] = -1.0
+        self._g_x_vals = self._general_values(pr.G_x, pr.G_a, T)
+        self._h_x_vals = self._general_values(pr.H_x, pr.H_a, T)
+        if "G" in self._seg_slices:
+            self._A_vals[self._seg_slices["G"]] = self._g_x_vals
+        if "H" in self._seg_slices:
+            self._A_vals[self._seg_slices["H"]] = self._h_x_vals
+
+        # cost pattern: diagonal of every step variable, and a_{t-1}, a_t coupling (rate cost)
+        self.a_cols = acol(tt[:, None], np.arange(q)[None, :])  # [T, q]
+        self.x_cols = xcol(tt[:, None] + 1, np.arange(p)[None, :])  # [T, p]
+        prow = np.concatenate([np.arange(nx), self.a_cols[:-1].ravel()])
+        pcol = np.concatenate([np.arange(nx), self.a_cols[1:].ravel()])
+        self.P_pat = CscPattern(prow, pcol, (nz, nz))
+        self._c = np.zeros(nz)
+        self._c[nx:] = settings.penalty_weight
+        self._b = np.zeros(nrow)
+        self.objective: Objective | None = None
+        self.solver = None
+        self.relaxed = 0
+
+    # -- pattern helpers -------------------------------------------------------------------
+    def _general_rows(self, Mx, Ma, r, add, xcol, acol, name):
+        if r == 0:
+            return None
+        T = self.T
+        xi, xj = np.nonzero(Mx)
+        ai, aj = np.nonzero(Ma)
+        t = np.arange(T)
+        # x part for t >= 1 (dx_0 = 0), a part for every t; entries ordered stage by stage
+        rr = [np.concatenate([k * r + xi if k >= 1 else np.array([], int), k * r + ai]) for k in t]
+        cc = [np.concatenate([xcol(k, xj) if k >= 1 else np.array([], int), acol(k, aj)]) for k in t]
+        return add(name, np.concatenate(rr), np.concatenate(cc), T * r)
+
+    def _general_values(self, Mx, Ma, T):
+        xi, xj = np.nonzero(Mx)
+        ai, aj = np.nonzero(Ma)
+        vals = [np.concatenate([Mx[xi, xj] if k >= 1 else np.array([]), Ma[ai, aj]]) for k in range(T)]
+        return np.concatenate(vals) if vals else np.array([])
+
+    # -- numbers ---------------------------------------------------------------------------
+    def set_objective(self, objective: Objective) -> None:
+        """Write the cost Hessian for a (resolved) objective; rebuilds nothing."""
+        T = self.T
+        self.objective = objective
+        diag = np.zeros(self.nx)
+        W = np.tile(objective.state_weights, (T, 1))
+        W[-1] = objective.terminal_weights
+        diag[self.x_cols.ravel()] = 2.0 * W.ravel()
+        s = objective.rate_weights
+        ad = np.tile(2.0 * objective.action_weights + 2.0 * s, (T, 1))
+        ad[:-1] += 2.0 * s  # a_t appears in (a_t - a_{t-1}) and (a_{t+1} - a_t)
+        diag[self.a_cols.ravel()] = ad.ravel()
+        diag += 1e-9  # keeps the KKT system quasi-definite when a variable has no cost
+        off = np.tile(-2.0 * s, (T - 1, 1)).ravel()
+        self._P_vals = np.concatenate([diag, off])
+        if self.solver is not None:
+            self.solver.update(P=self.P_pat.data(self._P_vals).tolist())
+
+    def _fill(self, X: NDArray, A: NDArray, a_prev: NDArray, Fx, Fa, f) -> None:
+        """Numbers of (8) around the trajectory X [T+1, p] (x_0..x_T), A [T, q]."""
+        pr, ob, T = self.problem, self.objective, self.T
+        v = self._A_vals
+        v[self._seg_slices["dyn_Fx"]] = -Fx[1:, self.fx_i, self.fx_j].ravel()
+        v[self._seg_slices["dyn_Fa"]] = -Fa[:, self.fa_i, self.fa_j].ravel()
+        b = self._b
+        b[: self.n_eq_dyn] = (f - X[1:]).ravel()
+        Xs, Xr = X[1:], X[:-1]
+        if self.h_rows is not None:
+            b[self.n_eq_dyn : self.n_eq] = -(pr.h + Xr @ pr.H_x.T + A @ pr.H_a.T).ravel()
+        i = self.soft_start
+        ub = (self.ub_T - Xs)[self.ub_mask]
+        lb = (Xs - self.lb_T)[self.lb_mask]
+        b[i : i + len(ub)] = ub
+        b[i + len(ub) : i + len(ub) + len(lb)] = lb
+        i += len(ub) + len(lb)
+        ng = len(pr.g)
+        if ng:
+            b[i : i + T * ng] = -(pr.g + Xr @ pr.G_x.T + A @ pr.G_a.T).ravel()
+            i += T * ng
+        au = (pr.action_upper - A)[:, self.au_mask].ravel()
+        al = (A - pr.action_lower)[:, self.al_mask].ravel()
+        b[i : i + len(au)] = au
+        b[i + len(au) : i + len(au) + len(al)] = al
+        # relaxation: stages 1..relaxed lose their state and general rows
+        self._relax_values()
+        # gradient of the cost at the current trajectory
+        c = self._c
+        W = np.tile(ob.state_weights, (T, 1))
+        W[-1] = ob.terminal_weights
+        c[self.x_cols.ravel()] = (2.0 * W * (Xs - ob.target_state)).ravel()
+        s = ob.rate_weights
+        dA = np.diff(np.vstack([a_prev, A]), axis=0)  # a_t - a_{t-1}, t = 0..T-1
+        grad_a = 2.0 * ob.action_weights * (A - ob.target_action) + 2.0 * s * dA
+        grad_a[:-1] -= 2.0 * s * dA[1:]
+        c[self.a_cols.ravel()] = grad_a.ravel()
+
+    def _relax_values(self) -> None:
+        """Stages 1..relaxed get their slacks (coefficient -1); the others' slacks are cut off (0)."""
+        on = self.slack_row_stage <= self.relaxed
+        self._A_vals[self._seg_slices["slack_in_rows"]] = np.where(on, -1.0, 0.0)
+
+    def solve(self, X, A, a_prev, Fx, Fa, f, relaxed: int, time_limit_s: float) -> QpResult:
+        """Solve (8) around (X, A) with the first `relaxed` stages relaxed."""
+        self.relaxed = relaxed
+        self._fill(X, A, a_prev, Fx, Fa, f)
+        if self.solver is None:
+            self._build(time_limit_s)
+        else:
+            st = self.solver.get_settings()
+            st.time_limit = max(time_limit_s, 1e-4)
+            self.solver.update(settings=st)
+            # Python lists cross into Clarabel 2-3x faster than numpy arrays (measured: 0.35 vs 0.83 ms)
+            self.solver.update(A=self.A_pat.data(self._A_vals).tolist(), b=self._b.tolist(), q=self._c.tolist())
+        sol = self.solver.solve()
+        status = sol.status
+        x = np.asarray(sol.x)
+        ok = status in OK and np.all(np.isfinite(x))
+        T, p, q = self.T, self.p, self.q
+        dX = dA = None
+        slack_stages = last_slack_stage = 0
+        if ok:
+            Z = x[: self.nx].reshape(T, p + q)
+            dA, dX = Z[:, :q].copy(), Z[:, q:].copy()
+            active = x[self.nx :] > 1e-6
+            active &= self.slack_stage <= self.relaxed
+            slack_stages = int(np.unique(self.slack_stage[active]).size)
+            last_slack_stage = int(self.slack_stage[active].max()) if active.any() else 0
+        return QpResult(
+            ok=ok,
+            infeasible=status in (clarabel.SolverStatus.PrimalInfeasible, clarabel.SolverStatus.AlmostPrimalInfeasible),
+            timed_out=status == clarabel.SolverStatus.MaxTime,
+            dX=dX,
+            dA=dA,
+            iterations=int(sol.iterations),
+            status=str(status),
+            slack_stages=slack_stages,
+            last_slack_stage=last_slack_stage,
+        )
+
+    def _build(self, time_limit_s: float) -> None:
+        s = clarabel.DefaultSettings()
+        s.verbose = False
+        s.presolve_enable = False  # presolve would forbid data updates
+        s.max_threads = 1
+        s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = self.settings.qp_tol
+        s.max_iter = self.settings.qp_max_iter
+        s.iterative_refinement_enable = self.settings.iterative_refinement
+        s.time_limit = max(time_limit_s, 1e-4)
+        cones = [clarabel.ZeroConeT(self.n_eq), clarabel.NonnegativeConeT(self.nrow - self.n_eq)]
+        P = self.P_pat.matrix(self._P_vals)
+        A = self.A_pat.matrix(self._A_vals)
+        self.solver = clarabel.DefaultSolver(P, self._c.copy(), A, self._b.copy(), cones, s)
+        if not self.solver.is_data_update_allowed():
+            raise RuntimeError("Clarabel refuses data updates for the planner QP (presolve must be off)")

@@ -1,0 +1,122 @@
+"""Analytic models of the paper's two systems, with the planner's model interface.
+
+They are the truth in closed-loop benchmarks and the test doubles of the planner: each has
+`predict(X, A)`, `linearize(X, A)` (exact Jacobians by complex-step differentiation) and
+`jacobian_pattern()`, like `autopilot.learning.dynamics.DynamicsModel`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.cartpole import CartPoleParams
+
+GRAVITY_MPS2 = 9.81
+
+
+class AnalyticModel:
+    """Base: subclasses define `derivatives(X, A)` -> dX/dt [T, p]; Euler steps of `dt_s`."""
+
+    state_names: tuple[str, ...] = ()
+    action_names: tuple[str, ...] = ()
+
+    def __init__(self, dt_s: float, substeps: int = 1) -> None:
+        self.dt_s, self.substeps = dt_s, substeps
+
+    def derivatives(self, X, A):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def predict(self, X: NDArray, A: NDArray) -> NDArray:
+        """Next states [T, p]: `substeps` Euler steps of dt_s / substeps (works on complex input)."""
+        h = self.dt_s / self.substeps
+        for _ in range(self.substeps):
+            X = X + h * self.derivatives(X, A)
+        return X
+
+    def linearize(self, X: NDArray, A: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """F_x [T, p, p], F_a [T, p, q], f [T, p] by complex-step differentiation (exact to rounding)."""
+        X, A = np.asarray(X, dtype=float), np.asarray(A, dtype=float)
+        T, p = X.shape
+        q = A.shape[1]
+        h = 1e-30
+        J = np.empty((T, p, p + q))
+        Xc, Ac = X.astype(complex), A.astype(complex)
+        for k in range(p + q):
+            if k < p:
+                Xc[:, k] += 1j * h
+                J[:, :, k] = self.predict(Xc, Ac).imag / h
+                Xc[:, k] = X[:, k]
+            else:
+                Ac[:, k - p] += 1j * h
+                J[:, :, k] = self.predict(Xc, Ac).imag / h
+                Ac[:, k - p] = A[:, k - p]
+        return J[:, :, :p], J[:, :, p:], self.predict(X, A)
+
+    def jacobian_pattern(self) -> NDArray:
+        """Structural nonzeros [p, p + q] found by linearizing at random points."""
+        rng = np.random.default_rng(0)
+        p, q = len(self.state_names), len(self.action_names)
+        Fx, Fa, _ = self.linearize(rng.normal(size=(8, p)) * 0.3, rng.normal(size=(8, q)) * 0.3)
+        return np.any(np.concatenate([Fx, Fa], axis=2) != 0.0, axis=0)
+
+
+class CartPoleModel(AnalyticModel):
+    """The cart pole's classic equations (as `sim.cartpole`), state [x, xdot, theta, thetadot]."""
+
+    state_names = ("x_m", "xdot_mps", "theta_rad", "thetadot_radps")
+    action_names = ("force_n",)
+
+    def __init__(self, params: CartPoleParams = CartPoleParams(), substeps: int = 1) -> None:
+        super().__init__(params.dt_s, substeps)
+        self.params = params
+
+    def derivatives(self, X, A):
+        p = self.params
+        theta, theta_dot, force = X[:, 2], X[:, 3], A[:, 0]
+        total = p.cart_mass_kg + p.pole_mass_kg
+        pml = p.pole_mass_kg * p.pole_half_length_m
+        sin, cos = np.sin(theta), np.cos(theta)
+        temp = (force + pml * theta_dot**2 * sin) / total
+        theta_acc = (p.gravity_mps2 * sin - cos * temp) / (
+            p.pole_half_length_m * (4.0 / 3.0 - p.pole_mass_kg * cos**2 / total)
+        )
+        x_acc = temp - pml * theta_acc * cos / total
+        return np.stack([X[:, 1], x_acc, theta_dot, theta_acc], axis=1)
+
+
+@dataclass(frozen=True)
+class QuadParams:
+    """The quadrotor reference problem's lateral dynamics (see shared toolchain facts)."""
+
+    attitude_wn_radps: float = 12.0  # natural frequency of the attitude response
+    attitude_zeta: float = 0.8  # damping ratio of the attitude response
+    drag_per_s: float = 0.3  # linear drag on the lateral velocities
+    dt_s: float = 0.04  # control step
+
+
+class QuadLateralModel(AnalyticModel):
+    """State [roll, pitch, roll rate, pitch rate, vx, vy, x, y], actions [roll, pitch targets].
+
+    Attitude: second-order response to the target; vx' = -g tan(pitch) - c vx,
+    vy' = g tan(roll) / cos(pitch) - c vy (x forward, y right, pitch up positive).
+    """
+
+    state_names = ("roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m")
+    action_names = ("roll_target_rad", "pitch_target_rad")
+
+    def __init__(self, params: QuadParams = QuadParams(), substeps: int = 1) -> None:
+        super().__init__(params.dt_s, substeps)
+        self.params = params
+
+    def derivatives(self, X, A):
+        p = self.params
+        wn2, c2 = p.attitude_wn_radps**2, 2.0 * p.attitude_zeta * p.attitude_wn_radps
+        roll, pitch, roll_rate, pitch_rate, vx, vy = (X[:, i] for i in range(6))
+        roll_acc = wn2 * (A[:, 0] - roll) - c2 * roll_rate
+        pitch_acc = wn2 * (A[:, 1] - pitch) - c2 * pitch_rate
+        ax = -GRAVITY_MPS2 * np.tan(pitch) - p.drag_per_s * vx
+        ay = GRAVITY_MPS2 * np.tan(roll) / np.cos(pitch) - p.drag_per_s * vy
+        return np.stack([roll_rate, pitch_rate, roll_acc, pitch_acc, ax, ay, vx, vy], axis=1)

@@ -1,0 +1,217 @@
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from autopilot.control.problem import Objective, PlannerProblem, PlannerSettings
+from autopilot.control.rollout import HoverPlanner, rollout
+from autopilot.control.sqp import SqpPlanner
+from sim.reference_models import CartPoleModel
+
+TIGHT = PlannerSettings(qp_tol=1e-10, step_tol=1e-10, defect_tol=1e-12, qp_max_iter=100)
+
+
+class LinearModel:
+    """x_{t+1} = Ad x_t + Bd a_t: the test double with the planner's model interface."""
+
+    def __init__(self, Ad, Bd):
+        self.Ad, self.Bd = np.asarray(Ad, float), np.asarray(Bd, float)
+
+    def predict(self, X, A):
+        return X @ self.Ad.T + A @ self.Bd.T
+
+    def linearize(self, X, A):
+        T = len(X)
+        return np.tile(self.Ad, (T, 1, 1)), np.tile(self.Bd, (T, 1, 1)), self.predict(X, A)
+
+    def jacobian_pattern(self):
+        return np.concatenate([self.Ad, self.Bd], axis=1) != 0
+
+
+def double_integrator(dt=0.1):
+    return LinearModel([[1.0, dt], [0.0, 1.0]], [[0.5 * dt**2], [dt]])
+
+
+def riccati_actions(Ad, Bd, W, R, x0, T):
+    """Finite-horizon LQR by the backward Riccati recursion; cost sum_{t=1..T} x'Wx + sum_{t<T} a'Ra."""
+    P = W.copy()
+    gains = []
+    for _ in range(T):
+        K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+        gains.append(K)
+        P = W + Ad.T @ P @ (Ad - Bd @ K)
+    gains.reverse()
+    x, actions = x0.copy(), []
+    for K in gains:
+        a = -K @ x
+        actions.append(a)
+        x = Ad @ x + Bd @ a
+    return np.array(actions)
+
+
+def test_unconstrained_lq_equals_riccati():
+    rng = np.random.default_rng(0)
+    Ad = np.eye(3) + 0.1 * rng.normal(size=(3, 3))
+    Bd = rng.normal(size=(3, 2)) * 0.2
+    model = LinearModel(Ad, Bd)
+    T = 30
+    w, r = np.array([1.0, 0.5, 2.0]), np.array([0.3, 0.1])
+    problem = PlannerProblem(("a_m", "b_m", "c_m"), ("u_n", "v_n"), horizon=T)
+    planner = SqpPlanner(problem, model, TIGHT)
+    x0 = np.array([1.0, -0.5, 0.3])
+    plan = planner.plan(x0, Objective(np.zeros(3), w, action_weights=r))
+    expected = riccati_actions(Ad, Bd, np.diag(w), np.diag(r), x0, T)
+    assert plan.status == "optimal"
+    assert np.max(np.abs(plan.actions - expected)) < 1e-6
+    assert np.allclose(plan.states, rollout(model, x0, plan.actions), atol=1e-6)
+
+
+def test_constrained_double_integrator_matches_independent_qp_solution():
+    model = double_integrator()
+    T = 12
+    problem = PlannerProblem(
+        ("x_m", "v_mps"),
+        ("acc_mps2",),
+        horizon=T,
+        state_lower=[-np.inf, -0.5],
+        state_upper=[np.inf, 0.5],
+        action_lower=[-1.0],
+        action_upper=[1.0],
+    )
+    objective = Objective([1.0, 0.0], [1.0, 0.0], action_weights=[0.01], rate_weights=[0.05])
+    planner = SqpPlanner(problem, model, TIGHT)
+    x0 = np.array([0.0, 0.2])
+    plan = planner.plan(x0, objective)
+
+    # independent: the same QP condensed onto the actions, solved by SLSQP
+    def cost(a):
+        X = rollout(model, x0, a[:, None])
+        da = np.diff(np.concatenate([[0.0], a]))
+        return np.sum((X[1:, 0] - 1.0) ** 2) + 0.01 * np.sum(a**2) + 0.05 * np.sum(da**2)
+
+    cons = [
+        {"type": "ineq", "fun": lambda a: 0.5 - rollout(model, x0, a[:, None])[1:, 1]},
+        {"type": "ineq", "fun": lambda a: 0.5 + rollout(model, x0, a[:, None])[1:, 1]},
+    ]
+    ref = minimize(
+        cost,
+        np.zeros(T),
+        method="SLSQP",
+        bounds=[(-1, 1)] * T,
+        constraints=cons,
+        options={"ftol": 1e-15, "maxiter": 1000},
+    )
+    assert ref.success
+    assert np.max(np.abs(plan.actions[:, 0] - ref.x)) < 1e-4
+    assert cost(plan.actions[:, 0]) <= ref.fun + 1e-8
+    assert np.all(np.abs(plan.states[1:, 1]) <= 0.5 + 1e-6)
+    assert np.all(np.abs(plan.actions) <= 1.0 + 1e-6)
+    assert np.any(np.isclose(np.abs(plan.states[1:, 1]), 0.5, atol=1e-6))  # the box is active
+
+
+def cartpole_problem(T=100):
+    theta_max = np.deg2rad(12.0)
+    return PlannerProblem(
+        CartPoleModel.state_names,
+        CartPoleModel.action_names,
+        horizon=T,
+        dt_s=0.02,
+        state_lower=[-2.4, -np.inf, -theta_max, -np.inf],
+        state_upper=[2.4, np.inf, theta_max, np.inf],
+        action_lower=[-10.0],
+        action_upper=[10.0],
+        terminal_margin=[0.05, 0, 0.01, 0],
+    )
+
+
+def test_cartpole_sqp_converges_and_keeps_constraints():
+    model = CartPoleModel()
+    planner = SqpPlanner(cartpole_problem(), model)
+    objective = Objective(np.zeros(4), [1.0, 0.0, 0.0, 0.0], action_weights=[1e-4])
+    x = np.array([0.8, 0.0, np.deg2rad(8.0), 0.0])
+    statuses = []
+    for _ in range(200):
+        plan = planner.plan(x, objective)
+        statuses.append(plan.status)
+        x = model.predict(x[None], plan.action[None])[0]
+        assert abs(x[0]) < 2.4 and abs(x[2]) < np.deg2rad(12.0)
+    assert abs(x[0]) < 0.01 and abs(x[2]) < 0.01
+    assert statuses.count("fallback") == 0
+
+
+def test_start_outside_the_box_gives_relaxed_plan_that_returns_inside():
+    model = double_integrator()
+    problem = PlannerProblem(
+        ("x_m", "v_mps"),
+        ("acc_mps2",),
+        horizon=40,
+        state_lower=[-np.inf, -0.5],
+        state_upper=[np.inf, 0.5],
+        action_lower=[-1.0],
+        action_upper=[1.0],
+    )
+    planner = SqpPlanner(problem, model)
+    plan = planner.plan(np.array([0.0, 0.8]), Objective([3.0, 0.0], [1.0, 0.0]))
+    assert plan.status == "relaxed" and plan.relaxed_stages >= 1 and plan.violating_stages >= 1
+    v = plan.states[1:, 1]
+    first_inside = int(np.argmax(v <= 0.5 + 1e-6))
+    assert first_inside <= plan.relaxed_stages
+    assert np.all(v[first_inside:] <= 0.5 + 1e-6)
+    assert np.allclose(plan.states, rollout(model, plan.states[0], plan.actions), atol=1e-6)
+
+
+def test_objective_change_takes_effect_next_cycle_without_rebuilding():
+    model = double_integrator()
+    problem = PlannerProblem(("x_m", "v_mps"), ("acc_mps2",), horizon=50, action_lower=[-1.0], action_upper=[1.0])
+    planner = SqpPlanner(problem, model)
+    x = np.zeros(2)
+    go_right = Objective([2.0, 0.0], [1.0, 0.1])
+    planner.plan(x, go_right)
+    solver = planner.qp.solver
+    for _ in range(3):
+        plan = planner.plan(x, go_right)
+        x = model.predict(x[None], plan.action[None])[0]
+    assert plan.action[0] > 0 and not plan.new_objective
+    plan = planner.plan(x, Objective([-2.0, 0.0], [1.0, 0.1]))
+    assert plan.new_objective and plan.action[0] < 0 and plan.states[-1, 0] < 0
+    assert planner.qp.solver is solver  # same Clarabel instance: data updated, pattern kept
+
+
+def test_nan_input_is_refused_and_planner_stays_usable():
+    model = double_integrator()
+    problem = PlannerProblem(("x_m", "v_mps"), ("acc_mps2",), horizon=20, action_lower=[-1.0], action_upper=[1.0])
+    planner = SqpPlanner(problem, model)
+    objective = Objective([1.0, 0.0], [1.0, 0.0])
+    planner.plan(np.zeros(2), objective)
+    kept = planner._X
+    with pytest.raises(ValueError, match="NaN"):
+        planner.plan(np.array([np.nan, 0.0]), objective)
+    assert planner._X is kept  # the refused call left the warm start as it was
+
+    class BrokenModel(LinearModel):
+        def linearize(self, X, A):
+            Fx, Fa, f = super().linearize(X, A)
+            f[3, 0] = np.nan
+            return Fx, Fa, f
+
+    broken = SqpPlanner(problem, BrokenModel(model.Ad, model.Bd))
+    with pytest.raises(ValueError, match="model"):
+        broken.plan(np.zeros(2), objective)
+    again = planner.plan(np.zeros(2), objective)
+    assert again.status == "optimal" and not again.new_objective and np.all(np.isfinite(again.actions))
+
+
+def test_deadline_and_fallback_plans_satisfy_dynamics_and_bounds():
+    model = CartPoleModel()
+    problem = cartpole_problem()
+    planner = SqpPlanner(problem, model)
+    x0 = np.array([0.5, 0.0, 0.05, 0.0])
+    plan = planner.plan(x0, Objective(np.zeros(4), [1.0, 0, 0, 0]), deadline_s=0.0)
+    assert plan.status == "fallback" and plan.deadline_hit
+    for p in (plan, HoverPlanner(problem, model).plan(x0)):
+        assert p.status == "fallback"
+        assert np.all(p.actions >= -10.0) and np.all(p.actions <= 10.0)
+        assert np.allclose(p.states, rollout(model, x0, p.actions))
+    # a real budget: the new objective's initial solve stops at the deadline and reports it
+    planner.reset()
+    timed = planner.plan(x0, Objective(np.zeros(4), [1.0, 0, 0, 0]), deadline_s=0.004)
+    assert timed.total_s < 0.05 and timed.status in ("optimal", "relaxed", "fallback")
