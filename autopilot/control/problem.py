@@ -155,7 +155,7 @@ class PlannerSettings:
     num_linearizations: int = 4  # SQP iterations per control cycle (the paper's 4)
     max_initial_iterations: int = 20  # SQP iterations for a new objective ("until convergence")
     step_tol: float = 1e-4  # stop early when max |delta| (scaled by the bounds' span) is below this
-    defect_tol: float = 1e-4  # ... or when max |f(x_t, a_t) - x_{t+1}| (same scaling) after a step is
+    defect_tol: float = 1e-3  # ... or when max |f(x_t, a_t) - x_{t+1}| (same scaling) after a step is
     relax_fraction: float = 0.05  # constraints are relaxed on this fraction of the horizon at a time
     max_relax_fraction: float = 0.25  # beyond this, fall back to the L1 exact-penalty QP
     penalty_weight: float = 1e4  # L1 penalty per unit of constraint violation in the fallback QP

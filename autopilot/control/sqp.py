@@ -94,9 +94,6 @@ class SqpPlanner:
             A = np.vstack([self._A[1:], self._A[-1:]])
             relaxed = max(0, self._relaxed - 1)
             budget = st.num_linearizations
-        if relaxed < self.block and self._leading_stages_violate(x0, A):
-            relaxed = self.block  # the first stages cannot stay inside: relax them at once
-
         if new_objective:
             self.qp.set_objective(resolved)
         stats = dict(sqp=0, qp_iters=0, qp_solves=0, lin_s=0.0, qp_s=0.0)
@@ -109,6 +106,8 @@ class SqpPlanner:
             if new_objective or self._lin is None
             else self._shifted_linearization(X, A, stats)
         )
+        if relaxed < self.block and self._leading_stages_violate(X, lin):
+            relaxed = self.block  # the first stages cannot stay inside: relax them at once
         for _ in range(budget):
             now = time.perf_counter()
             if any_accepted and now + self._iter_s > t_end or now >= t_end:
@@ -254,11 +253,18 @@ class SqpPlanner:
         stats["qp_solves"] += 1
         return res
 
-    def _leading_stages_violate(self, x0: NDArray, A: NDArray) -> bool:
-        """Whether the first relaxation block, rolled out from x0 under the planned actions, leaves
-        the (tightened) state bounds: then the QP would be infeasible, and detecting that costs
-        a whole interior-point solve. Relaxing a feasible stage costs nothing (exact penalty)."""
-        X = rollout(self.model, x0, A[: self.block])
-        lo = np.array([self.problem.bounds_at(t)[0] for t in range(0, self.block + 1)])
-        hi = np.array([self.problem.bounds_at(t)[1] for t in range(0, self.block + 1)])
-        return bool(np.any(X > hi + self.settings.feasibility_tol) or np.any(X < lo - self.settings.feasibility_tol))
+    def _leading_stages_violate(self, X: NDArray, lin) -> bool:
+        """Whether the first relaxation block, propagated from x_0 under the planned actions with
+        the linearization, leaves the (tightened) state bounds: then the QP would be infeasible,
+        and detecting that costs a whole interior-point solve, while relaxing a stage that can
+        stay inside costs nothing (exact penalty)."""
+        Fx, _, f = lin
+        tol = self.settings.feasibility_tol
+        x = f[0]
+        for t in range(1, self.block + 1):
+            lo, hi = self.problem.bounds_at(t)
+            if np.any(x > hi + tol) or np.any(x < lo - tol):
+                return True
+            if t < self.block:
+                x = f[t] + Fx[t] @ (x - X[t])
+        return False

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from autopilot.control.presets import cartpole_objective, cartpole_problem
 from autopilot.control.problem import Objective, PlannerProblem, PlannerSettings
 from autopilot.control.rollout import HoverPlanner, rollout
 from autopilot.control.sqp import SqpPlanner
@@ -108,25 +109,10 @@ def test_constrained_double_integrator_matches_independent_qp_solution():
     assert np.any(np.isclose(np.abs(plan.states[1:, 1]), 0.5, atol=1e-6))  # the box is active
 
 
-def cartpole_problem(T=100):
-    theta_max = np.deg2rad(12.0)
-    return PlannerProblem(
-        CartPoleModel.state_names,
-        CartPoleModel.action_names,
-        horizon=T,
-        dt_s=0.02,
-        state_lower=[-2.4, -np.inf, -theta_max, -np.inf],
-        state_upper=[2.4, np.inf, theta_max, np.inf],
-        action_lower=[-10.0],
-        action_upper=[10.0],
-        terminal_margin=[0.05, 0, 0.01, 0],
-    )
-
-
 def test_cartpole_sqp_converges_and_keeps_constraints():
     model = CartPoleModel()
     planner = SqpPlanner(cartpole_problem(), model)
-    objective = Objective(np.zeros(4), [1.0, 0.0, 0.0, 0.0], action_weights=[1e-4])
+    objective = cartpole_objective()
     x = np.array([0.8, 0.0, np.deg2rad(8.0), 0.0])
     statuses = []
     for _ in range(200):

@@ -1,0 +1,71 @@
+"""The paper's two planning problems, with the constraints taken from the problem statements."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autopilot.control.problem import Objective, PlannerProblem
+from autopilot.learning.presets import CARTPOLE_ACTIONS, CARTPOLE_STATES, QUAD_ACTIONS, QUAD_STATES
+
+INF = np.inf
+
+
+def cartpole_problem(horizon: int = 100, x_limit_m: float = 2.4, theta_limit_deg: float = 12.0) -> PlannerProblem:
+    """|x| < 2.4 m, |theta| < 12 deg, |force| <= 10 N; terminal bounds tightened by a small margin."""
+    th = float(np.deg2rad(theta_limit_deg))
+    return PlannerProblem(
+        CARTPOLE_STATES,
+        CARTPOLE_ACTIONS,
+        horizon=horizon,
+        dt_s=0.02,
+        state_lower=[-x_limit_m, -INF, -th, -INF],
+        state_upper=[x_limit_m, INF, th, INF],
+        action_lower=[-10.0],
+        action_upper=[10.0],
+        stage_margin=[0.01, 0.0, np.deg2rad(0.2), 0.0],
+        terminal_margin=[0.05, 0.0, np.deg2rad(1.0), 0.0],
+    )
+
+
+def cartpole_objective(target_x_m: float = 0.0) -> Objective:
+    """The paper's utility -(x - target)^2, with a tiny force cost for a well-posed QP."""
+    return Objective(
+        target_state=[target_x_m, 0.0, 0.0, 0.0], state_weights=[1.0, 0.0, 0.0, 0.0], action_weights=[1e-4]
+    )
+
+
+def quadrotor_problem(
+    horizon: int = 100,
+    speed_limit_mps: float = 1.0,
+    tilt_limit_rad: float = 0.35,
+    rate_limit_radps: float = 3.0,
+    speed_margin_mps: float = 0.005,
+) -> PlannerProblem:
+    """The paper's indoor box |vx|, |vy| <= 1 m/s, plus limits on angles, rates and attitude targets.
+
+    The velocity bounds are tightened at every stage by `speed_margin_mps` (the paper's margin of
+    error for model and observation error) and twice that at the terminal stage.
+    """
+    v, a, r = speed_limit_mps, tilt_limit_rad, rate_limit_radps
+    return PlannerProblem(
+        QUAD_STATES,
+        QUAD_ACTIONS,
+        horizon=horizon,
+        dt_s=0.04,
+        state_lower=[-a, -a, -r, -r, -v, -v, -INF, -INF],
+        state_upper=[a, a, r, r, v, v, INF, INF],
+        action_lower=[-a, -a],
+        action_upper=[a, a],
+        stage_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0],
+        terminal_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0],
+    )
+
+
+def waypoint_objective(north_m: float, east_m: float) -> Objective:
+    """Reward proportional to minus the squared distance to a target point (x forward, y right)."""
+    return Objective(
+        target_state=[0, 0, 0, 0, 0, 0, north_m, east_m],
+        state_weights=[0, 0, 0, 0, 0, 0, 1.0, 1.0],
+        action_weights=[0.1, 0.1],
+        rate_weights=[1.0, 1.0],
+    )

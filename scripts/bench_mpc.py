@@ -1,0 +1,223 @@
+"""Closed-loop benchmark of the SQP planner (T = 100, at most 4 linearizations); prints one JSON.
+
+Two systems, each planned with its analytic model (`analytic_*` keys) and with FITC GP models
+trained on data from it (unprefixed keys: the real case). The truth is always the analytic system:
+- cart pole: the classic equations at 0.02 s (the environment itself); episodes of 200 cycles
+  from random starts, target x = 0;
+- quadrotor: the reference problem's attitude response, tilt-to-acceleration and drag,
+  integrated at 0.004 s (the planner's model steps 0.04 s), flying the rectangle (+-2, +-3) m,
+  next waypoint within 10 cm, under the velocity box |v| <= 1 m/s.
+Cycle times are wall times of `plan()` on one pinned core and one BLAS thread, pooled over runs.
+Each cycle gets a planning budget (`deadline_s`) of `--budget` times the control period (default
+0.5: 20 ms of the quadrotor's 40 ms, 10 ms of the cart pole's 20 ms), leaving the rest of the
+period to the control loop; `deadline_misses` counts cycles longer than the whole period.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from autopilot.control.presets import cartpole_objective, cartpole_problem, quadrotor_problem, waypoint_objective  # noqa: E402
+from autopilot.control.sqp import SqpPlanner  # noqa: E402
+from autopilot.demo import random_force_episodes  # noqa: E402
+from autopilot.learning.dynamics import train_dynamics  # noqa: E402
+from autopilot.learning.fitc import FitcSettings  # noqa: E402
+from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa: E402
+from sim.cartpole import CartPoleEnv  # noqa: E402
+from sim.reference_models import CartPoleModel, QuadLateralModel  # noqa: E402
+
+WAYPOINTS = [(2.0, 3.0), (-2.0, 3.0), (-2.0, -3.0), (2.0, -3.0)]
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def violation(problem, X: np.ndarray, A: np.ndarray) -> float:
+    """Largest violation of a hard bound by closed-loop states [n, p] and actions [n, q] (own units)."""
+    sv = problem.state_violation(X).max(initial=0.0)
+    av = np.maximum(A - problem.action_upper, problem.action_lower - A).max(initial=0.0)
+    return float(max(sv, av, 0.0))
+
+
+def closed_loop(planner, truth, problem, x0, objective_at, cycles, period_s, budget_s=None):
+    """Fly `cycles` cycles; `objective_at(x, current)` returns the objective for state x."""
+    x, objective = x0.copy(), None
+    X, A, plans, events = [x0.copy()], [], [], []
+    for k in range(cycles):
+        new = objective_at(x, objective)
+        if new is not objective:
+            events.append(k)
+            objective = new
+        plan = planner.plan(x, objective, deadline_s=period_s if budget_s is None else budget_s)
+        plans.append(plan)
+        x = truth.predict(x[None], plan.action[None])[0]
+        X.append(x.copy())
+        A.append(plan.action.copy())
+        if problem.state_violation(x[None])[0] > 0.5:
+            break  # lost control: stop this run
+    return np.array(X), np.array(A), plans, events
+
+
+def summarize(prefix: str, plans, X, A, problem, period_s, extra=None):
+    cyc = np.array([p.total_s for p in plans]) * 1e3
+    qp = np.array([p.qp_s for p in plans]) * 1e3
+    qp_iters = [p.qp_iterations / p.qp_solves for p in plans if p.qp_solves]
+    status = {s: sum(p.status == s for p in plans) for s in ("optimal", "relaxed", "fallback")}
+    out = {
+        f"{prefix}cycle_ms_median": float(np.median(cyc)),
+        f"{prefix}cycle_ms_p99": float(np.percentile(cyc, 99)),
+        f"{prefix}cycle_ms_max": float(cyc.max()),
+        f"{prefix}qp_ms_median": float(np.median(qp)),
+        f"{prefix}qp_iters_median": float(np.median(qp_iters)),
+        f"{prefix}sqp_iters_mean": float(np.mean([p.sqp_iterations for p in plans])),
+        f"{prefix}qp_solves_mean": float(np.mean([p.qp_solves for p in plans])),
+        f"{prefix}linearize_ms_median": float(np.median([p.linearize_s for p in plans]) * 1e3),
+        f"{prefix}deadline_misses": int(np.sum(cyc > period_s * 1e3)),
+        f"{prefix}cycles": len(plans),
+        f"{prefix}max_constraint_violation": violation(problem, X, A),
+        f"{prefix}status_counts": status,
+    }
+    out.update(extra or {})
+    return out
+
+
+def quad_excitation(truth: QuadLateralModel, n: int, seed: int):
+    """Transitions from `manual-like` flight: smooth random attitude targets (an Ornstein-Uhlenbeck
+    process) plus a pilot's pull back towards the room's centre and below 0.9 m/s."""
+    rng = np.random.default_rng(seed)
+    x, ou = np.zeros(8), np.zeros(2)
+    X, A, Xn = [], [], []
+    for _ in range(n):
+        ou += -ou * 0.04 / 1.0 + 0.12 * np.sqrt(0.04) * rng.normal(size=2)
+        v_des = np.clip(-0.4 * x[6:8], -0.9, 0.9)
+        pilot = np.array([0.25 * (v_des[1] - x[5]), -0.25 * (v_des[0] - x[4])])
+        a = np.clip(pilot + ou, -0.3, 0.3)
+        x_next = truth.predict(x[None], a[None])[0]
+        X.append(x)
+        A.append(a)
+        Xn.append(x_next)
+        x = x_next
+    return np.array(X), np.array(A), np.array(Xn)
+
+
+def waypoint_follower(tolerance_m: float = 0.1):
+    """Objective schedule: the next waypoint once within `tolerance_m` of the current one."""
+    state = {"i": 0, "objs": [waypoint_objective(*w) for w in WAYPOINTS], "reached": []}
+
+    def objective_at(x, current):
+        i = state["i"]
+        wx, wy = WAYPOINTS[i % len(WAYPOINTS)]
+        if current is not None and np.hypot(x[6] - wx, x[7] - wy) < tolerance_m:
+            state["reached"].append(i)
+            state["i"] = i + 1
+        return state["objs"][state["i"] % len(WAYPOINTS)]
+
+    return objective_at, state
+
+
+def bench_quad(args, prefix, model, truth, problem):
+    plans, Xs, As, reached = [], [], [], 0
+    for r in range(args.runs):
+        planner = SqpPlanner(problem, model)
+        objective_at, state = waypoint_follower()
+        X, A, p, _ = closed_loop(
+            planner, truth, problem, np.zeros(8), objective_at, args.quad_cycles, 0.04, args.budget * 0.04
+        )
+        plans += p
+        Xs.append(X)
+        As.append(A)
+        reached += len(state["reached"])
+        log(f"{prefix}quad run {r}: {len(p)} cycles, {len(state['reached'])} waypoints reached")
+    X, A = np.concatenate(Xs), np.concatenate(As)
+    extra = {
+        f"{prefix}quad_waypoints_reached_per_run": reached / args.runs,
+        f"{prefix}quad_max_speed_mps": float(np.abs(X[:, 4:6]).max()),
+    }
+    return summarize(f"{prefix}quad_", plans, X, A, problem, 0.04, extra)
+
+
+def bench_cartpole(args, prefix, model, problem):
+    truth = CartPoleModel()
+    rng = np.random.default_rng(args.seed)
+    plans, Xs, As, final = [], [], [], []
+    for r in range(args.runs):
+        planner = SqpPlanner(problem, model)
+        objective = cartpole_objective()
+        x0 = np.array([rng.uniform(-1, 1), 0.0, np.deg2rad(rng.uniform(-10, 10)), 0.0])
+        X, A, p, _ = closed_loop(
+            planner, truth, problem, x0, lambda x, cur, o=objective: o, args.cartpole_cycles, 0.02, args.budget * 0.02
+        )
+        plans += p
+        Xs.append(X)
+        As.append(A)
+        final.append(abs(X[-1, 0]))
+        log(f"{prefix}cartpole run {r}: {len(p)} cycles, final |x| = {final[-1]:.2g} m")
+    extra = {f"{prefix}cartpole_final_abs_x_m_median": float(np.median(final))}
+    return summarize(f"{prefix}cartpole_", plans, np.concatenate(Xs), np.concatenate(As), problem, 0.02, extra)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int, default=3, help="closed-loop runs per system and model (default 3)")
+    ap.add_argument("--quad-cycles", type=int, default=400, help="cycles per quadrotor run (default 400)")
+    ap.add_argument("--cartpole-cycles", type=int, default=200, help="cycles per cart pole run (default 200)")
+    ap.add_argument("--quad-samples", type=int, default=12000, help="training samples for the quad GPs")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--budget", type=float, default=0.5, help="planning budget per cycle, fraction of the period")
+    ap.add_argument("--cpu", type=int, default=os.cpu_count() - 1, help="core to pin to (-1: no pinning)")
+    args = ap.parse_args()
+    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {args.cpu})
+
+    result = {"horizon": 100, "num_linearizations": 4, "runs": args.runs, "budget_fraction": args.budget}
+    cp_problem, quad_problem = cartpole_problem(), quadrotor_problem()
+    quad_truth = QuadLateralModel(substeps=10)
+
+    t = time.perf_counter()
+    S, U = random_force_episodes(CartPoleEnv(), 40, seed=args.seed)
+    result.update(bench_cartpole(args, "analytic_", CartPoleModel(), cp_problem))
+    # the FITC model sees what an agent has after a few episodes: bootstrap data plus controlled flight
+    planner = SqpPlanner(cp_problem, CartPoleModel())
+    for k in range(3):
+        env = CartPoleEnv()
+        x, _ = env.reset(seed=100 + k)
+        states, actions = [x], []
+        for _ in range(150):
+            a = planner.plan(x, cartpole_objective()).action
+            x, *_ = env.step(a)
+            actions.append(a)
+            states.append(x)
+        actions.append([0.0])
+        S.append(np.array(states))
+        U.append(np.array(actions))
+    X = np.concatenate([s[:-1] for s in S])
+    A = np.concatenate([u[:-1] for u in U])
+    Xn = np.concatenate([s[1:] for s in S])
+    cp_gp = train_dynamics(cartpole_layout("ard"), X, A, Xn, FitcSettings(seed=args.seed))
+    result["cartpole_gp_train_samples"] = len(X)
+    result.update(bench_cartpole(args, "", cp_gp, cp_problem))
+    log(f"cart pole done in {time.perf_counter() - t:.0f} s")
+
+    t = time.perf_counter()
+    result.update(bench_quad(args, "analytic_", QuadLateralModel(), quad_truth, quad_problem))
+    X, A, Xn = quad_excitation(quad_truth, args.quad_samples, args.seed)
+    t_train = time.perf_counter()
+    quad_gp = train_dynamics(quadrotor_layout(), X, A, Xn, FitcSettings(seed=args.seed))
+    result["quad_gp_train_samples"] = len(X)
+    result["quad_gp_train_s"] = time.perf_counter() - t_train
+    result.update(bench_quad(args, "", quad_gp, quad_truth, quad_problem))
+    log(f"quadrotor done in {time.perf_counter() - t:.0f} s")
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
