@@ -51,8 +51,8 @@ def plot_cartpole(records: list[dict], out_dir: Path) -> list[Path]:
     for mode, c in curves.items():
         ep = np.arange(1, len(c["final_distance_mean_m"]) + 1)
         nan = lambda v: [np.nan if x is None else x for x in v]  # noqa: E731
-        ax.semilogy(ep, nan(c["final_distance_mean_m"]), marker="o", label=f"{mode}, mean")
-        ax.semilogy(ep, nan(c["final_distance_median_m"]), ls="--", alpha=0.7, label=f"{mode}, median")
+        (line,) = ax.semilogy(ep, nan(c["final_distance_mean_m"]), marker="o", label=f"{mode}, mean")
+        ax.semilogy(ep, nan(c["final_distance_median_m"]), ls="--", color=line.get_color(), label=f"{mode}, median")
     ax.axhline(0.01, color="grey", lw=0.8, ls=":")
     ax.axhline(0.001, color="grey", lw=0.8, ls=":")
     ax.set(xlabel="episode", ylabel="final distance to target (m)", title="Extended cart pole: final distance")
