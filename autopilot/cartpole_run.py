@@ -11,9 +11,17 @@ from sim.cartpole import CartPoleEnv, CartPoleParams
 
 
 def run_cartpole(
-    selection: str, episodes: int, seed: int, deadline_s: float | None = 0.02, target_x_m: float = 0.0, progress=None
+    selection: str,
+    episodes: int,
+    seed: int,
+    deadline_s: float | None = 0.02,
+    target_x_m: float = 0.0,
+    validate: bool = False,
 ) -> dict:
     """Bootstrap episode, then `episodes` learning episodes; returns a JSON-ready record.
+
+    With `validate`, the final model's open-loop k-step RMSE on 10 held-out episodes of random
+    forces is added as `rmse`.
 
     Episode e of run `seed` starts from the state drawn with seed 1000 * seed + e, so both
     variable-selection modes see the same starts.
@@ -46,6 +54,11 @@ def run_cartpole(
                 "transitions": agent.num_transitions,
             }
         )
-        if progress is not None:
-            progress(e)
+    if validate:
+        from autopilot.demo import random_force_episodes
+        from autopilot.learning.validation import multistep_rmse
+
+        agent.learn()  # the model of everything seen, including the last episode
+        S, U = random_force_episodes(CartPoleEnv(), 10, seed=10_000 + seed)
+        record["rmse"] = {str(h): v for h, v in multistep_rmse(agent.model, S, U, (1, 10, 25)).items()}
     return record

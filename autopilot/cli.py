@@ -22,7 +22,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     demo = sub.add_parser("demo", help="run the most complete demonstration available (no hardware needed)")
-    demo.add_argument("--episodes", type=int, default=40, help="training episodes of random forces (default 40)")
+    demo.add_argument("--episodes", type=int, default=5, help="learning episodes after the bootstrap (default 5)")
+    demo.add_argument("--selection", choices=("ard", "manual"), default="ard", help="GP input selection (default ard)")
     demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     demo.add_argument("--json", action="store_true", help="also print the results as one JSON object")
 
@@ -54,7 +55,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "demo":
             from autopilot.demo import run_demo
 
-            run_demo(episodes=args.episodes, seed=args.seed, as_json=args.json)
+            if args.episodes < 1:
+                raise ValueError("--episodes must be >= 1")
+            run_demo(episodes=args.episodes, seed=args.seed, selection=args.selection, as_json=args.json)
         elif args.command == "train":
             from autopilot.train import run_train
 

@@ -1,21 +1,19 @@
 """`autopilot demo`: the most complete thing the project does so far.
 
-Now: collect cart pole data with random smooth forces, learn its dynamics as FITC GPs (ARD,
-m = 40, 10 restarts) and report the multi-step prediction accuracy on held-out episodes.
+Now: the RL-RCO agent learns the extended cart pole from scratch in a few episodes (a 30-step
+sinusoid bootstrap, then FITC GP models re-learned after every episode and a 100-step SQP plan
+every 20 ms step), then the learned model's multi-step prediction accuracy is reported on
+held-out episodes of random forces.
 """
 
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 
-from autopilot.learning.dynamics import train_dynamics
-from autopilot.learning.fitc import FitcSettings
-from autopilot.learning.presets import cartpole_layout
-from autopilot.learning.validation import format_rmse_table, multistep_rmse
-from autopilot.progress import Progress
+from autopilot.cartpole_run import run_cartpole
+from autopilot.learning.validation import format_rmse_table
 from sim.cartpole import CartPoleEnv
 
 
@@ -42,27 +40,29 @@ def random_force_episodes(env: CartPoleEnv, episodes: int, seed: int) -> tuple[l
     return states, actions
 
 
-def run_demo(episodes: int = 40, holdout: int = 10, seed: int = 0, as_json: bool = False) -> dict:
-    layout = cartpole_layout("ard")
-    env = CartPoleEnv()
-    states, actions = random_force_episodes(env, episodes + holdout, seed)
-    train_S, train_U = states[:episodes], actions[:episodes]
-    X = np.concatenate([S[:-1] for S in train_S])
-    A = np.concatenate([U[:-1] for U in train_U])
-    Xn = np.concatenate([S[1:] for S in train_S])
-    print(f"collected {len(X)} cart pole transitions in {episodes} episodes (+{holdout} held out)")
-    t0 = time.perf_counter()
-    with Progress(len(layout.learned), "training GP for") as bar:
-        model = train_dynamics(layout, X, A, Xn, FitcSettings(seed=seed), progress=lambda i, n, s: bar.update(s))
-    train_s = time.perf_counter() - t0
-    rmse = multistep_rmse(model, states[episodes:], actions[episodes:], horizons=(1, 10, 25))
-    print(f"trained {len(model.gps)} FITC GPs (m = 40, ARD, 10 restarts) in {train_s:.1f} s")
-    for r, gp in zip(layout.learned, model.gps):
-        ls = ", ".join(f"{n}={v:.3g}" for n, v in zip(r.inputs, gp.lengthscales))
-        print(f"  d({r.state})/dt: noise std {gp.noise_std:.3g}, length-scales {ls}")
-    print("held-out open-loop RMSE after k steps (0.02 s each):")
-    print(format_rmse_table(rmse))
-    result = {"train_transitions": int(len(X)), "train_s": train_s, "rmse": rmse}
+def run_demo(episodes: int = 5, seed: int = 0, selection: str = "ard", as_json: bool = False) -> dict:
+    print(f"RL-RCO on the extended cart pole ({selection} variable selection, seed {seed}):")
+    print("start uniformly in |x| <= 1 m, |theta| <= 10 deg; goal x = 0; fail at |x| >= 2.4 m or |theta| >= 12 deg")
+    print(
+        f"{'episode':>7} {'steps':>5} {'result':>8} {'final |x| (m)':>13} {'learn (s)':>9} "
+        f"{'plan p50/p99 (ms)':>17} {'data':>5}"
+    )
+
+    record = run_cartpole(selection, episodes, seed, validate=True)
+    for ep in record["episodes"]:
+        print(
+            f"{ep['episode']:>7} {ep['steps']:>5} {'success' if ep['success'] else 'FAILED':>8} "
+            f"{ep['final_distance_m']:>13.2e} {ep['learn_s']:>9.2f} "
+            f"{ep['plan_ms_median']:>8.1f}/{ep['plan_ms_p99']:<8.1f} {ep['transitions']:>5}"
+        )
+    first = next((ep["episode"] for ep in record["episodes"] if ep["success"]), None)
+    print(f"first successful episode: {first}" if first else "no successful episode yet: try more --episodes")
+    result = {"record": {k: v for k, v in record.items() if k != "episodes"}, "first_success": first}
+    result["episodes"] = [{k: v for k, v in ep.items() if k != "plan_ms"} for ep in record["episodes"]]
+    result["rmse"] = record.get("rmse", {})
+    if record.get("rmse"):
+        print("learned model, held-out open-loop RMSE after k steps (0.02 s each):")
+        print(format_rmse_table({int(k): v for k, v in record["rmse"].items()}))
     if as_json:
         print(json.dumps(result))
     return result

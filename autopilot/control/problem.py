@@ -157,7 +157,7 @@ class PlannerSettings:
     step_tol: float = 1e-4  # stop early when max |delta| (scaled by the bounds' span) is below this
     defect_tol: float = 1e-3  # ... or when max |f(x_t, a_t) - x_{t+1}| (same scaling) after a step is
     relax_fraction: float = 0.05  # constraints are relaxed on this fraction of the horizon at a time
-    max_relax_fraction: float = 0.25  # beyond this, fall back to the L1 exact-penalty QP
+    max_relax_fraction: float = 0.1  # beyond this, fall back to the L1 exact-penalty QP
     penalty_weight: float = 1e4  # L1 penalty per unit of constraint violation in the fallback QP
     qp_tol: float = 1e-6  # Clarabel gap and feasibility tolerances
     qp_max_iter: int = 50  # Clarabel iterations per QP

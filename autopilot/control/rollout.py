@@ -11,7 +11,11 @@ from autopilot.control.problem import Objective, Plan, PlannerProblem
 
 
 def rollout(model, x0: NDArray, actions: NDArray) -> NDArray:
-    """States [T + 1, p] from x0 [p] under actions [T, q] through `model.predict` (exact dynamics)."""
+    """States [T + 1, p] from x0 [p] under actions [T, q] through `model.predict` (exact dynamics).
+
+    Uses the model's own `rollout` when it has one (the learned model's is much faster)."""
+    if hasattr(model, "rollout"):
+        return model.rollout(x0, actions)
     X = np.empty((len(actions) + 1, len(x0)))
     X[0] = x0
     for t, a in enumerate(actions):

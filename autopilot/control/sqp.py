@@ -63,6 +63,7 @@ class SqpPlanner:
         self._relaxed = 0
         self._a_prev = np.clip(np.zeros(self.problem.q), self.problem.action_lower, self.problem.action_upper)
         self._iter_s = 0.0  # running estimate of one SQP iteration's time
+        self._fallback_s = 0.0  # running estimate of a fallback rollout's time (reserved in the budget)
         self._lin = None  # the model's linearization at (_X, _A), reused shifted by the next cycle
 
     def set_model(self, model) -> None:
@@ -73,7 +74,8 @@ class SqpPlanner:
     # -- the cycle -----------------------------------------------------------------------
     def plan(self, state: NDArray, objective: Objective, deadline_s: float | None = None) -> Plan:
         t_start = time.perf_counter()
-        t_end = math.inf if deadline_s is None else t_start + deadline_s
+        # the solver's time ends early enough to leave room for a fallback rollout
+        t_end = math.inf if deadline_s is None else t_start + deadline_s - self._fallback_s
         pr, st, T = self.problem, self.settings, self.problem.horizon
         x0 = np.asarray(state, dtype=float).reshape(-1)
         if x0.shape != (pr.p,):
@@ -116,7 +118,7 @@ class SqpPlanner:
             Fx, Fa, f = lin
             result, relaxed, soft_used = self._solve_with_relaxation(X, A, Fx, Fa, f, relaxed, t_end, stats, resolved)
             if result is None or not result.ok:
-                deadline_hit = deadline_hit or (result is not None and result.timed_out)
+                deadline_hit = deadline_hit or result.timed_out or time.perf_counter() >= t_end
                 message = "no QP solution this iteration" + (f" ({result.status})" if result is not None else "")
                 break
             X = X.copy()
@@ -149,7 +151,9 @@ class SqpPlanner:
             A = np.tile(self._a_prev, (T, 1))
         if not any_accepted:
             A = np.clip(A, pr.action_lower, pr.action_upper)
+            t_fb = time.perf_counter()
             X = rollout(self.model, x0, A)
+            self._fallback_s = max(0.8 * self._fallback_s, time.perf_counter() - t_fb)
             status = "fallback"
             message = message or "deadline before any SQP iteration"
         elif soft or slack_stages > 0:
@@ -233,7 +237,9 @@ class SqpPlanner:
             res = self._timed_solve(self.qp, X, A, Fx, Fa, f, relaxed, t_end, stats)
             if res.ok or res.timed_out:
                 return res, relaxed, False
-            if relaxed + self.block > self.max_relax or time.perf_counter() >= t_end:
+            if time.perf_counter() >= t_end:
+                return res, relaxed, False  # out of time: the caller falls back
+            if relaxed + self.block > self.max_relax:
                 break
             relaxed += self.block
         T = self.problem.horizon

@@ -160,6 +160,36 @@ class DynamicsModel:
             J[:, i, j] += dt
         return J[:, :, :p], J[:, :, p:], f
 
+    def rollout(self, x0: NDArray, A: NDArray) -> NDArray:
+        """States [T + 1, p] from x0 [p] under actions A [T, q]: the same as T calls of `predict`,
+        with the per-step numpy overhead cut (a fallback plan must be cheap)."""
+        A = np.asarray(A, dtype=float)
+        x0 = np.asarray(x0, dtype=float)
+        joint_inputs(self.layout, x0[None, :], A[:1])  # shape and NaN checks
+        if not np.all(np.isfinite(A)):
+            raise ValueError("actions contain NaN or inf")
+        dt, idx = self.layout.dt_s, self.layout.index
+        consts = []
+        for r, gp, c in zip(self.layout.learned, self.gps, self._cols):
+            scale = gp.x_std * gp.kernel.lengthscales
+            U = gp.inducing_std / gp.kernel.lengthscales
+            consts.append(
+                (idx(r.state), c, gp.x_mean, scale, U, gp.kernel.sigma_f2 * gp.mean_weights, gp.y_mean, gp.y_std)
+            )
+        kin_i = np.array([idx(s) for s, _ in self.layout.kinematics], dtype=int)
+        kin_j = np.array([idx(r) for _, r in self.layout.kinematics], dtype=int)
+        X = np.empty((len(A) + 1, self.layout.p))
+        X[0] = x0
+        for t in range(len(A)):
+            z = np.concatenate([X[t], A[t]])
+            nxt = X[t].copy()
+            for i, c, xm, scale, U, w, ym, ys in consts:
+                u = (z[c] - xm) / scale
+                nxt[i] += dt * (ym + ys * (w @ np.exp(-0.5 * ((U - u) ** 2).sum(1))))
+            nxt[kin_i] += dt * z[kin_j]
+            X[t + 1] = nxt
+        return X
+
     def jacobian_pattern(self) -> NDArray:
         """Structural nonzeros [p, p + q] of [F_x, F_a]: identity, each GP's inputs, kinematics."""
         p, idx = self.layout.p, self.layout.index

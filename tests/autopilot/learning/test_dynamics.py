@@ -48,6 +48,16 @@ def test_model_predicts_the_true_cart_pole(cartpole_model):
         assert np.allclose(pred, x, atol=2e-3)
 
 
+def test_rollout_equals_repeated_predict(cartpole_model):
+    rng = np.random.default_rng(4)
+    A = rng.uniform(-5, 5, size=(30, 1))
+    x = np.array([0.1, 0.0, 0.05, 0.0])
+    X = cartpole_model.rollout(x, A)
+    for t in range(30):
+        x = cartpole_model.predict(x[None], A[t : t + 1])[0]
+        assert np.allclose(X[t + 1], x, rtol=1e-10, atol=1e-12)
+
+
 def test_std_shape_and_kinematic_rows(cartpole_model):
     X, A = np.zeros((7, 4)), np.zeros((7, 1))
     s = cartpole_model.std(X, A)
