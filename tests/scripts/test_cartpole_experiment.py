@@ -1,0 +1,43 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_experiment_script_writes_results_and_figures(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "scripts/cartpole_experiment.py",
+            "--runs",
+            "1",
+            "--episodes",
+            "2",
+            "--modes",
+            "manual",
+            "--workers",
+            "1",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    summary = json.loads(out.stdout)
+    assert summary["runs"] == 1 and summary["modes"] == ["manual"]
+    assert len(summary["curves"]["manual"]["success_rate_pct"]) == 2
+    assert (tmp_path / "fig2_success_rate.png").exists() and (tmp_path / "fig3_final_distance.png").exists()
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert len(saved["runs"]) == 1
+
+
+def test_experiment_script_rejects_bad_options():
+    out = subprocess.run(
+        [sys.executable, "scripts/cartpole_experiment.py", "--modes", "bogus"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert out.returncode == 2 and "unknown mode" in out.stderr
