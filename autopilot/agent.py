@@ -96,34 +96,32 @@ class RlRcoAgent:
         amp = self.settings.bootstrap_amplitude * np.where(np.isfinite(hi - lo), (hi - lo) / 2, 1.0)
         omega = rng.uniform(2.0, 8.0, self.problem.q)
         phase = rng.uniform(0, 2 * np.pi, self.problem.q)
-        x, _ = env.reset(seed=seed)
-        result = EpisodeResult(self.episodes, 0, False, x, 0.0)
-        for t in range(self.settings.bootstrap_steps):
-            a = amp * np.sin(omega * t * self.problem.dt_s + phase)
-            x_next, reward, terminated, truncated, _ = env.step(a)
-            self.record(x, a, x_next)
-            result.steps += 1
-            result.total_reward += reward
-            x = x_next
-            if terminated or truncated:
-                result.failed = terminated
-                break
-        result.final_state = x
-        self.episodes += 1
-        return result
+        result = EpisodeResult(self.episodes, 0, False, None, 0.0)
+        sinusoid = lambda t, x: amp * np.sin(omega * t * self.problem.dt_s + phase)  # noqa: E731
+        return self._episode(env, seed, sinusoid, result, self.settings.bootstrap_steps)
 
     def run_episode(self, env, seed: int | None = None) -> EpisodeResult:
         """Algorithm 1 lines 2-15: learn, then plan and act every step until the episode ends."""
         learn_s = self.learn()
         self.planner.reset()
-        x, _ = env.reset(seed=seed)
-        result = EpisodeResult(self.episodes, 0, False, x, 0.0, learn_s=learn_s)
-        while True:
+        result = EpisodeResult(self.episodes, 0, False, None, 0.0, learn_s=learn_s)
+
+        def act(t: int, x: NDArray) -> NDArray:
             plan = self.planner.plan(x, self.objective, deadline_s=self.settings.deadline_s)
             result.plan_s.append(plan.total_s)
             result.statuses[plan.status] = result.statuses.get(plan.status, 0) + 1
-            x_next, reward, terminated, truncated, _ = env.step(plan.action)
-            self.record(x, plan.action, x_next)
+            return plan.action
+
+        return self._episode(env, seed, act, result, None)
+
+    def _episode(self, env, seed, policy, result: EpisodeResult, max_steps: int | None) -> EpisodeResult:
+        """Run `policy(t, x) -> a` in `env` until it terminates, truncates or `max_steps` pass,
+        recording every transition."""
+        x, _ = env.reset(seed=seed)
+        while max_steps is None or result.steps < max_steps:
+            a = policy(result.steps, x)
+            x_next, reward, terminated, truncated, _ = env.step(a)
+            self.record(x, a, x_next)
             result.steps += 1
             result.total_reward += reward
             x = x_next

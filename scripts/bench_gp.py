@@ -45,7 +45,7 @@ CARTPOLE_BOX = np.array([2.4, 2.0, 0.21, 2.0, 10.0])  # |x|, |xdot|, |theta|, |t
 def cartpole_theta_acc(X):
     """The cart pole's angular acceleration (rad/s^2) at [x, xdot, theta, thetadot, force]."""
     p = CartPoleParams()
-    return np.array([cartpole_derivatives(z[:4], z[4], p)[1] for z in X])
+    return cartpole_derivatives(X[:, 2], X[:, 3], X[:, 4], p)[1]
 
 
 def exact_gp_fit_predict(X, y, Xs, restarts=3, seed=0):

@@ -38,9 +38,11 @@ class CartPoleParams:
             raise ValueError("dt_s, max_steps and force_max_n must be positive")
 
 
-def cartpole_derivatives(state: NDArray, force_n: float, p: CartPoleParams) -> tuple[float, float]:
-    """(x acceleration m/s^2, theta acceleration rad/s^2) of the classic equations."""
-    _, _, theta, theta_dot = state
+def cartpole_derivatives(theta, theta_dot, force_n, p: CartPoleParams):
+    """(x acceleration m/s^2, theta acceleration rad/s^2) of the classic equations.
+
+    Works elementwise on floats or arrays (real or complex, for complex-step Jacobians).
+    """
     total = p.cart_mass_kg + p.pole_mass_kg
     pml = p.pole_mass_kg * p.pole_half_length_m
     sin, cos = np.sin(theta), np.cos(theta)
@@ -49,7 +51,7 @@ def cartpole_derivatives(state: NDArray, force_n: float, p: CartPoleParams) -> t
         p.pole_half_length_m * (4.0 / 3.0 - p.pole_mass_kg * cos**2 / total)
     )
     x_acc = temp - pml * theta_acc * cos / total
-    return float(x_acc), float(theta_acc)
+    return x_acc, theta_acc
 
 
 class CartPoleEnv:
@@ -82,7 +84,7 @@ class CartPoleEnv:
         force = float(np.clip(np.asarray(action, dtype=float).reshape(-1)[0], -p.force_max_n, p.force_max_n))
         if not np.isfinite(force):
             raise ValueError(f"cart pole action must be finite, got {action!r}")
-        x_acc, theta_acc = cartpole_derivatives(self.state, force, p)
+        x_acc, theta_acc = cartpole_derivatives(self.state[2], self.state[3], force, p)
         x, x_dot, th, th_dot = self.state
         self.state = np.array(
             [x + p.dt_s * x_dot, x_dot + p.dt_s * x_acc, th + p.dt_s * th_dot, th_dot + p.dt_s * theta_acc]

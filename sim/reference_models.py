@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.cartpole import CartPoleParams
+from sim.cartpole import CartPoleParams, cartpole_derivatives
 
 GRAVITY_MPS2 = 9.81
 
@@ -74,17 +74,8 @@ class CartPoleModel(AnalyticModel):
         self.params = params
 
     def derivatives(self, X, A):
-        p = self.params
-        theta, theta_dot, force = X[:, 2], X[:, 3], A[:, 0]
-        total = p.cart_mass_kg + p.pole_mass_kg
-        pml = p.pole_mass_kg * p.pole_half_length_m
-        sin, cos = np.sin(theta), np.cos(theta)
-        temp = (force + pml * theta_dot**2 * sin) / total
-        theta_acc = (p.gravity_mps2 * sin - cos * temp) / (
-            p.pole_half_length_m * (4.0 / 3.0 - p.pole_mass_kg * cos**2 / total)
-        )
-        x_acc = temp - pml * theta_acc * cos / total
-        return np.stack([X[:, 1], x_acc, theta_dot, theta_acc], axis=1)
+        x_acc, theta_acc = cartpole_derivatives(X[:, 2], X[:, 3], A[:, 0], self.params)
+        return np.stack([X[:, 1], x_acc, X[:, 3], theta_acc], axis=1)
 
 
 @dataclass(frozen=True)
