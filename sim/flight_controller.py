@@ -1,0 +1,341 @@
+"""An ArduCopter-like flight controller for the SITL quadrotor.
+
+Cascade (as AC_PosControl / AC_AttitudeControl): position -> velocity -> acceleration -> lean
+angles; angle -> body rate -> angular acceleration -> torques; a climb-rate controller for
+the collective; a mixer from collective and torques to the four motor thrusts (ArduCopter X).
+Modes (ArduCopter numbers): STABILIZE 0, ALT_HOLD 2, GUIDED 4, LAND 9, BRAKE 17, GUIDED_NOGPS 20.
+It reaches the airframe only through motor commands. Units SI; frames local NED and body FRD.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.quadrotor_fdm import MOTOR_YAW_SIGN, QuadrotorParams, VehicleTruth
+
+GRAVITY_MPS2 = 9.80665
+MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LAND": 9, "BRAKE": 17, "GUIDED_NOGPS": 20}
+MODE_NAMES = {v: k for k, v in MODES.items()}
+ARMABLE_MODES = {0, 2, 4, 17, 20}
+GUIDED_MODES = {4, 20}
+# body (x forward, y right) positions of motors 1..4: front-right, rear-left, front-left, rear-right
+ARM_M = 0.225 / math.sqrt(2)
+MOTOR_XY_M = np.array([[ARM_M, ARM_M], [-ARM_M, -ARM_M], [ARM_M, -ARM_M], [-ARM_M, ARM_M]])
+INERTIA_KGM2 = np.array([0.015, 0.015, 0.027])  # as in the airframe XML
+
+
+def default_params() -> dict[str, float]:
+    """The parameters this controller really uses, with ArduCopter's names, units and defaults."""
+    return {
+        "SYSID_THISMAV": 1.0,
+        "ANGLE_MAX": 3000.0,  # centidegrees: the lean limit
+        "GUID_TIMEOUT": 3.0,  # s: attitude targets older than this level the vehicle
+        "GUID_OPTIONS": 0.0,  # bit 3 (8): SET_ATTITUDE_TARGET thrust is raw collective
+        "WPNAV_SPEED": 500.0,  # cm/s: horizontal speed limit towards position targets
+        "WPNAV_SPEED_UP": 250.0,  # cm/s: climb rate at thrust 1
+        "WPNAV_SPEED_DN": 150.0,  # cm/s: descent rate at thrust 0
+        "PILOT_TKOFF_SPD": 100.0,  # cm/s: not ArduCopter's exact takeoff profile, a simple climb rate
+        "LAND_SPEED": 50.0,  # cm/s: final descent rate in LAND
+        "DISARM_DELAY": 10.0,  # s: landed and idle this long disarms
+        "ATC_RATE_RP_MAX": 360.0,  # deg/s: roll and pitch rate limit
+        "ATC_RATE_Y_MAX": 90.0,  # deg/s: yaw rate limit
+    }
+
+
+def quaternion_to_euler(q: NDArray) -> NDArray:
+    """[w, x, y, z] (LOCAL_NED -> BODY_FRD) to roll, pitch, yaw (rad)."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> NDArray:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class AttitudeTarget:
+    """A SET_ATTITUDE_TARGET as the controller keeps it."""
+
+    euler_rad: NDArray  # roll, pitch, yaw
+    rates_radps: NDArray | None  # body-rate feed-forward (None: none given)
+    thrust: float  # climb-rate request 0..1 (0.5 holds), or raw collective with GUID_OPTIONS bit 3
+    time_s: float  # vehicle time it arrived
+
+
+class FlightController:
+    """Modes, arming and the control cascade; `update(truth, dt)` returns motor commands 0..1."""
+
+    def __init__(self, airframe: QuadrotorParams = QuadrotorParams(), position_estimate_delay_s: float = 5.0):
+        self.airframe = airframe
+        self.params = default_params()
+        self.position_estimate_delay_s = position_estimate_delay_s
+        self.mode = MODES["STABILIZE"]
+        self.armed = False
+        self.landed = True
+        self.time_s = 0.0
+        self.status_texts: list[tuple[int, str]] = []  # (severity, text) waiting to be sent
+        self._mix_inv = np.linalg.inv(self._mixer_matrix())
+        self._reset_targets(None)
+        self._vel_i = np.zeros(2)  # horizontal velocity integrator
+        self._climb_i = 0.0  # climb-rate integrator
+        self._rate_i = np.zeros(3)
+        self._last_rates = np.zeros(3)
+        self._landed_since = 0.0
+        self._idle_since: float | None = None
+
+    # -- commands (from the MAVLink endpoint) ---------------------------------------------
+    @property
+    def position_ok(self) -> bool:
+        return self.time_s >= self.position_estimate_delay_s
+
+    def say(self, text: str, severity: int = 6) -> None:
+        self.status_texts.append((severity, text))
+
+    def set_mode(self, mode: int, truth: VehicleTruth) -> bool:
+        if mode not in MODE_NAMES:
+            return False
+        if mode in (4, 9, 17) and not self.position_ok:
+            self.say("Mode change failed: requires position", 4)
+            return False
+        self.mode = mode
+        self._reset_targets(truth)
+        return True
+
+    def arm(self, truth: VehicleTruth, force: bool = False) -> tuple[bool, str]:
+        if self.armed:
+            return True, ""
+        if not force:
+            if not self.position_ok:
+                self.say("PreArm: Need Position Estimate", 2)
+                return False, "PreArm: Need Position Estimate"
+            if self.mode not in ARMABLE_MODES:
+                self.say(f"Arm: Mode not armable ({MODE_NAMES.get(self.mode, self.mode)})", 2)
+                return False, "mode not armable"
+        self.armed = True
+        self.landed = truth.on_ground
+        self._idle_since = self.time_s
+        self._reset_targets(truth)
+        self.say("Arming motors", 6)
+        return True, ""
+
+    def disarm(self, force: bool = False) -> bool:
+        if self.armed and not self.landed and not force:
+            return False
+        self.armed = False
+        self.say("Disarming motors", 6)
+        return True
+
+    def takeoff(self, altitude_m: float, truth: VehicleTruth) -> bool:
+        if not self.armed or not self.landed or self.mode not in (4,) or altitude_m <= -truth.position_ned_m[2]:
+            return False
+        self._pos_target = np.array([truth.position_ned_m[0], truth.position_ned_m[1], -altitude_m])
+        self._vel_target = np.zeros(3)
+        self._takeoff = True
+        self.landed = False
+        return True
+
+    def set_position_target(self, pos_ned: NDArray | None, vel_ned: NDArray | None, yaw: float | None) -> bool:
+        if self.mode != 4:
+            return False
+        self._attitude_target = None
+        if pos_ned is not None:
+            self._pos_target = np.asarray(pos_ned, float)
+        self._vel_target = np.zeros(3) if vel_ned is None else np.asarray(vel_ned, float)
+        self._vel_only = pos_ned is None
+        if yaw is not None:
+            self._yaw_target = yaw
+        return True
+
+    def set_attitude_target(self, target: AttitudeTarget) -> bool:
+        if self.mode not in GUIDED_MODES:
+            return False
+        if self.landed and self.armed and target.thrust > 0.5 and not (int(self.params["GUID_OPTIONS"]) & 8):
+            self.landed = False  # positive climb while landed and armed starts a takeoff
+        self._attitude_target = target
+        return True
+
+    # -- the loop ---------------------------------------------------------------------------
+    def _reset_targets(self, truth: VehicleTruth | None) -> None:
+        pos = np.zeros(3) if truth is None else truth.position_ned_m.copy()
+        self._pos_target = pos
+        self._vel_target = np.zeros(3)
+        self._vel_only = False
+        self._yaw_target = 0.0 if truth is None else float(truth.euler_rad[2])
+        self._attitude_target: AttitudeTarget | None = None
+        self._takeoff = False
+
+    def update(self, truth: VehicleTruth, dt: float) -> NDArray:
+        """One control step at vehicle time truth.time_s; returns motor commands [4] in 0..1."""
+        self.time_s = truth.time_s
+        self._update_landed(truth)
+        if not self.armed:
+            self._vel_i[:] = 0
+            self._rate_i[:] = 0
+            self._climb_i = 0.0
+            return np.zeros(4)
+        p = self.params
+        lean_max = math.radians(p["ANGLE_MAX"] / 100.0)
+        rate_ff = np.zeros(3)
+        climb_mps: float | None = None  # None: hold the altitude target
+        raw_collective: float | None = None
+        euler_cmd: NDArray | None = None
+        accel_xy = np.zeros(2)
+        if self.mode == 20 or (self.mode == 4 and self._attitude_target is not None):
+            euler_cmd, rate_ff, climb_mps, raw_collective = self._guided_attitude()
+        elif self.mode in (4, 17):
+            accel_xy, climb_mps = self._position_control(truth, dt)
+        elif self.mode == 9:
+            accel_xy, _ = self._position_control(truth, dt, hold_xy_only=True)
+            climb_mps = -(p["LAND_SPEED"] if -truth.position_ned_m[2] < 10 else p["WPNAV_SPEED_DN"]) / 100
+        elif self.mode == 2:
+            euler_cmd = np.array([0.0, 0.0, self._yaw_target])
+        else:  # STABILIZE with centred sticks and zero throttle: level, motors at idle
+            euler_cmd, raw_collective = np.array([0.0, 0.0, self._yaw_target]), 0.0
+        if euler_cmd is None:
+            roll, pitch = self._lean_angles(accel_xy, truth.euler_rad[2], lean_max)
+            euler_cmd = np.array([roll, pitch, self._yaw_target])
+        euler_cmd[:2] = np.clip(euler_cmd[:2], -lean_max, lean_max)
+
+        if raw_collective is not None:
+            collective_n = max(raw_collective, 0.0) * 4 * self.airframe.max_thrust_per_motor_n
+        else:
+            if climb_mps is None:
+                climb_mps = float(np.clip(truth.position_ned_m[2] - self._pos_target[2], -1.0, 1.0))
+            elif self.mode not in (4, 17) or self._attitude_target is not None:
+                self._pos_target[2] = truth.position_ned_m[2]  # a climb-rate request: hold here once it stops
+            collective_n = self._climb_control(truth, climb_mps, dt)
+        if self.landed and not self._takeoff and climb_mps is not None and climb_mps <= 0.0:
+            collective_n = 0.1 * 4 * self.airframe.max_thrust_per_motor_n  # landed: spin at idle
+        torque = self._attitude_control(truth, euler_cmd, rate_ff, dt)
+        return self._mix(collective_n, torque)
+
+    def _guided_attitude(self):
+        """(euler, rate feed-forward, climb rate or None, raw collective or None) from the latest
+        SET_ATTITUDE_TARGET; after GUID_TIMEOUT: level, hold yaw and altitude."""
+        p, t = self.params, self._attitude_target
+        if t is None or self.time_s - t.time_s > p["GUID_TIMEOUT"]:
+            return np.array([0.0, 0.0, self._yaw_target]), np.zeros(3), None, None
+        self._yaw_target = float(t.euler_rad[2])
+        rates = np.zeros(3) if t.rates_radps is None else t.rates_radps
+        if int(p["GUID_OPTIONS"]) & 8:
+            return t.euler_rad.copy(), rates, None, float(np.clip(t.thrust, -1.0, 1.0))
+        if abs(t.thrust - 0.5) < 1e-6:
+            return t.euler_rad.copy(), rates, None, None
+        speed = p["WPNAV_SPEED_UP"] if t.thrust > 0.5 else p["WPNAV_SPEED_DN"]
+        return t.euler_rad.copy(), rates, (t.thrust - 0.5) * 2 * speed / 100, None
+
+    def _position_control(self, truth: VehicleTruth, dt: float, hold_xy_only: bool = False):
+        p = self.params
+        pos, vel = truth.position_ned_m, truth.velocity_ned_mps
+        if self._vel_only and not hold_xy_only:
+            vel_cmd = self._vel_target.copy()
+            self._pos_target = pos.copy()
+        else:
+            vel_cmd = 1.0 * (self._pos_target - pos) + self._vel_target
+            vmax = p["WPNAV_SPEED"] / 100
+            h = np.linalg.norm(vel_cmd[:2])
+            if h > vmax:
+                vel_cmd[:2] *= vmax / h
+        if self.mode == 17:
+            vel_cmd[:2] = 1.0 * (self._pos_target[:2] - pos[:2])
+        err = vel_cmd[:2] - vel[:2]
+        self._vel_i = np.clip(self._vel_i + err * dt, -2, 2)
+        accel = 2.0 * err + 0.5 * self._vel_i
+        climb = None
+        if not hold_xy_only:
+            up = (p["PILOT_TKOFF_SPD"] if self._takeoff else p["WPNAV_SPEED_UP"]) / 100
+            climb = float(np.clip(-vel_cmd[2], -p["WPNAV_SPEED_DN"] / 100, up))
+            if self._takeoff and abs(self._pos_target[2] - pos[2]) < 0.1:
+                self._takeoff = False
+            if abs(self._pos_target[2] - pos[2]) < 0.5 and abs(vel_cmd[2]) < 0.5:
+                climb = None  # hold: the altitude loop works on the position target
+        return accel, climb
+
+    @staticmethod
+    def _lean_angles(accel_ne: NDArray, yaw: float, lean_max: float) -> NDArray:
+        """Lean angles for a horizontal acceleration (NED), as AC_PosControl."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        fwd = c * accel_ne[0] + s * accel_ne[1]
+        right = -s * accel_ne[0] + c * accel_ne[1]
+        pitch = -math.atan(fwd / GRAVITY_MPS2)
+        roll = math.atan(right * math.cos(pitch) / GRAVITY_MPS2)
+        return np.clip([roll, pitch], -lean_max, lean_max)
+
+    def _climb_control(self, truth: VehicleTruth, climb_mps: float, dt: float) -> float:
+        """Collective thrust (N) for a climb rate (m/s, up positive)."""
+        err = climb_mps - (-truth.velocity_ned_mps[2])
+        self._climb_i = float(np.clip(self._climb_i + err * dt, -3, 3))
+        accel_up = 3.0 * err + 1.5 * self._climb_i
+        roll, pitch = truth.euler_rad[0], truth.euler_rad[1]
+        tilt = max(math.cos(roll) * math.cos(pitch), 0.5)
+        return self.airframe.mass_kg * (GRAVITY_MPS2 + accel_up) / tilt
+
+    def _attitude_control(self, truth: VehicleTruth, euler_cmd: NDArray, rate_ff: NDArray, dt: float) -> NDArray:
+        p = self.params
+        err = euler_cmd - truth.euler_rad
+        err[2] = wrap_pi(err[2])
+        rp_max, y_max = math.radians(p["ATC_RATE_RP_MAX"]), math.radians(p["ATC_RATE_Y_MAX"])
+        rate_cmd = np.array([6.0, 6.0, 3.0]) * err + rate_ff
+        rate_cmd = np.clip(rate_cmd, [-rp_max, -rp_max, -y_max], [rp_max, rp_max, y_max])
+        rates = truth.body_rates_radps
+        rate_err = rate_cmd - rates
+        self._rate_i = np.clip(self._rate_i + rate_err * dt, -0.5, 0.5)
+        d_rates = (rates - self._last_rates) / dt
+        self._last_rates = rates.copy()
+        ang_acc = np.array([25.0, 25.0, 8.0]) * rate_err + np.array([10.0, 10.0, 2.0]) * self._rate_i - 0.3 * d_rates
+        return INERTIA_KGM2 * ang_acc
+
+    def _mixer_matrix(self) -> NDArray:
+        """[collective, roll, pitch, yaw torques] = M @ motor thrusts (body FRD)."""
+        k = self.airframe.yaw_torque_per_thrust_m
+        return np.vstack([np.ones(4), -MOTOR_XY_M[:, 1], MOTOR_XY_M[:, 0], k * MOTOR_YAW_SIGN])
+
+    def _mix(self, collective_n: float, torque: NDArray) -> NDArray:
+        tmax = self.airframe.max_thrust_per_motor_n
+        collective_n = float(np.clip(collective_n, 0.4 * tmax * 0.1, 4 * tmax * 0.95))
+        thrusts = self._mix_inv @ np.concatenate([[collective_n], torque])
+        # keep roll and pitch authority: shift all motors rather than clip one
+        low, high = thrusts.min(), thrusts.max()
+        if high > tmax:
+            thrusts -= high - tmax
+        if low < 0.05 * tmax:
+            thrusts += 0.05 * tmax - low
+        return np.clip(thrusts / tmax, 0.0, 1.0)
+
+    def _update_landed(self, truth: VehicleTruth) -> None:
+        if not self.armed:
+            self.landed = truth.on_ground
+            return
+        if truth.on_ground and not self._takeoff and truth.velocity_ned_mps[2] > -0.2:
+            if self.time_s - self._landed_since > 1.0 and not self.landed:
+                self.landed = True
+                self._idle_since = self.time_s
+                if self.mode == 9:
+                    self.disarm(force=True)
+                    self.say("Land complete", 6)
+        else:
+            self._landed_since = self.time_s
+        if self.armed and self.landed and self._idle_since is not None and self.params["DISARM_DELAY"] > 0:
+            if self.time_s - self._idle_since > self.params["DISARM_DELAY"] and self._attitude_target is None:
+                self.disarm(force=True)

@@ -1,0 +1,176 @@
+"""JSBSim flight dynamics of the SITL quadrotor (`sim/jsbsim/aircraft/quad450`).
+
+Only rotor forces and moments, translational drag, wind and gravity act on the airframe: each
+step the four motor commands (0..1) pass a first-order lag, become rotor thrusts along body -z
+and a yaw reaction moment, and the drag of the air-relative velocity is applied along the body
+axes. JSBSim integrates the rigid body (WGS84 gravity, ground contact) at `rate_hz`.
+
+Units: JSBSim's external forces are lbf whatever the XML says (the yaw torque is a couple of
+two side forces, since this JSBSim build has no external moment element); this module
+speaks SI (N, m, s, rad) and converts at the boundary. Frames: local NED relative to the start
+point (home); body FRD.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jsbsim
+import numpy as np
+from numpy.typing import NDArray
+
+JSBSIM_ROOT = Path(__file__).parent / "jsbsim"
+N_TO_LBF = 1.0 / 4.4482216152605
+YAW_COUPLE_ARM_M = 0.1  # the yaw couple's forces act 0.1 m ahead of and behind the CG (see the XML)
+FT = 0.3048
+EARTH_RADIUS_M = 6378137.0
+# ArduCopter X: motors 1 and 2 spin CCW (reaction torque yaws the body right, +z down), 3 and 4 CW
+MOTOR_YAW_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """Physical constants of the airframe (the XML holds mass, inertia and geometry)."""
+
+    mass_kg: float = 1.5
+    max_thrust_per_motor_n: float = 7.5  # about twice the hover thrust
+    motor_time_constant_s: float = 0.04  # first-order lag from command to thrust
+    yaw_torque_per_thrust_m: float = 0.016  # rotor drag torque over thrust
+    drag_linear_n_per_mps: tuple[float, float, float] = (0.25, 0.25, 0.4)  # body x, y, z
+    drag_quadratic_n_per_mps2: tuple[float, float, float] = (0.04, 0.04, 0.08)
+    rate_hz: float = 400.0  # JSBSim integration rate
+    home_lat_deg: float = 47.397742
+    home_lon_deg: float = 8.545594
+    home_alt_amsl_m: float = 488.0
+
+
+@dataclass(frozen=True)
+class WindSettings:
+    """Steady wind plus gusts (a first-order Gauss-Markov process per axis); off by default."""
+
+    north_mps: float = 0.0
+    east_mps: float = 0.0
+    down_mps: float = 0.0
+    gust_std_mps: float = 0.0
+    gust_time_constant_s: float = 2.0
+
+
+@dataclass
+class VehicleTruth:
+    """The simulator's ground truth at one instant (what SIM_STATE reports)."""
+
+    time_s: float
+    position_ned_m: NDArray
+    velocity_ned_mps: NDArray
+    euler_rad: NDArray  # roll, pitch, yaw
+    body_rates_radps: NDArray  # p, q, r (FRD)
+    specific_force_body_mps2: NDArray  # what an accelerometer measures, (0, 0, -g) at rest
+    height_agl_m: float
+    on_ground: bool
+    motor_thrust_n: NDArray = field(default_factory=lambda: np.zeros(4))
+
+
+def _wrap_pi(a: float) -> float:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class QuadrotorFdm:
+    """One vehicle in its own FGFDMExec (a second model in one executive breaks property ties)."""
+
+    def __init__(self, params: QuadrotorParams = QuadrotorParams(), wind: WindSettings = WindSettings(), seed: int = 0):
+        self.params, self.wind = params, wind
+        self._rng = np.random.default_rng(seed)
+        self._gust = np.zeros(3)
+        jsbsim.FGJSBBase().debug_lvl = 0
+        fdm = jsbsim.FGFDMExec(str(JSBSIM_ROOT))
+        fdm.set_debug_level(0)
+        if not fdm.load_model("quad450"):
+            raise RuntimeError(f"JSBSim could not load the quadrotor model from {JSBSIM_ROOT}")
+        self.dt_s = 1.0 / params.rate_hz
+        fdm.set_dt(self.dt_s)
+        fdm["ic/lat-geod-deg"] = params.home_lat_deg
+        fdm["ic/long-gc-deg"] = params.home_lon_deg
+        fdm["ic/terrain-elevation-ft"] = params.home_alt_amsl_m / FT
+        fdm["ic/h-agl-ft"] = 0.1 / FT
+        fdm["ic/psi-true-deg"] = 0.0
+        self.fdm = fdm
+        self._thrust = np.zeros(4)
+        self._apply_forces()  # forces must be set before run_ic, or the first step runs without them
+        if not fdm.run_ic():
+            raise RuntimeError("JSBSim failed to initialise the quadrotor")
+        self._lat0 = np.deg2rad(params.home_lat_deg)
+        self._lon0 = np.deg2rad(params.home_lon_deg)
+        self._h0 = fdm["position/h-sl-meters"]
+        for _ in range(int(0.5 * params.rate_hz)):  # settle on the skids
+            fdm.run()
+        self._h0 = fdm["position/h-sl-meters"]
+        self.time_s = 0.0
+
+    def step(self, motor_commands: NDArray) -> None:
+        """Advance one JSBSim step with motor commands in [0, 1] (clipped; NaN counts as 0)."""
+        p = self.params
+        u = np.clip(np.nan_to_num(np.asarray(motor_commands, dtype=float), nan=0.0), 0.0, 1.0)
+        alpha = self.dt_s / (p.motor_time_constant_s + self.dt_s)
+        self._thrust += alpha * (u * p.max_thrust_per_motor_n - self._thrust)
+        self._update_wind()
+        self._apply_forces()
+        self.fdm.run()
+        self.time_s += self.dt_s
+
+    def _apply_forces(self) -> None:
+        p, fdm = self.params, self.fdm
+        for i in range(4):
+            fdm[f"external_reactions/rotor{i + 1}/magnitude"] = self._thrust[i] * N_TO_LBF
+        yaw = p.yaw_torque_per_thrust_m * float(MOTOR_YAW_SIGN @ self._thrust)
+        couple_n = yaw / (2 * YAW_COUPLE_ARM_M)  # two equal, opposite side forces
+        fdm["external_reactions/yaw_front/magnitude"] = couple_n * N_TO_LBF
+        fdm["external_reactions/yaw_aft/magnitude"] = couple_n * N_TO_LBF
+        v_air = (
+            np.array([fdm["velocities/u-aero-fps"], fdm["velocities/v-aero-fps"], fdm["velocities/w-aero-fps"]]) * FT
+        )
+        drag = (
+            -np.asarray(p.drag_linear_n_per_mps) * v_air
+            - np.asarray(p.drag_quadratic_n_per_mps2) * np.abs(v_air) * v_air
+        )
+        for axis, force in zip("xyz", drag):
+            fdm[f"external_reactions/drag_{axis}/magnitude"] = force * N_TO_LBF
+
+    def _update_wind(self) -> None:
+        w = self.wind
+        if w.gust_std_mps > 0:
+            a = self.dt_s / w.gust_time_constant_s
+            self._gust += -a * self._gust + w.gust_std_mps * np.sqrt(2 * a) * self._rng.normal(size=3)
+        wind = np.array([w.north_mps, w.east_mps, w.down_mps]) + self._gust
+        self.fdm["atmosphere/wind-north-fps"] = wind[0] / FT
+        self.fdm["atmosphere/wind-east-fps"] = wind[1] / FT
+        self.fdm["atmosphere/wind-down-fps"] = wind[2] / FT
+
+    def truth(self) -> VehicleTruth:
+        fdm = self.fdm
+        lat, lon = fdm["position/lat-geod-rad"], fdm["position/long-gc-rad"]
+        north = (lat - self._lat0) * EARTH_RADIUS_M
+        east = (lon - self._lon0) * EARTH_RADIUS_M * np.cos(self._lat0)
+        down = self._h0 - fdm["position/h-sl-meters"]
+        h_agl = fdm["position/h-agl-ft"] * FT
+        vel = np.array([fdm["velocities/v-north-fps"], fdm["velocities/v-east-fps"], fdm["velocities/v-down-fps"]]) * FT
+        return VehicleTruth(
+            time_s=self.time_s,
+            position_ned_m=np.array([north, east, down]),
+            velocity_ned_mps=vel,
+            euler_rad=np.array([fdm["attitude/phi-rad"], fdm["attitude/theta-rad"], _wrap_pi(fdm["attitude/psi-rad"])]),
+            body_rates_radps=np.array(
+                [fdm["velocities/p-rad_sec"], fdm["velocities/q-rad_sec"], fdm["velocities/r-rad_sec"]]
+            ),
+            specific_force_body_mps2=np.array(
+                [
+                    fdm["accelerations/a-pilot-x-ft_sec2"],
+                    fdm["accelerations/a-pilot-y-ft_sec2"],
+                    fdm["accelerations/a-pilot-z-ft_sec2"],
+                ]
+            )
+            * FT,
+            height_agl_m=h_agl,
+            on_ground=bool(h_agl < 0.12 and abs(vel[2]) < 0.3),
+            motor_thrust_n=self._thrust.copy(),
+        )

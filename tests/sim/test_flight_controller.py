@@ -1,0 +1,72 @@
+import numpy as np
+import pytest
+
+from sim.flight_controller import MODES, AttitudeTarget, FlightController, euler_to_quaternion, quaternion_to_euler
+from sim.quadrotor_fdm import QuadrotorFdm
+
+
+class Vehicle:
+    """JSBSim airframe plus flight controller, stepped in process (no MAVLink)."""
+
+    def __init__(self, delay_s=0.0):
+        self.fdm, self.fc = QuadrotorFdm(), FlightController(position_estimate_delay_s=delay_s)
+
+    def run(self, seconds):
+        for _ in range(int(round(seconds / self.fdm.dt_s))):
+            self.fdm.step(self.fc.update(self.fdm.truth(), self.fdm.dt_s))
+        return self.fdm.truth()
+
+    def takeoff(self, alt=5.0):
+        tr = self.fdm.truth()
+        assert self.fc.set_mode(MODES["GUIDED"], tr) and self.fc.arm(tr)[0]
+        assert self.fc.takeoff(alt, self.fdm.truth())
+        return self.run(9.0)
+
+
+@pytest.fixture(scope="module")
+def hovering():
+    v = Vehicle()
+    v.takeoff()
+    return v
+
+
+def test_arming_waits_for_a_position_estimate():
+    v = Vehicle(delay_s=5.0)
+    v.run(1.0)
+    ok, why = v.fc.arm(v.fdm.truth())
+    assert not ok and "Need Position Estimate" in why
+    assert any("PreArm: Need Position Estimate" in t for _, t in v.fc.status_texts)
+    v.run(4.5)
+    assert v.fc.arm(v.fdm.truth())[0]
+
+
+def test_takeoff_reaches_and_holds_5_m(hovering):
+    heights = []
+    for _ in range(10):
+        heights.append(-hovering.run(0.3).position_ned_m[2])
+    assert all(abs(h - 5.0) < 0.2 for h in heights)
+    assert np.linalg.norm(hovering.fdm.truth().position_ned_m[:2]) < 0.2
+
+
+def test_attitude_target_tilts_and_accelerates_the_right_way_then_times_out():
+    v = Vehicle()
+    v.takeoff()
+    fc = v.fc
+    assert fc.set_mode(MODES["GUIDED_NOGPS"], v.fdm.truth())
+    q = euler_to_quaternion(0.0, np.radians(-10.0), 0.0)  # nose down
+    assert np.allclose(quaternion_to_euler(q), [0.0, np.radians(-10.0), 0.0])
+    alt0 = -v.fdm.truth().position_ned_m[2]
+    fc.set_attitude_target(AttitudeTarget(quaternion_to_euler(q), None, 0.5, v.fdm.truth().time_s))
+    tr = v.run(0.5)
+    assert abs(np.degrees(tr.euler_rad[1]) + 10.0) < 2.0
+    tr = v.run(1.5)
+    assert tr.velocity_ned_mps[0] > 1.5 and abs(tr.velocity_ned_mps[1]) < 0.1  # north, as nose-down pitch
+    assert abs(-tr.position_ned_m[2] - alt0) < 0.3  # thrust 0.5 holds the altitude
+    tr = v.run(2.5)  # GUID_TIMEOUT is 3 s after the target
+    assert abs(np.degrees(tr.euler_rad[1])) < 1.0
+
+
+def test_land_lands_and_disarms(hovering):
+    assert hovering.fc.set_mode(MODES["LAND"], hovering.fdm.truth())
+    tr = hovering.run(14.0)
+    assert tr.on_ground and not hovering.fc.armed
