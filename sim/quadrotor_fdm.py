@@ -13,6 +13,9 @@ point (home); body FRD.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -71,6 +74,19 @@ class VehicleTruth:
     motor_thrust_n: NDArray = field(default_factory=lambda: np.zeros(4))
 
 
+@contextlib.contextmanager
+def _quiet_stdout():
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _wrap_pi(a: float) -> float:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
@@ -85,7 +101,9 @@ class QuadrotorFdm:
         jsbsim.FGJSBBase().debug_lvl = 0
         fdm = jsbsim.FGFDMExec(str(JSBSIM_ROOT))
         fdm.set_debug_level(0)
-        if not fdm.load_model("quad450"):
+        with _quiet_stdout():  # JSBSim prints notes about default axis systems from C++
+            loaded = fdm.load_model("quad450")
+        if not loaded:
             raise RuntimeError(f"JSBSim could not load the quadrotor model from {JSBSIM_ROOT}")
         self.dt_s = 1.0 / params.rate_hz
         fdm.set_dt(self.dt_s)
