@@ -92,8 +92,9 @@ class SitlVehicle:
         for url in self.settings.links:
             link = await open_link(url, source=(SYSID, COMPID))
             self.links.append(LinkState(link))
-            host_port = link.local_address
-            served.append(f"{link.address.kind}:{host_port[0]}:{host_port[1]}" if host_port else str(link.address))
+            local = link.local_address
+            listening = link.address.kind in ("udpin", "tcpin") and local
+            served.append(f"{link.address.kind}:{local[0]}:{local[1]}" if listening else str(link.address))
         return served
 
     async def run(self) -> None:
