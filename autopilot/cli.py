@@ -70,6 +70,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     simp.add_argument("--wind", default="0,0", metavar="N,E", help="steady wind north,east in m/s (default 0,0)")
     simp.add_argument("--gust", type=float, default=0.0, help="gust standard deviation in m/s (default 0)")
+    simp.add_argument(
+        "--controller-hz",
+        type=float,
+        default=100.0,
+        help="flight-controller loop rate; JSBSim steps at 400 Hz beneath it (default 100)",
+    )
 
     args = parser.parse_args(argv)
     if args.command is None:
@@ -114,6 +120,7 @@ def run_sim(args) -> int:
         position_estimate_delay_s=args.position_delay,
         seed=args.seed,
         wind=WindSettings(north_mps=north, east_mps=east, gust_std_mps=args.gust),
+        controller_rate_hz=args.controller_hz,
     )
 
     def ready(served, vehicle):

@@ -69,6 +69,13 @@ def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> NDArray:
     )
 
 
+def clip(x, lo, hi):
+    """np.clip without its overhead (10x faster on the small arrays and floats of a control loop)."""
+    if isinstance(x, float | int):
+        return min(max(x, lo), hi)
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -215,13 +222,13 @@ class FlightController:
         if euler_cmd is None:
             roll, pitch = self._lean_angles(accel_xy, truth.euler_rad[2], lean_max)
             euler_cmd = np.array([roll, pitch, self._yaw_target])
-        euler_cmd[:2] = np.clip(euler_cmd[:2], -lean_max, lean_max)
+        euler_cmd[:2] = clip(euler_cmd[:2], -lean_max, lean_max)
 
         if raw_collective is not None:
             collective_n = max(raw_collective, 0.0) * 4 * self.airframe.max_thrust_per_motor_n
         else:
             if climb_mps is None:
-                climb_mps = float(np.clip(truth.position_ned_m[2] - self._pos_target[2], -1.0, 1.0))
+                climb_mps = float(clip(truth.position_ned_m[2] - self._pos_target[2], -1.0, 1.0))
             elif self.mode not in (4, 17) or self._attitude_target is not None:
                 self._pos_target[2] = truth.position_ned_m[2]  # a climb-rate request: hold here once it stops
             collective_n = self._climb_control(truth, climb_mps, dt)
@@ -239,7 +246,7 @@ class FlightController:
         self._yaw_target = float(t.euler_rad[2])
         rates = np.zeros(3) if t.rates_radps is None else t.rates_radps
         if int(p["GUID_OPTIONS"]) & 8:
-            return t.euler_rad.copy(), rates, None, float(np.clip(t.thrust, -1.0, 1.0))
+            return t.euler_rad.copy(), rates, None, float(clip(t.thrust, -1.0, 1.0))
         if abs(t.thrust - 0.5) < 1e-6:
             return t.euler_rad.copy(), rates, None, None
         speed = p["WPNAV_SPEED_UP"] if t.thrust > 0.5 else p["WPNAV_SPEED_DN"]
@@ -260,12 +267,12 @@ class FlightController:
         if self.mode == 17:
             vel_cmd[:2] = 1.0 * (self._pos_target[:2] - pos[:2])
         err = vel_cmd[:2] - vel[:2]
-        self._vel_i = np.clip(self._vel_i + err * dt, -2, 2)
+        self._vel_i = clip(self._vel_i + err * dt, -2, 2)
         accel = 2.0 * err + 0.5 * self._vel_i
         climb = None
         if not hold_xy_only:
             up = (p["PILOT_TKOFF_SPD"] if self._takeoff else p["WPNAV_SPEED_UP"]) / 100
-            climb = float(np.clip(-vel_cmd[2], -p["WPNAV_SPEED_DN"] / 100, up))
+            climb = float(clip(-vel_cmd[2], -p["WPNAV_SPEED_DN"] / 100, up))
             if self._takeoff and abs(self._pos_target[2] - pos[2]) < 0.1:
                 self._takeoff = False
             if abs(self._pos_target[2] - pos[2]) < 0.5 and abs(vel_cmd[2]) < 0.5:
@@ -280,12 +287,12 @@ class FlightController:
         right = -s * accel_ne[0] + c * accel_ne[1]
         pitch = -math.atan(fwd / GRAVITY_MPS2)
         roll = math.atan(right * math.cos(pitch) / GRAVITY_MPS2)
-        return np.clip([roll, pitch], -lean_max, lean_max)
+        return clip([roll, pitch], -lean_max, lean_max)
 
     def _climb_control(self, truth: VehicleTruth, climb_mps: float, dt: float) -> float:
         """Collective thrust (N) for a climb rate (m/s, up positive)."""
         err = climb_mps - (-truth.velocity_ned_mps[2])
-        self._climb_i = float(np.clip(self._climb_i + err * dt, -3, 3))
+        self._climb_i = float(clip(self._climb_i + err * dt, -3, 3))
         accel_up = 3.0 * err + 1.5 * self._climb_i
         roll, pitch = truth.euler_rad[0], truth.euler_rad[1]
         tilt = max(math.cos(roll) * math.cos(pitch), 0.5)
@@ -297,10 +304,10 @@ class FlightController:
         err[2] = wrap_pi(err[2])
         rp_max, y_max = math.radians(p["ATC_RATE_RP_MAX"]), math.radians(p["ATC_RATE_Y_MAX"])
         rate_cmd = np.array([6.0, 6.0, 3.0]) * err + rate_ff
-        rate_cmd = np.clip(rate_cmd, [-rp_max, -rp_max, -y_max], [rp_max, rp_max, y_max])
+        rate_cmd = clip(rate_cmd, [-rp_max, -rp_max, -y_max], [rp_max, rp_max, y_max])
         rates = truth.body_rates_radps
         rate_err = rate_cmd - rates
-        self._rate_i = np.clip(self._rate_i + rate_err * dt, -0.5, 0.5)
+        self._rate_i = clip(self._rate_i + rate_err * dt, -0.5, 0.5)
         d_rates = (rates - self._last_rates) / dt
         self._last_rates = rates.copy()
         ang_acc = np.array([25.0, 25.0, 8.0]) * rate_err + np.array([10.0, 10.0, 2.0]) * self._rate_i - 0.3 * d_rates
@@ -313,7 +320,7 @@ class FlightController:
 
     def _mix(self, collective_n: float, torque: NDArray) -> NDArray:
         tmax = self.airframe.max_thrust_per_motor_n
-        collective_n = float(np.clip(collective_n, 0.4 * tmax * 0.1, 4 * tmax * 0.95))
+        collective_n = float(clip(collective_n, 0.4 * tmax * 0.1, 4 * tmax * 0.95))
         thrusts = self._mix_inv @ np.concatenate([[collective_n], torque])
         # keep roll and pitch authority: shift all motors rather than clip one
         low, high = thrusts.min(), thrusts.max()
@@ -321,7 +328,7 @@ class FlightController:
             thrusts -= high - tmax
         if low < 0.05 * tmax:
             thrusts += 0.05 * tmax - low
-        return np.clip(thrusts / tmax, 0.0, 1.0)
+        return clip(thrusts / tmax, 0.0, 1.0)
 
     def _update_landed(self, truth: VehicleTruth) -> None:
         if not self.armed:

@@ -114,7 +114,8 @@ class QuadrotorFdm:
         fdm["ic/psi-true-deg"] = 0.0
         self.fdm = fdm
         self._thrust = np.zeros(4)
-        self._apply_forces()  # forces must be set before run_ic, or the first step runs without them
+        self._apply_rotor_forces()  # forces must be set before run_ic, or the first step runs without them
+        self._apply_drag()
         if not fdm.run_ic():
             raise RuntimeError("JSBSim failed to initialise the quadrotor")
         self._lat0 = np.deg2rad(params.home_lat_deg)
@@ -125,40 +126,55 @@ class QuadrotorFdm:
         self._h0 = fdm["position/h-sl-meters"]
         self.time_s = 0.0
 
-    def step(self, motor_commands: NDArray) -> None:
-        """Advance one JSBSim step with motor commands in [0, 1] (clipped; NaN counts as 0)."""
-        p = self.params
-        u = np.clip(np.nan_to_num(np.asarray(motor_commands, dtype=float), nan=0.0), 0.0, 1.0)
-        alpha = self.dt_s / (p.motor_time_constant_s + self.dt_s)
-        self._thrust += alpha * (u * p.max_thrust_per_motor_n - self._thrust)
-        self._update_wind()
-        self._apply_forces()
-        self.fdm.run()
-        self.time_s += self.dt_s
+    def step(self, motor_commands: NDArray, steps: int = 1) -> None:
+        """Advance `steps` JSBSim steps holding motor commands in [0, 1] (clipped; NaN counts as 0).
 
-    def _apply_forces(self) -> None:
+        The motor lag and rotor forces are updated every step; drag and wind once per call (they
+        change slowly; a call spans one flight-controller period)."""
         p, fdm = self.params, self.fdm
-        for i in range(4):
-            fdm[f"external_reactions/rotor{i + 1}/magnitude"] = self._thrust[i] * N_TO_LBF
-        yaw = p.yaw_torque_per_thrust_m * float(MOTOR_YAW_SIGN @ self._thrust)
-        couple_n = yaw / (2 * YAW_COUPLE_ARM_M)  # two equal, opposite side forces
-        fdm["external_reactions/yaw_front/magnitude"] = couple_n * N_TO_LBF
-        fdm["external_reactions/yaw_aft/magnitude"] = couple_n * N_TO_LBF
+        u = np.asarray(motor_commands, dtype=float)
+        u = np.minimum(np.maximum(np.where(u == u, u, 0.0), 0.0), 1.0)  # NaN counts as 0
+        self._update_wind(steps * self.dt_s)
+        self._apply_drag()
+        target = u * p.max_thrust_per_motor_n
+        keep = p.motor_time_constant_s / (p.motor_time_constant_s + self.dt_s)  # first-order lag per step
+        for _ in range(steps):
+            self._thrust = target + keep * (self._thrust - target)
+            self._apply_rotor_forces()
+            fdm.run()
+        self.time_s += steps * self.dt_s
+
+    def _apply_rotor_forces(self) -> None:
+        fdm, t = self.fdm, self._thrust * N_TO_LBF
+        fdm["external_reactions/rotor1/magnitude"] = t[0]
+        fdm["external_reactions/rotor2/magnitude"] = t[1]
+        fdm["external_reactions/rotor3/magnitude"] = t[2]
+        fdm["external_reactions/rotor4/magnitude"] = t[3]
+        yaw_nm = self.params.yaw_torque_per_thrust_m * float(MOTOR_YAW_SIGN @ self._thrust)
+        couple_lbf = yaw_nm / (2 * YAW_COUPLE_ARM_M) * N_TO_LBF  # two equal, opposite side forces
+        fdm["external_reactions/yaw_front/magnitude"] = couple_lbf
+        fdm["external_reactions/yaw_aft/magnitude"] = couple_lbf
+
+    def _apply_drag(self) -> None:
+        p, fdm = self.params, self.fdm
         v_air = (
             np.array([fdm["velocities/u-aero-fps"], fdm["velocities/v-aero-fps"], fdm["velocities/w-aero-fps"]]) * FT
         )
         drag = (
             -np.asarray(p.drag_linear_n_per_mps) * v_air
             - np.asarray(p.drag_quadratic_n_per_mps2) * np.abs(v_air) * v_air
-        )
-        for axis, force in zip("xyz", drag):
-            fdm[f"external_reactions/drag_{axis}/magnitude"] = force * N_TO_LBF
+        ) * N_TO_LBF
+        fdm["external_reactions/drag_x/magnitude"] = drag[0]
+        fdm["external_reactions/drag_y/magnitude"] = drag[1]
+        fdm["external_reactions/drag_z/magnitude"] = drag[2]
 
-    def _update_wind(self) -> None:
+    def _update_wind(self, dt_s: float) -> None:
         w = self.wind
         if w.gust_std_mps > 0:
-            a = self.dt_s / w.gust_time_constant_s
+            a = min(dt_s / w.gust_time_constant_s, 1.0)
             self._gust += -a * self._gust + w.gust_std_mps * np.sqrt(2 * a) * self._rng.normal(size=3)
+        elif not (w.north_mps or w.east_mps or w.down_mps):
+            return  # calm air: nothing to write
         wind = np.array([w.north_mps, w.east_mps, w.down_mps]) + self._gust
         self.fdm["atmosphere/wind-north-fps"] = wind[0] / FT
         self.fdm["atmosphere/wind-east-fps"] = wind[1] / FT

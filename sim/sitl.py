@@ -65,12 +65,15 @@ class SitlSettings:
     seed: int = 0
     wind: WindSettings = WindSettings()
     frame_s: float = 0.01  # simulated time advanced per scheduler tick
+    controller_rate_hz: float = 100.0  # flight-controller loop rate; JSBSim steps at 400 Hz beneath it
 
     def __post_init__(self) -> None:
         if not (self.speedup > 0 and math.isfinite(self.speedup)):
             raise ValueError(f"speedup must be a positive number, got {self.speedup}")
         if not self.links:
             raise ValueError("at least one link is needed")
+        if not 10.0 <= self.controller_rate_hz <= 400.0:
+            raise ValueError(f"controller_rate_hz must be within 10..400, got {self.controller_rate_hz}")
 
 
 class SitlVehicle:
@@ -99,20 +102,27 @@ class SitlVehicle:
 
     async def run(self) -> None:
         """Advance the simulation in step with the wall clock (times the speedup) until stopped."""
-        dt = self.fdm.dt_s
+        substeps = max(1, round(self.airframe.rate_hz / self.settings.controller_rate_hz))
+        dt = substeps * self.fdm.dt_s  # one flight-controller period
         wall0, sim0 = time.perf_counter(), self.time_s
         while not self.stopped.is_set():
             self._handle_incoming()
             target = sim0 + (time.perf_counter() - wall0) * self.settings.speedup
-            steps = 0
-            while self.time_s + dt <= target and steps < 400:
-                self.fdm.step(self.fc.update(self.fdm.truth(), dt))
-                self.time_s = self.fdm.time_s
-                steps += 1
-            self._send_due(self.fdm.truth())
-            if steps >= 400:  # cannot keep up: rebase instead of spiralling
+            ticks = 0
+            while self.time_s + dt <= target + 1e-9 and ticks < 100:
+                self.tick(substeps, dt)
+                self._send_due(self.fdm.truth())  # every period, so rates hold at any speedup
+                ticks += 1
+                if ticks % 10 == 0:
+                    self._handle_incoming()
+            if ticks >= 100:  # cannot keep up: rebase instead of spiralling
                 wall0, sim0 = time.perf_counter(), self.time_s
             await asyncio.sleep(max(0.0, self.settings.frame_s / self.settings.speedup - 0.001))
+
+    def tick(self, substeps: int, dt: float) -> None:
+        """One flight-controller period: control, then `substeps` JSBSim steps."""
+        self.fdm.step(self.fc.update(self.fdm.truth(), dt), substeps)
+        self.time_s = self.fdm.time_s
 
     async def close(self) -> None:
         self.stopped.set()
@@ -426,6 +436,8 @@ class SitlVehicle:
                 vn,
                 ve,
                 vd,
+                lat,
+                lon,  # lat_int, lon_int: float32 degrees lose 0.3 m
             )
         if mid == 148:
             return mav.autopilot_version_encode(

@@ -11,9 +11,10 @@ class Vehicle:
     def __init__(self, delay_s=0.0):
         self.fdm, self.fc = QuadrotorFdm(), FlightController(position_estimate_delay_s=delay_s)
 
-    def run(self, seconds):
-        for _ in range(int(round(seconds / self.fdm.dt_s))):
-            self.fdm.step(self.fc.update(self.fdm.truth(), self.fdm.dt_s))
+    def run(self, seconds, controller_hz=100):
+        substeps = round(400 / controller_hz)
+        for _ in range(int(round(seconds * controller_hz))):
+            self.fdm.step(self.fc.update(self.fdm.truth(), 1 / controller_hz), substeps)
         return self.fdm.truth()
 
     def takeoff(self, alt=5.0):
