@@ -107,6 +107,7 @@ def run_sim(args) -> int:
     import asyncio
     import signal
 
+    from autopilot.link.codec import signing_key
     from sim.quadrotor_fdm import WindSettings
     from sim.sitl import SitlSettings, run_sitl
 
@@ -121,6 +122,7 @@ def run_sim(args) -> int:
         seed=args.seed,
         wind=WindSettings(north_mps=north, east_mps=east, gust_std_mps=args.gust),
         controller_rate_hz=args.controller_hz,
+        signing_key=None if args.signing_passphrase is None else signing_key(args.signing_passphrase),
     )
 
     def ready(served, vehicle):

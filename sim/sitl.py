@@ -8,8 +8,8 @@ SET_MODE and DO_SET_MODE; arming (both force codes); NAV_TAKEOFF, NAV_LAND; SET_
 SIM_STATE with the ground truth. Every timestamp is vehicle time. Bad input (garbage, NaN
 targets, messages for other systems) is dropped and counted, never acted on.
 
-Not yet built (see the issue): lockstep, fault injection, the mission protocol, signing keys
-from the command line, BRAKE's full behaviour.
+Not yet built (see the issue): lockstep, fault injection, the mission protocol, BRAKE's full
+behaviour, ArduPilot's unsigned-on-channel-0 exception.
 """
 
 from __future__ import annotations
@@ -66,6 +66,7 @@ class SitlSettings:
     wind: WindSettings = WindSettings()
     frame_s: float = 0.01  # simulated time advanced per scheduler tick
     controller_rate_hz: float = 100.0  # flight-controller loop rate; JSBSim steps at 400 Hz beneath it
+    signing_key: bytes | None = None  # MAVLink 2 signing on every link (unsigned frames are dropped)
 
     def __post_init__(self) -> None:
         if not (self.speedup > 0 and math.isfinite(self.speedup)):
@@ -93,7 +94,7 @@ class SitlVehicle:
         """Open the links; returns the addresses served (with real ports)."""
         served = []
         for url in self.settings.links:
-            link = await open_link(url, source=(SYSID, COMPID))
+            link = await open_link(url, source=(SYSID, COMPID), key=self.settings.signing_key)
             self.links.append(LinkState(link))
             local = link.local_address
             listening = link.address.kind in ("udpin", "tcpin") and local
@@ -186,15 +187,17 @@ class SitlVehicle:
         elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             self._params(ls, msg)
         elif kind == "FILE_TRANSFER_PROTOCOL":  # no MAVFTP: a NAK makes MAVProxy fall back at once
-            payload = bytearray(251)
-            payload[0:2] = bytes(msg.payload[0:2])  # sequence number
-            payload[3] = 128  # opcode: NAK
-            payload[4] = 1  # size
-            payload[5] = 1  # payload: error code Fail
-            payload[12] = 2
-            ls.link.send(
-                ls.link.codec.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), payload)
-            )
+            req = bytes(msg.payload)
+            seq = (int.from_bytes(req[0:2], "little") + 1) & 0xFFFF
+            reply = bytearray(251)
+            reply[0:2] = seq.to_bytes(2, "little")
+            reply[2] = req[2]  # session
+            reply[3] = 129  # opcode: NAK
+            reply[4] = 1  # data size
+            reply[5] = req[3]  # the request's opcode
+            reply[12] = 1  # error: Fail
+            mav = ls.link.codec.mav
+            ls.link.send(mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)))
         elif kind not in ("HEARTBEAT", "SYSTEM_TIME", "TIMESYNC", "RADIO_STATUS"):
             ls.dropped += 1
 

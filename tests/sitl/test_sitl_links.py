@@ -1,0 +1,64 @@
+"""Several links with their own stream rates; parameters; MAVFTP NAK; REQUEST_DATA_STREAM; in process."""
+
+import asyncio
+
+from autopilot.link import mavlink as M  # noqa: N812  (the dialect as ArduPilot code calls it)
+from autopilot.link import open_link
+from sim.sitl import SitlSettings, SitlVehicle
+
+
+async def count(link, kind, seconds):
+    n, end = 0, asyncio.get_running_loop().time() + seconds
+    while (left := end - asyncio.get_running_loop().time()) > 0:
+        try:
+            msg = await link.recv(timeout=left)
+        except TimeoutError:
+            break
+        n += msg.get_type() == kind
+    return n
+
+
+def test_per_link_rates_params_and_ftp_nak():
+    async def main():
+        vehicle = SitlVehicle(SitlSettings(links=("udpin:127.0.0.1:0", "tcpin:127.0.0.1:0"), speedup=1.0))
+        await vehicle.start()
+        udp_port = vehicle.links[0].link.local_address[1]
+        tcp_port = vehicle.links[1].link.local_address[1]
+        gcs = await open_link(f"udpout:127.0.0.1:{udp_port}")
+        companion = await open_link(f"tcp:127.0.0.1:{tcp_port}", source=(1, 191))
+        runner = asyncio.create_task(vehicle.run())
+        gcs.send(gcs.codec.mav.heartbeat_encode(6, 8, 0, 0, 4))
+        await asyncio.sleep(0.2)
+        gcs.send(gcs.codec.mav.command_long_encode(1, 1, 511, 0, 30, 1e6 / 20, 0, 0, 0, 0, 0))  # 20 Hz here
+        companion.send(companion.codec.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_EXTRA1, 5, 1))
+        n_gcs, n_comp = await asyncio.gather(count(gcs, "ATTITUDE", 2.0), count(companion, "ATTITUDE", 2.0))
+        assert 34 <= n_gcs <= 44 and 8 <= n_comp <= 12  # 20 Hz on one link, 5 Hz on the other
+
+        gcs.send(gcs.codec.mav.param_set_encode(1, 1, b"GUID_TIMEOUT", 2.5, M.MAV_PARAM_TYPE_REAL32))
+        value = None
+        for _ in range(100):
+            msg = await gcs.recv(timeout=2)
+            if msg.get_type() == "PARAM_VALUE" and msg.param_id == "GUID_TIMEOUT":
+                value = msg
+                break
+        assert value is not None and abs(value.param_value - 2.5) < 1e-6
+        assert vehicle.fc.params["GUID_TIMEOUT"] == 2.5
+
+        payload = [0] * 251
+        payload[0], payload[3] = 7, 3  # seq 7, OpenFileRO
+        gcs.send(gcs.codec.mav.file_transfer_protocol_encode(0, 1, 1, payload))
+        nak = None
+        for _ in range(200):
+            msg = await gcs.recv(timeout=2)
+            if msg.get_type() == "FILE_TRANSFER_PROTOCOL":
+                nak = bytes(msg.payload)
+                break
+        assert nak is not None and nak[3] == 129 and nak[5] == 3 and nak[0] == 8
+
+        vehicle.stopped.set()
+        await runner
+        await gcs.close()
+        await companion.close()
+        await vehicle.close()
+
+    asyncio.run(asyncio.wait_for(main(), 30))
