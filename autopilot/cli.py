@@ -122,6 +122,7 @@ def run_sim(args) -> int:
         seed=args.seed,
         wind=WindSettings(north_mps=north, east_mps=east, gust_std_mps=args.gust),
         controller_rate_hz=args.controller_hz,
+        lockstep=args.lockstep,
         signing_key=None if args.signing_passphrase is None else signing_key(args.signing_passphrase),
     )
 

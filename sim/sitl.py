@@ -8,7 +8,11 @@ SET_MODE and DO_SET_MODE; arming (both force codes); NAV_TAKEOFF, NAV_LAND; SET_
 SIM_STATE with the ground truth. Every timestamp is vehicle time. Bad input (garbage, NaN
 targets, messages for other systems) is dropped and counted, never acted on.
 
-Not yet built (see the issue): lockstep, fault injection, the mission protocol, BRAKE's full
+Lockstep: time advances in frames of `lockstep_frame_s`, each released by the next accepted
+SET_ATTITUDE_TARGET (or after `lockstep_timeout_s` of wall time), while a guided mode is active,
+the vehicle is armed and targets have started; otherwise it free-runs at the speedup.
+
+Not yet built (see the issue): fault injection, the mission protocol, BRAKE's full
 behaviour, ArduPilot's unsigned-on-channel-0 exception.
 """
 
@@ -67,6 +71,9 @@ class SitlSettings:
     frame_s: float = 0.01  # simulated time advanced per scheduler tick
     controller_rate_hz: float = 100.0  # flight-controller loop rate; JSBSim steps at 400 Hz beneath it
     signing_key: bytes | None = None  # MAVLink 2 signing on every link (unsigned frames are dropped)
+    lockstep: bool = False  # in guided modes with attitude targets streaming, each target releases one frame
+    lockstep_frame_s: float = 0.04  # vehicle time per lockstep frame (the companion's control period)
+    lockstep_timeout_s: float = 1.0  # wall-clock bound: a frame runs anyway after this long
 
     def __post_init__(self) -> None:
         if not (self.speedup > 0 and math.isfinite(self.speedup)):
@@ -86,8 +93,9 @@ class SitlVehicle:
         self.links: list[LinkState] = []
         self.time_s = 0.0
         self._next_heartbeat_s = 0.0
-        self._acks: dict = {}
         self.stopped = asyncio.Event()
+        self._targets_since_guided = 0  # attitude targets accepted since the last mode change
+        self._frame_released = False  # lockstep: the next frame may run
 
     # -- running -----------------------------------------------------------------------------
     async def start(self) -> list[str]:
@@ -108,6 +116,10 @@ class SitlVehicle:
         wall0, sim0 = time.perf_counter(), self.time_s
         while not self.stopped.is_set():
             self._handle_incoming()
+            if self._lockstep_engaged():
+                await self._lockstep_frame(substeps, dt)
+                wall0, sim0 = time.perf_counter(), self.time_s  # free-running resumes from here
+                continue
             target = sim0 + (time.perf_counter() - wall0) * self.settings.speedup
             ticks = 0
             while self.time_s + dt <= target + 1e-9 and ticks < 100:
@@ -119,6 +131,24 @@ class SitlVehicle:
             if ticks >= 100:  # cannot keep up: rebase instead of spiralling
                 wall0, sim0 = time.perf_counter(), self.time_s
             await asyncio.sleep(max(0.0, self.settings.frame_s / self.settings.speedup - 0.001))
+
+    def _lockstep_engaged(self) -> bool:
+        """Lockstep holds time while a guided mode is active and attitude targets are streaming."""
+        return (
+            self.settings.lockstep and self.fc.mode in GUIDED_MODES and self.fc.armed and self._targets_since_guided > 0
+        )
+
+    async def _lockstep_frame(self, substeps: int, dt: float) -> None:
+        """Advance one frame once the next SET_ATTITUDE_TARGET arrives (or the wall-clock bound passes)."""
+        deadline = time.perf_counter() + self.settings.lockstep_timeout_s
+        while not self._frame_released and time.perf_counter() < deadline and not self.stopped.is_set():
+            await asyncio.sleep(0.0002)
+            self._handle_incoming()
+        self._frame_released = False
+        end = self.time_s + self.settings.lockstep_frame_s - 1e-9
+        while self.time_s < end:
+            self.tick(substeps, dt)
+            self._send_due(self.fdm.truth())
 
     def tick(self, substeps: int, dt: float) -> None:
         """One flight-controller period: control, then `substeps` JSBSim steps."""
@@ -162,7 +192,7 @@ class SitlVehicle:
                 )
             )
         elif kind == "SET_MODE":
-            ok = bool(msg.base_mode & 1) and self.fc.set_mode(int(msg.custom_mode), truth)
+            ok = bool(msg.base_mode & 1) and self._set_mode(int(msg.custom_mode), truth)
             result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
             ls.link.send(
                 ls.link.codec.mav.command_ack_encode(11, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
@@ -213,11 +243,11 @@ class SitlVehicle:
                 return A if (not self.fc.armed or self.fc.disarm(force=force)) else F
             return M.MAV_RESULT_DENIED
         if command == M.MAV_CMD_DO_SET_MODE:
-            return A if self.fc.set_mode(int(p[1]), truth) else F
+            return A if self._set_mode(int(p[1]), truth) else F
         if command == M.MAV_CMD_NAV_TAKEOFF:
             return A if math.isfinite(p[6]) and self.fc.takeoff(float(p[6]), truth) else F
         if command == M.MAV_CMD_NAV_LAND:
-            return A if self.fc.set_mode(MODES["LAND"], truth) else F
+            return A if self._set_mode(MODES["LAND"], truth) else F
         if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             mid, interval_us = int(p[0]), p[1]
             if mid not in TELEMETRY_IDS:
@@ -235,6 +265,12 @@ class SitlVehicle:
             ls.link.send(self._telemetry(148, truth))
             return A
         return U
+
+    def _set_mode(self, mode: int, truth: VehicleTruth) -> bool:
+        ok = self.fc.set_mode(mode, truth)
+        if ok:
+            self._targets_since_guided = 0  # lockstep waits for the new mode's first target
+        return ok
 
     def _set_interval(self, ls: LinkState, mid: int, interval_s: float) -> None:
         if interval_s < 0 or interval_s == 0:  # -1 off; 0 default, which is off for every Copter stream
@@ -262,7 +298,11 @@ class SitlVehicle:
             return False
         euler = quaternion_to_euler(q) if not mask & 128 else self.fdm.truth().euler_rad.copy()
         target = AttitudeTarget(euler, None if all(rate_ignored) else rates, float(msg.thrust), self.time_s)
-        return self.fc.set_attitude_target(target)
+        if not self.fc.set_attitude_target(target):
+            return False
+        self._targets_since_guided += 1
+        self._frame_released = True
+        return True
 
     def _position_target(self, msg) -> bool:
         if msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED or self.fc.mode != MODES["GUIDED"]:

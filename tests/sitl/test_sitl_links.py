@@ -62,3 +62,36 @@ def test_per_link_rates_params_and_ftp_nak():
         await vehicle.close()
 
     asyncio.run(asyncio.wait_for(main(), 30))
+
+
+def test_lockstep_releases_one_frame_per_attitude_target():
+    async def main():
+        vehicle = SitlVehicle(
+            SitlSettings(links=("udpin:127.0.0.1:0",), speedup=5.0, lockstep=True, position_estimate_delay_s=0.0)
+        )
+        await vehicle.start()
+        port = vehicle.links[0].link.local_address[1]
+        gcs = await open_link(f"udpout:127.0.0.1:{port}")
+        mav = gcs.codec.mav
+        runner = asyncio.create_task(vehicle.run())
+        gcs.send(mav.heartbeat_encode(6, 8, 0, 0, 4))
+        gcs.send(mav.command_long_encode(1, 1, 176, 0, 1, 20, 0, 0, 0, 0, 0))  # GUIDED_NOGPS
+        gcs.send(mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        await asyncio.sleep(0.5)
+        assert vehicle.fc.armed and vehicle.fc.mode == 20
+        level = [1.0, 0.0, 0.0, 0.0]
+        gcs.send(mav.set_attitude_target_encode(0, 1, 1, 0x07, level, 0, 0, 0, 0.5))
+        await asyncio.sleep(0.3)
+        t0 = vehicle.time_s
+        await asyncio.sleep(0.5)  # no targets: time stands still
+        assert vehicle.time_s == t0
+        for _ in range(10):
+            gcs.send(mav.set_attitude_target_encode(0, 1, 1, 0x07, level, 0, 0, 0, 0.5))
+            await asyncio.sleep(0.05)
+        assert abs(vehicle.time_s - t0 - 10 * 0.04) < 1e-6
+        vehicle.stopped.set()
+        await runner
+        await gcs.close()
+        await vehicle.close()
+
+    asyncio.run(asyncio.wait_for(main(), 30))
