@@ -109,14 +109,25 @@ def run_sim(args) -> int:
 
     from autopilot.link.codec import signing_key
     from sim.quadrotor_fdm import WindSettings
-    from sim.sitl import SitlSettings, run_sitl
+    from sim.sitl import LinkFaults, SensorNoise, SitlSettings, run_sitl
 
     try:
         north, east = (float(v) for v in args.wind.split(","))
     except ValueError:
         raise ValueError(f"--wind must be N,E in m/s, got {args.wind!r}") from None
+    try:
+        outage = (None, 0.0) if args.outage is None else tuple(float(v) for v in args.outage.split(","))
+        noise = tuple(float(v) for v in args.noise.split(","))
+        if len(outage) != 2 or len(noise) != 3:
+            raise ValueError
+    except ValueError:
+        raise ValueError("--outage must be START,SECONDS and --noise POS,VEL,ATT (numbers)") from None
+    faults = LinkFaults(loss=args.loss, latency_s=args.latency, outage_start_s=outage[0], outage_s=outage[1])
+    links = tuple(args.link) or ("tcpin:127.0.0.1:5760",)
     settings = SitlSettings(
-        links=tuple(args.link) or ("tcpin:127.0.0.1:5760",),
+        links=links,
+        link_faults=(faults,) * len(links),
+        noise=SensorNoise(*noise),
         speedup=args.speedup,
         position_estimate_delay_s=args.position_delay,
         seed=args.seed,

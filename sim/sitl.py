@@ -12,7 +12,10 @@ Lockstep: time advances in frames of `lockstep_frame_s`, each released by the ne
 SET_ATTITUDE_TARGET (or after `lockstep_timeout_s` of wall time), while a guided mode is active,
 the vehicle is armed and targets have started; otherwise it free-runs at the speedup.
 
-Not yet built (see the issue): fault injection, the mission protocol, BRAKE's full
+Faults for tests (seeded): per-link loss, latency and outage (`LinkFaults`), sensor noise on the
+reported position, velocity and attitude (`SensorNoise`; SIM_STATE stays the truth), wind.
+
+Not yet built (see the issue): the mission protocol, BRAKE's full
 behaviour, ArduPilot's unsigned-on-channel-0 exception.
 """
 
@@ -51,14 +54,43 @@ STREAM_GROUPS = {
 TELEMETRY_IDS = {1, 24, 26, 30, 31, 32, 33, 105, 108, 147, 148, 242, 245}
 
 
+@dataclass(frozen=True)
+class LinkFaults:
+    """Faults of one link, for tests; all seeded, all in vehicle time."""
+
+    loss: float = 0.0  # probability that a message (either way) is lost
+    latency_s: float = 0.0  # delay of every outgoing message
+    outage_start_s: float | None = None  # the link is dead from this vehicle time ...
+    outage_s: float = 0.0  # ... for this long
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.loss <= 1.0 or self.latency_s < 0 or self.outage_s < 0:
+            raise ValueError("loss must be in [0, 1]; latency and outage lengths >= 0")
+
+    def down(self, t_s: float) -> bool:
+        return self.outage_start_s is not None and self.outage_start_s <= t_s < self.outage_start_s + self.outage_s
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Standard deviations of the noise on the telemetry the vehicle reports (never on SIM_STATE)."""
+
+    position_m: float = 0.0
+    velocity_mps: float = 0.0
+    attitude_rad: float = 0.0
+
+
 @dataclass
 class LinkState:
-    """One link's own stream rates (as ArduPilot, per link) and counters."""
+    """One link's own stream rates (as ArduPilot, per link), faults and counters."""
 
     link: Link
+    faults: LinkFaults = LinkFaults()
     intervals_s: dict[int, float] = field(default_factory=dict)
     next_due_s: dict[int, float] = field(default_factory=dict)
+    delayed: list = field(default_factory=list)  # (due vehicle time, frame bytes) under latency
     dropped: int = 0  # messages ignored (other systems, unknown, invalid)
+    lost: int = 0  # messages lost to the fault model
 
 
 @dataclass(frozen=True)
@@ -71,6 +103,8 @@ class SitlSettings:
     frame_s: float = 0.01  # simulated time advanced per scheduler tick
     controller_rate_hz: float = 100.0  # flight-controller loop rate; JSBSim steps at 400 Hz beneath it
     signing_key: bytes | None = None  # MAVLink 2 signing on every link (unsigned frames are dropped)
+    link_faults: tuple[LinkFaults, ...] = ()  # per link, in the order of `links` (missing: none)
+    noise: SensorNoise = SensorNoise()
     lockstep: bool = False  # in guided modes with attitude targets streaming, each target releases one frame
     lockstep_frame_s: float = 0.04  # vehicle time per lockstep frame (the companion's control period)
     lockstep_timeout_s: float = 1.0  # wall-clock bound: a frame runs anyway after this long
@@ -94,6 +128,7 @@ class SitlVehicle:
         self.time_s = 0.0
         self._next_heartbeat_s = 0.0
         self.stopped = asyncio.Event()
+        self._rng = np.random.default_rng(settings.seed + 1)  # faults and sensor noise
         self._targets_since_guided = 0  # attitude targets accepted since the last mode change
         self._frame_released = False  # lockstep: the next frame may run
 
@@ -103,7 +138,9 @@ class SitlVehicle:
         served = []
         for url in self.settings.links:
             link = await open_link(url, source=(SYSID, COMPID), key=self.settings.signing_key)
-            self.links.append(LinkState(link))
+            i = len(self.links)
+            faults = self.settings.link_faults[i] if i < len(self.settings.link_faults) else LinkFaults()
+            self.links.append(LinkState(link, faults))
             local = link.local_address
             listening = link.address.kind in ("udpin", "tcpin") and local
             served.append(f"{link.address.kind}:{local[0]}:{local[1]}" if listening else str(link.address))
@@ -164,10 +201,31 @@ class SitlVehicle:
     def _handle_incoming(self) -> None:
         for ls in self.links:
             while (msg := ls.link.recv_nowait()) is not None:
+                if ls.faults.down(self.time_s) or (ls.faults.loss and self._rng.random() < ls.faults.loss):
+                    ls.lost += 1
+                    continue
                 try:
                     self._handle(ls, msg)
                 except (ValueError, TypeError, OverflowError):
                     ls.dropped += 1
+
+    def _send(self, ls: LinkState, msg) -> None:
+        """Send through the link's fault model: outage and loss drop, latency delays."""
+        if msg is None:
+            return
+        f = ls.faults
+        if f.down(self.time_s) or (f.loss and self._rng.random() < f.loss):
+            ls.lost += 1
+            return
+        if f.latency_s > 0:
+            ls.delayed.append((self.time_s + f.latency_s, ls.link.codec.encode(msg)))
+            return
+        ls.link.send(msg)
+
+    def _flush_delayed(self) -> None:
+        for ls in self.links:
+            while ls.delayed and ls.delayed[0][0] <= self.time_s:
+                ls.link.send_bytes(ls.delayed.pop(0)[1])
 
     def _for_us(self, msg) -> bool:
         target = getattr(msg, "target_system", 0)
@@ -186,16 +244,17 @@ class SitlVehicle:
             else:
                 params += [msg.x / 1e7, msg.y / 1e7, msg.z]
             result = self._command(ls, msg.command, params, truth)
-            ls.link.send(
+            self._send(
+                ls,
                 ls.link.codec.mav.command_ack_encode(
                     msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-                )
+                ),
             )
         elif kind == "SET_MODE":
             ok = bool(msg.base_mode & 1) and self._set_mode(int(msg.custom_mode), truth)
             result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
-            ls.link.send(
-                ls.link.codec.mav.command_ack_encode(11, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+            self._send(
+                ls, ls.link.codec.mav.command_ack_encode(11, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
             )
         elif kind == "SET_ATTITUDE_TARGET":
             if not self._attitude_target(msg):
@@ -227,7 +286,9 @@ class SitlVehicle:
             reply[5] = req[3]  # the request's opcode
             reply[12] = 1  # error: Fail
             mav = ls.link.codec.mav
-            ls.link.send(mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)))
+            self._send(
+                ls, mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply))
+            )
         elif kind not in ("HEARTBEAT", "SYSTEM_TIME", "TIMESYNC", "RADIO_STATUS"):
             ls.dropped += 1
 
@@ -259,10 +320,10 @@ class SitlVehicle:
             msg = self._telemetry(mid, truth)
             if msg is None:
                 return F
-            ls.link.send(msg)
+            self._send(ls, msg)
             return A
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            ls.link.send(self._telemetry(148, truth))
+            self._send(ls, self._telemetry(148, truth))
             return A
         return U
 
@@ -329,42 +390,58 @@ class SitlVehicle:
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST":
             for i in range(len(names)):
-                ls.link.send(value(i))
+                self._send(ls, value(i))
         elif kind == "PARAM_REQUEST_READ":
             name = (
                 msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode().rstrip("\x00")
             )
             i = names.index(name) if name in names else msg.param_index
             if 0 <= i < len(names):
-                ls.link.send(value(i))
+                self._send(ls, value(i))
         else:  # PARAM_SET
             name = (
                 msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode().rstrip("\x00")
             )
             if name in self.fc.params and math.isfinite(msg.param_value):
                 self.fc.params[name] = float(msg.param_value)
-                ls.link.send(value(names.index(name)))
+                self._send(ls, value(names.index(name)))
             else:
                 ls.dropped += 1
 
     # -- outgoing ------------------------------------------------------------------------------
     def _send_due(self, truth: VehicleTruth) -> None:
+        self._flush_delayed()
         for severity, text in self.fc.status_texts:
             for ls in self.links:
-                ls.link.send(ls.link.codec.mav.statustext_encode(severity, text.encode()[:50]))
+                self._send(ls, ls.link.codec.mav.statustext_encode(severity, text.encode()[:50]))
         self.fc.status_texts.clear()
         if self.time_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = self.time_s + 1.0
             for ls in self.links:
-                ls.link.send(self._heartbeat(ls.link))
+                self._send(ls, self._heartbeat(ls.link))
         for ls in self.links:
             for mid, due in list(ls.next_due_s.items()):
                 if self.time_s + 1e-9 >= due:
                     # keep the exact average rate; never burst to catch up after a stall
                     ls.next_due_s[mid] = max(due + ls.intervals_s[mid], self.time_s)
-                    msg = self._telemetry(mid, truth, ls.link)
-                    if msg is not None:
-                        ls.link.send(msg)
+                    self._send(ls, self._telemetry(mid, truth if mid == 108 else self._measured(truth), ls.link))
+
+    def _measured(self, truth: VehicleTruth) -> VehicleTruth:
+        """What the vehicle's sensors report: the truth plus the configured noise."""
+        n = self.settings.noise
+        if not (n.position_m or n.velocity_mps or n.attitude_rad):
+            return truth
+        r = self._rng
+        return VehicleTruth(
+            time_s=truth.time_s,
+            position_ned_m=truth.position_ned_m + n.position_m * r.normal(size=3),
+            velocity_ned_mps=truth.velocity_ned_mps + n.velocity_mps * r.normal(size=3),
+            euler_rad=truth.euler_rad + n.attitude_rad * r.normal(size=3),
+            body_rates_radps=truth.body_rates_radps,
+            specific_force_body_mps2=truth.specific_force_body_mps2,
+            height_agl_m=truth.height_agl_m,
+            on_ground=truth.on_ground,
+        )
 
     def _heartbeat(self, link: Link):
         fc = self.fc

@@ -2,6 +2,8 @@
 
 import asyncio
 
+import numpy as np
+
 from autopilot.link import mavlink as M  # noqa: N812  (the dialect as ArduPilot code calls it)
 from autopilot.link import open_link
 from sim.sitl import SitlSettings, SitlVehicle
@@ -92,6 +94,51 @@ def test_lockstep_releases_one_frame_per_attitude_target():
         vehicle.stopped.set()
         await runner
         await gcs.close()
+        await vehicle.close()
+
+    asyncio.run(asyncio.wait_for(main(), 30))
+
+
+def test_link_faults_and_sensor_noise():
+    from sim.sitl import LinkFaults, SensorNoise
+
+    async def main():
+        settings = SitlSettings(
+            links=("udpin:127.0.0.1:0", "udpin:127.0.0.1:0"),
+            speedup=5.0,
+            link_faults=(LinkFaults(loss=0.5), LinkFaults(outage_start_s=0.0, outage_s=1e9)),
+            noise=SensorNoise(position_m=0.5),
+            seed=3,
+        )
+        vehicle = SitlVehicle(settings)
+        await vehicle.start()
+        lossy = await open_link(f"udpout:127.0.0.1:{vehicle.links[0].link.local_address[1]}")
+        dead = await open_link(f"udpout:127.0.0.1:{vehicle.links[1].link.local_address[1]}")
+        runner = asyncio.create_task(vehicle.run())
+        for link in (lossy, dead):
+            for _ in range(5):
+                link.send(link.codec.mav.heartbeat_encode(6, 8, 0, 0, 4))
+                link.send(link.codec.mav.command_long_encode(1, 1, 511, 0, 32, 1e6 / 50, 0, 0, 0, 0, 0))
+                link.send(link.codec.mav.command_long_encode(1, 1, 511, 0, 108, 1e6 / 50, 0, 0, 0, 0, 0))
+        xs, truth_xs = [], []
+        end = asyncio.get_running_loop().time() + 1.5
+        while asyncio.get_running_loop().time() < end:
+            try:
+                msg = await lossy.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            if msg.get_type() == "LOCAL_POSITION_NED":
+                xs.append(msg.x)
+            elif msg.get_type() == "SIM_STATE":
+                truth_xs.append(msg.lat_int)
+        assert dead.recv_nowait() is None and vehicle.links[1].lost > 0
+        assert vehicle.links[0].lost > 0 and len(xs) > 20
+        assert 0.3 < float(np.std(xs)) < 0.8  # a noisy estimate of a vehicle standing still
+        assert len(set(truth_xs)) <= 2  # the truth is not noisy
+        vehicle.stopped.set()
+        await runner
+        for link in (lossy, dead):
+            await link.close()
         await vehicle.close()
 
     asyncio.run(asyncio.wait_for(main(), 30))
