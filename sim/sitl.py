@@ -15,8 +15,10 @@ the vehicle is armed and targets have started; otherwise it free-runs at the spe
 Faults for tests (seeded): per-link loss, latency and outage (`LinkFaults`), sensor noise on the
 reported position, velocity and attitude (`SensorNoise`; SIM_STATE stays the truth), wind.
 
-Not yet built (see the issue): the mission protocol, BRAKE's full
-behaviour, ArduPilot's unsigned-on-channel-0 exception.
+Missions: uploaded and downloaded with the mission protocol and stored (`sim/mission_store.py`);
+executing AUTO missions is not built.
+
+Not yet built (see the issue): BRAKE's full behaviour, ArduPilot's unsigned-on-channel-0 exception.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from sim.flight_controller import (
     euler_to_quaternion,
     quaternion_to_euler,
 )
+from sim.mission_store import MissionStore
 from sim.quadrotor_fdm import QuadrotorFdm, QuadrotorParams, VehicleTruth, WindSettings
 
 M = mavlink
@@ -50,6 +53,15 @@ STREAM_GROUPS = {
     M.MAV_DATA_STREAM_EXTRA1: (30,),  # ATTITUDE
     M.MAV_DATA_STREAM_EXTRA3: (147,),  # BATTERY_STATUS
     M.MAV_DATA_STREAM_RAW_SENSORS: (26,),  # SCALED_IMU
+}
+MISSION_MESSAGES = {
+    "MISSION_COUNT",
+    "MISSION_ITEM_INT",
+    "MISSION_ITEM",
+    "MISSION_REQUEST_LIST",
+    "MISSION_REQUEST_INT",
+    "MISSION_REQUEST",
+    "MISSION_CLEAR_ALL",
 }
 TELEMETRY_IDS = {1, 24, 26, 30, 31, 32, 33, 105, 108, 147, 148, 242, 245}
 
@@ -129,6 +141,8 @@ class SitlVehicle:
         self._next_heartbeat_s = 0.0
         self.stopped = asyncio.Event()
         self._rng = np.random.default_rng(settings.seed + 1)  # faults and sensor noise
+        self.missions = MissionStore()
+        self._mission_link: LinkState | None = None
         self._targets_since_guided = 0  # attitude targets accepted since the last mode change
         self._frame_released = False  # lockstep: the next frame may run
 
@@ -273,6 +287,10 @@ class SitlVehicle:
                     self._set_interval(
                         ls, mid, 1.0 / msg.req_message_rate if msg.start_stop and msg.req_message_rate > 0 else -1
                     )
+        elif kind in MISSION_MESSAGES:
+            for reply in self.missions.handle(msg, self.time_s, ls.link.codec.mav):
+                self._send(ls, reply)
+            self._mission_link = ls
         elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             self._params(ls, msg)
         elif kind == "FILE_TRANSFER_PROTOCOL":  # no MAVFTP: a NAK makes MAVProxy fall back at once
@@ -411,6 +429,9 @@ class SitlVehicle:
     # -- outgoing ------------------------------------------------------------------------------
     def _send_due(self, truth: VehicleTruth) -> None:
         self._flush_delayed()
+        if self._mission_link is not None:
+            for reply in self.missions.poll(self.time_s, self._mission_link.link.codec.mav):
+                self._send(self._mission_link, reply)
         for severity, text in self.fc.status_texts:
             for ls in self.links:
                 self._send(ls, ls.link.codec.mav.statustext_encode(severity, text.encode()[:50]))

@@ -142,3 +142,40 @@ def test_link_faults_and_sensor_noise():
         await vehicle.close()
 
     asyncio.run(asyncio.wait_for(main(), 30))
+
+
+def test_mission_upload_and_download():
+    async def main():
+        vehicle = SitlVehicle(SitlSettings(links=("udpin:127.0.0.1:0",), speedup=5.0))
+        await vehicle.start()
+        gcs = await open_link(f"udpout:127.0.0.1:{vehicle.links[0].link.local_address[1]}")
+        mav = gcs.codec.mav
+        runner = asyncio.create_task(vehicle.run())
+
+        async def expect(kind):
+            for _ in range(500):
+                msg = await gcs.recv(timeout=3)
+                if msg.get_type() == kind:
+                    return msg
+            raise AssertionError(kind)
+
+        waypoints = [(47.3977, 8.5456, 0.0), (47.3978, 8.5457, 5.0), (47.3979, 8.5455, 5.0)]
+        gcs.send(mav.mission_count_encode(1, 1, len(waypoints), 0))
+        for seq, (lat, lon, alt) in enumerate(waypoints):
+            req = await expect("MISSION_REQUEST_INT")
+            assert req.seq == seq
+            gcs.send(
+                mav.mission_item_int_encode(1, 1, seq, 6, 16, 0, 1, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), alt, 0)
+            )
+        assert (await expect("MISSION_ACK")).type == 0
+        gcs.send(mav.mission_request_list_encode(1, 1, 0))
+        assert (await expect("MISSION_COUNT")).count == 3
+        gcs.send(mav.mission_request_int_encode(1, 1, 2, 0))
+        item = await expect("MISSION_ITEM_INT")
+        assert item.seq == 2 and item.x == int(47.3979 * 1e7) and abs(item.z - 5.0) < 1e-6
+        vehicle.stopped.set()
+        await runner
+        await gcs.close()
+        await vehicle.close()
+
+    asyncio.run(asyncio.wait_for(main(), 30))
