@@ -47,35 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("--holdout", type=float, default=0.2, help="fraction of rows held out for validation")
     train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
-    simp = sub.add_parser(
-        "sim",
-        help="run the SITL vehicle (JSBSim quadrotor, ArduCopter-like flight controller, MAVLink)",
-        description="Run the simulated vehicle. It speaks MAVLink 2 as ArduCopter does (sysid 1, compid 1) "
-        "on every --link; with none, it serves TCP on 127.0.0.1:5760 like ArduPilot's SITL. Ctrl-C stops it.",
-    )
-    simp.add_argument(
-        "--link",
-        action="append",
-        default=[],
-        metavar="URL",
-        help="udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT (repeatable)",
-    )
-    simp.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
-    simp.add_argument("--seed", type=int, default=0, help="seed of wind gusts (default 0)")
-    simp.add_argument(
-        "--position-delay",
-        type=float,
-        default=5.0,
-        help="seconds after boot before a position estimate exists (default 5, as ArduCopter)",
-    )
-    simp.add_argument("--wind", default="0,0", metavar="N,E", help="steady wind north,east in m/s (default 0,0)")
-    simp.add_argument("--gust", type=float, default=0.0, help="gust standard deviation in m/s (default 0)")
-    simp.add_argument(
-        "--controller-hz",
-        type=float,
-        default=100.0,
-        help="flight-controller loop rate; JSBSim steps at 400 Hz beneath it (default 100)",
-    )
+    from autopilot.sim_command import add_sim_parser, run_sim
+
+    add_sim_parser(sub)
 
     args = parser.parse_args(argv)
     if args.command is None:
@@ -100,61 +74,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"autopilot {args.command}: interrupted", file=sys.stderr)
         return 130
-    return 0
-
-
-def run_sim(args) -> int:
-    import asyncio
-    import signal
-
-    from autopilot.link.codec import signing_key
-    from sim.quadrotor_fdm import WindSettings
-    from sim.sitl import LinkFaults, SensorNoise, SitlSettings, run_sitl
-
-    try:
-        north, east = (float(v) for v in args.wind.split(","))
-    except ValueError:
-        raise ValueError(f"--wind must be N,E in m/s, got {args.wind!r}") from None
-    try:
-        outage = (None, 0.0) if args.outage is None else tuple(float(v) for v in args.outage.split(","))
-        noise = tuple(float(v) for v in args.noise.split(","))
-        if len(outage) != 2 or len(noise) != 3:
-            raise ValueError
-    except ValueError:
-        raise ValueError("--outage must be START,SECONDS and --noise POS,VEL,ATT (numbers)") from None
-    faults = LinkFaults(loss=args.loss, latency_s=args.latency, outage_start_s=outage[0], outage_s=outage[1])
-    links = tuple(args.link) or ("tcpin:127.0.0.1:5760",)
-    settings = SitlSettings(
-        links=links,
-        link_faults=(faults,) * len(links),
-        noise=SensorNoise(*noise),
-        speedup=args.speedup,
-        position_estimate_delay_s=args.position_delay,
-        seed=args.seed,
-        wind=WindSettings(north_mps=north, east_mps=east, gust_std_mps=args.gust),
-        controller_rate_hz=args.controller_hz,
-        lockstep=args.lockstep,
-        signing_key=None if args.signing_passphrase is None else signing_key(args.signing_passphrase),
-    )
-
-    def ready(served, vehicle):
-        print("SITL vehicle (sysid 1) serving " + ", ".join(served), flush=True)
-
-    async def main():
-        task = asyncio.create_task(run_sitl(settings, ready))
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, task.cancel)
-        try:
-            await task
-        except asyncio.CancelledError:
-            pass
-        print("SITL vehicle stopped", flush=True)
-
-    try:
-        asyncio.run(main())
-    except OSError as e:
-        raise ValueError(f"cannot open a link: {e}") from None
     return 0
 
 

@@ -387,8 +387,8 @@ class SitlVehicle:
         if msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED or self.fc.mode != MODES["GUIDED"]:
             return False
         mask = msg.type_mask
-        pos = None if mask & 0b111 == 0b111 else np.array([msg.x, msg.y, msg.z], dtype=float)
-        vel = None if mask & 0b111000 == 0b111000 else np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+        pos = None if (mask & 0b111) == 0b111 else np.array([msg.x, msg.y, msg.z], dtype=float)
+        vel = None if (mask & 0b111000) == 0b111000 else np.array([msg.vx, msg.vy, msg.vz], dtype=float)
         yaw = None if mask & 1024 else float(msg.yaw)
         for v in (pos, vel):
             if v is not None and not np.all(np.isfinite(v)):

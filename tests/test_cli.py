@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from autopilot.cli import main
 from autopilot.demo import random_force_episodes
@@ -37,3 +38,45 @@ def test_train_reports_bad_input_in_one_line(tmp_path, capsys):
     rc = main(["train", str(bad), "--out", str(tmp_path / "m.npz")])
     assert rc == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_sim_options_parse_into_settings_and_bad_ones_are_refused():
+    import argparse
+
+    from autopilot.sim_command import add_sim_parser, settings_from_args
+
+    parser = argparse.ArgumentParser()
+    add_sim_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(
+        [
+            "sim",
+            "--link",
+            "udpin:127.0.0.1:0",
+            "--speedup",
+            "3",
+            "--lockstep",
+            "--wind",
+            "1,2",
+            "--gust",
+            "0.5",
+            "--noise",
+            "0.1,0.05,0.01",
+            "--loss",
+            "0.1",
+            "--latency",
+            "0.02",
+            "--outage",
+            "10,2",
+            "--signing-passphrase",
+            "pw",
+            "--controller-hz",
+            "200",
+        ]
+    )
+    s = settings_from_args(args)
+    assert s.lockstep and s.speedup == 3 and s.wind.east_mps == 2 and s.noise.attitude_rad == 0.01
+    assert s.link_faults[0].down(11.0) and not s.link_faults[0].down(12.5) and len(s.signing_key) == 32
+    bad = parser.parse_args(["sim", "--wind", "north"])
+    with pytest.raises(ValueError, match="--wind"):
+        settings_from_args(bad)
+    assert main(["sim", "--link", "ftp:1.2.3.4:5"]) == 2

@@ -47,6 +47,22 @@ def test_guided_arm_takeoff_and_hold(sitl):
     assert max(abs(a - 5.0) for a in alts) < 0.2
 
 
+def test_position_target_in_guided_and_refusals(sitl):
+    gcs, _, _ = sitl
+    assert gcs.command(999) == 3  # an unknown command: MAV_RESULT_UNSUPPORTED
+    assert gcs.command(176, 1, 77) == FAILED  # no such mode
+    assert gcs.command(22, 0, 0, 0, 0, 0, 0, 8.0) == FAILED  # already flying: takeoff refused
+    mask = 0b110111111000  # position only
+    gcs.conn.mav.set_position_target_local_ned_send(0, 1, 1, 1, mask, 2.0, 1.0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    lat0 = gcs.latest("SIM_STATE").lat_int  # degE7: 1 unit is 1.1 cm north
+    s = gcs.wait_for("SIM_STATE", lambda m: abs(m.vn) < 0.05 and abs(m.lat_int - lat0) > 150, 15)
+    assert s is not None
+    north = (s.lat_int - lat0) / 1e7 * 111_320
+    assert abs(north - 2.0) < 0.3
+    gcs.conn.mav.set_position_target_local_ned_send(0, 1, 1, 1, mask, 0.0, 0.0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert gcs.wait_for("SIM_STATE", lambda m: abs(m.lat_int - lat0) < 30 and abs(m.vn) < 0.05, 15) is not None
+
+
 def test_garbage_and_nan_targets_change_nothing(sitl):
     gcs, _, _ = sitl
     rng = random.Random(0)
