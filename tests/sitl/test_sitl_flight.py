@@ -82,24 +82,25 @@ def test_garbage_and_nan_targets_change_nothing(sitl):
 def test_attitude_targets_in_guided_nogps_then_timeout(sitl):
     gcs, _, _ = sitl
     assert gcs.command(176, 1, GUIDED_NOGPS) == ACCEPTED
+    assert gcs.set_interval(30, 50) == ACCEPTED  # ATTITUDE carries vehicle time
     q = euler_to_quaternion(0.0, math.radians(-10.0), 0.0)
     gcs.drain()
     start = gcs.latest("SIM_STATE")
-    t0 = None
-    reached = None
-    for _ in range(60):  # 20 Hz targets for 3 s of vehicle time
+    t_sent = gcs.latest("ATTITUDE").time_boot_ms / 1000
+    reached_s = None
+    for _ in range(60):  # 20 Hz targets for about 3 s
         gcs.conn.mav.set_attitude_target_send(0, 1, 1, 0x07, list(q), 0, 0, 0, 0.5)
-        s = gcs.latest("SIM_STATE", timeout=1)
-        t0 = t0 or time.time()
-        if reached is None and abs(math.degrees(s.pitch) + 10) < 2:
-            reached = time.time() - t0
-        time.sleep(0.04)
+        att = gcs.latest("ATTITUDE", timeout=1)
+        if reached_s is None and abs(math.degrees(att.pitch) + 10) < 2:
+            reached_s = att.time_boot_ms / 1000 - t_sent
+        time.sleep(0.05)
     s = gcs.latest("SIM_STATE")
-    assert reached is not None and reached < 1.0  # wall clock, generous; in-process test checks 0.5 s
+    assert reached_s is not None and reached_s < 0.5  # in vehicle time (ArduCopter SITL: 0.28 s)
     assert s.vn > 1.0 and abs(s.ve) < 0.2  # nose down flies north
     assert abs(s.alt - start.alt) < 0.5  # thrust 0.5 holds the altitude
     level = gcs.wait_for("SIM_STATE", lambda m: abs(m.pitch) < math.radians(1), 6)
     assert level is not None  # GUID_TIMEOUT levels it
+    assert gcs.command(511, 30, -1) == ACCEPTED
 
 
 def test_land_lands_and_disarms(sitl):
