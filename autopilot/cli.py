@@ -51,6 +51,12 @@ def main(argv: list[str] | None = None) -> int:
 
     add_sim_parser(sub)
 
+    logs = sub.add_parser("logs", help="inspect flight logs (MCAP)")
+    logs_sub = logs.add_subparsers(dest="logs_command", metavar="TOOL")
+    inspect_p = logs_sub.add_parser("inspect", help="duration, topics, rates, planner timing, waypoints, drops")
+    inspect_p.add_argument("file", type=Path, help="an MCAP flight log (a truncated one works too)")
+    inspect_p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
@@ -64,6 +70,13 @@ def main(argv: list[str] | None = None) -> int:
             run_demo(episodes=args.episodes, seed=args.seed, selection=args.selection, as_json=args.json)
         elif args.command == "sim":
             return run_sim(args)
+        elif args.command == "logs":
+            from logs.inspect import format_summary, summarize
+
+            if args.logs_command != "inspect":
+                raise ValueError("choose a tool: autopilot logs inspect FILE")
+            summary = summarize(args.file)
+            print(json.dumps(summary) if args.json else format_summary(summary))
         elif args.command == "train":
             from autopilot.train import run_train
 

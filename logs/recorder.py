@@ -1,0 +1,120 @@
+"""A flight recorder that the control loop feeds and never waits for.
+
+`record(topic, message)` puts the message on a bounded queue and returns at once; a background
+thread writes it to the MCAP file. If the disk cannot keep up and the queue is full, the message
+is dropped and counted (`dropped`), never silently. `close()` (or leaving the `with` block, Ctrl-C
+included) drains the queue and finishes the file. The MCAP file is written without chunks and
+flushed every `flush_s` seconds, so a SIGKILL loses at most about that much data; `logs.reader`
+reads such a truncated file.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from pathlib import Path
+
+from mcap.writer import Writer
+
+from logs.topics import TOPICS
+
+
+class Recorder:
+    def __init__(self, path: str | Path, queue_size: int = 20_000, flush_s: float = 0.5) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, use_chunking=False)
+        self._writer.start(profile="", library="rlrco-autopilot")
+        self._channels: dict[str, int] = {}
+        for topic, schema in TOPICS.items():
+            sid = self._writer.register_schema(
+                name=topic.strip("/").replace("/", "."), encoding="jsonschema", data=json.dumps(schema).encode()
+            )
+            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self._file.flush()
+        self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self.flush_s = flush_s
+        self.dropped = 0
+        self.written = 0
+        self.error: Exception | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="flight-recorder", daemon=True)
+        self._thread.start()
+
+    def record(self, topic: str, message: dict, t_vehicle_s: float | None = None) -> bool:
+        """Queue one message; returns False (and counts a drop) when the queue is full or closed."""
+        if topic not in self._channels:
+            raise ValueError(f"unknown log topic {topic!r}; topics: {sorted(self._channels)}")
+        if self._closed:
+            self.dropped += 1
+            return False
+        wall_ns = time.time_ns()
+        vehicle_ns = wall_ns if t_vehicle_s is None else int(t_vehicle_s * 1e9)
+        try:
+            self._queue.put_nowait((topic, message, wall_ns, vehicle_ns))
+            return True
+        except queue.Full:
+            self.dropped += 1
+            return False
+
+    def _run(self) -> None:
+        last_flush = time.monotonic()
+        while True:
+            try:
+                item = self._queue.get(timeout=self.flush_s)
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                break
+            if item is not None:
+                topic, message, wall_ns, vehicle_ns = item
+                try:
+                    data = json.dumps(message, allow_nan=True, default=_to_json).encode()
+                    self._writer.add_message(
+                        self._channels[topic], log_time=wall_ns, data=data, publish_time=vehicle_ns
+                    )
+                    self.written += 1
+                except (TypeError, ValueError, OSError) as e:
+                    self.error = e
+                    self.dropped += 1
+            if time.monotonic() - last_flush >= self.flush_s:
+                self._flush()
+                last_flush = time.monotonic()
+
+    def _flush(self) -> None:
+        try:
+            self._file.flush()
+        except OSError as e:
+            self.error = e
+
+    def close(self) -> None:
+        """Drain the queue, record the counters and finish the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        counters = {"t_vehicle_s": None, "dropped": self.dropped, "written": self.written}
+        now = time.time_ns()
+        self._queue.put(("/recorder", counters, now, now))  # waits for room: the counters are never dropped
+        self._queue.put(_STOP)
+        self._thread.join()
+        self._writer.finish()
+        self._file.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+_STOP = object()
+
+
+def _to_json(value):
+    """numpy scalars and arrays as plain JSON."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"cannot log {type(value).__name__}")

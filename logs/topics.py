@@ -1,0 +1,66 @@
+"""The flight-log topics: the contract between the recorder, the tools and the service.
+
+Every message is JSON. `t_vehicle_s` is vehicle time (the autopilot's clock: time_boot_ms or the
+SITL's simulated time); the MCAP log time is wall time (ns since the epoch) and the publish time
+is vehicle time (ns). Frames: local NED (x north, y east, z down) for positions and velocities
+unless a field says otherwise; angles in radians; body frame FRD.
+
+The table of topics, fields and units is in logs/README.md; the JSON schemas are below.
+"""
+
+from __future__ import annotations
+
+MAVLINK_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "type": {"type": "string"},
+        "src_system": {"type": "integer"},
+        "src_component": {"type": "integer"},
+        "fields": {"type": "object"},
+        "raw_b64": {"type": "string"},
+    },
+}
+TIMED = {"t_vehicle_s": {"type": "number", "description": "vehicle time, s"}}
+
+TOPICS: dict[str, dict] = {
+    "/mavlink/in": MAVLINK_SCHEMA,
+    "/mavlink/out": MAVLINK_SCHEMA,
+    "/state": {
+        "type": "object",
+        "properties": {**TIMED, "names": {"type": "array"}, "values": {"type": "array"}},
+    },
+    "/command": {"type": "object", "properties": {**TIMED, "kind": {"type": "string"}, "fields": {"type": "object"}}},
+    "/planner/cycle": {
+        "type": "object",
+        "properties": {
+            **TIMED,
+            "status": {"type": "string"},
+            "relaxed_stages": {"type": "integer"},
+            "sqp_iterations": {"type": "integer"},
+            "qp_iterations": {"type": "integer"},
+            "qp_solves": {"type": "integer"},
+            "cycle_ms": {"type": "number"},
+            "qp_ms": {"type": "number"},
+            "linearize_ms": {"type": "number"},
+            "deadline_hit": {"type": "boolean"},
+            "states": {"type": "array"},
+            "actions": {"type": "array"},
+            "std": {"type": "array"},
+        },
+    },
+    "/mission": {
+        "type": "object",
+        "properties": {
+            **TIMED,
+            "event": {"type": "string"},
+            "waypoint_index": {"type": "integer"},
+            "north_m": {"type": "number"},
+            "east_m": {"type": "number"},
+        },
+    },
+    "/log": {"type": "object", "properties": {**TIMED, "level": {"type": "string"}, "text": {"type": "string"}}},
+    "/recorder": {
+        "type": "object",
+        "properties": {**TIMED, "dropped": {"type": "integer"}, "written": {"type": "integer"}},
+    },
+}

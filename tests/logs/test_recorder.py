@@ -1,0 +1,84 @@
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from autopilot.cli import main
+from logs.reader import read_log
+from logs.recorder import Recorder
+
+
+def test_round_trip_with_numpy_values_and_inspect(tmp_path, capsys):
+    path = tmp_path / "flight.mcap"
+    with Recorder(path) as rec:
+        for k in range(50):
+            rec.record(
+                "/state",
+                {"t_vehicle_s": k * 0.04, "names": ["vx_mps", "vy_mps"], "values": np.array([0.6, 0.8])},
+                t_vehicle_s=k * 0.04,
+            )
+            rec.record(
+                "/planner/cycle",
+                {
+                    "t_vehicle_s": k * 0.04,
+                    "status": "optimal",
+                    "cycle_ms": 5.0 + k % 3,
+                    "relaxed_stages": 0,
+                    "deadline_hit": False,
+                },
+            )
+        rec.record("/mission", {"t_vehicle_s": 1.0, "event": "waypoint_reached", "waypoint_index": 0})
+        with pytest.raises(ValueError, match="unknown log topic"):
+            rec.record("/bogus", {})
+    msgs = list(read_log(path))
+    assert [m.topic for m in msgs].count("/state") == 50
+    state = next(m for m in msgs if m.topic == "/state")
+    assert state.data["values"] == [0.6, 0.8] and state.vehicle_ns == 0
+    assert msgs[-1].topic == "/recorder" and msgs[-1].data["dropped"] == 0
+    assert main(["logs", "inspect", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "/planner/cycle" in out and "max horizontal speed 1.00 m/s" in out and "waypoint 0" in out
+
+
+def test_full_queue_drops_are_counted(tmp_path):
+    rec = Recorder(tmp_path / "f.mcap", queue_size=1)
+    sent = 2000
+    ok = sum(rec.record("/log", {"t_vehicle_s": 0.0, "level": "info", "text": "x" * 100}) for _ in range(sent))
+    rec.close()
+    assert rec.dropped == sent - ok and rec.dropped > 0
+    assert rec.written == ok + 1  # + the closing counters
+
+
+def test_a_killed_recorder_leaves_a_readable_file(tmp_path):
+    path = tmp_path / "crash.mcap"
+    child = textwrap.dedent(f"""
+        import time
+        from logs.recorder import Recorder
+        rec = Recorder({str(path)!r}, flush_s=0.2)
+        k = 0
+        while True:
+            rec.record("/log", {{"t_vehicle_s": k * 0.01, "level": "info", "text": str(k)}})
+            k += 1
+            time.sleep(0.005)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", child], cwd=os.getcwd())
+    time.sleep(2.5)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    msgs = list(read_log(path))
+    assert len(msgs) > 150  # about 2 s at 200 Hz, less what the last flush missed
+    texts = [int(m.data["text"]) for m in msgs]
+    assert texts == list(range(len(texts)))  # nothing garbled, nothing out of order
+
+
+def test_not_an_mcap_file(tmp_path):
+    bad = tmp_path / "x.mcap"
+    bad.write_bytes(b"hello")
+    with pytest.raises(ValueError, match="not an MCAP"):
+        list(read_log(bad))
+    assert main(["logs", "inspect", str(bad)]) == 2
