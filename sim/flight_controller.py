@@ -177,8 +177,9 @@ class FlightController:
     def set_attitude_target(self, target: AttitudeTarget) -> bool:
         if self.mode not in GUIDED_MODES:
             return False
-        if self.landed and self.armed and target.thrust > 0.5 and not (int(self.params["GUID_OPTIONS"]) & 8):
-            self.landed = False  # positive climb while landed and armed starts a takeoff
+        raw = bool(int(self.params["GUID_OPTIONS"]) & 8)
+        if self.landed and self.armed and target.thrust > (0.1 if raw else 0.5):
+            self.landed = False  # a climb (or raw thrust above idle) while landed and armed starts a takeoff
         self._attitude_target = target
         return True
 
@@ -226,6 +227,7 @@ class FlightController:
 
         if raw_collective is not None:
             collective_n = max(raw_collective, 0.0) * 4 * self.airframe.max_thrust_per_motor_n
+            self._pos_target[2] = truth.position_ned_m[2]  # after a timeout, hold the altitude reached
         else:
             if climb_mps is None:
                 climb_mps = float(clip(truth.position_ned_m[2] - self._pos_target[2], -1.0, 1.0))

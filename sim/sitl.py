@@ -52,7 +52,7 @@ STREAM_GROUPS = {
     M.MAV_DATA_STREAM_POSITION: (33, 32),  # GLOBAL_POSITION_INT, LOCAL_POSITION_NED
     M.MAV_DATA_STREAM_EXTRA1: (30,),  # ATTITUDE
     M.MAV_DATA_STREAM_EXTRA3: (147,),  # BATTERY_STATUS
-    M.MAV_DATA_STREAM_RAW_SENSORS: (26,),  # SCALED_IMU
+    M.MAV_DATA_STREAM_RAW_SENSORS: (),  # ArduCopter: RAW_IMU, SCALED_IMU2/3, not simulated (SCALED_IMU: no group)
 }
 MISSION_MESSAGES = {
     "MISSION_COUNT",
@@ -315,14 +315,15 @@ class SitlVehicle:
         if not all(math.isfinite(v) for v in p[:4]):
             return M.MAV_RESULT_DENIED
         if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = int(round(p[1])) in FORCE_CODES
+            code = int(round(p[1]))
+            force = code in FORCE_CODES if p[0] == 1 else code == 21196  # ArduPilot force-disarms only with 21196
             if p[0] == 1:
                 return A if self.fc.arm(truth, force=force)[0] else F
             if p[0] == 0:
                 return A if (not self.fc.armed or self.fc.disarm(force=force)) else F
             return M.MAV_RESULT_DENIED
         if command == M.MAV_CMD_DO_SET_MODE:
-            return A if self._set_mode(int(p[1]), truth) else F
+            return A if int(p[0]) & 1 and self._set_mode(int(p[1]), truth) else F
         if command == M.MAV_CMD_NAV_TAKEOFF:
             return A if math.isfinite(p[6]) and self.fc.takeoff(float(p[6]), truth) else F
         if command == M.MAV_CMD_NAV_LAND:
@@ -471,7 +472,7 @@ class SitlVehicle:
             | M.MAV_MODE_FLAG_STABILIZE_ENABLED
             | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         )
-        if fc.mode in GUIDED_MODES:
+        if fc.mode in (4, 9, 17) and fc._attitude_target is None:  # while position control is active
             base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
         if fc.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED

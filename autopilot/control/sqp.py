@@ -96,7 +96,7 @@ class SqpPlanner:
             A = np.vstack([self._A[1:], self._A[-1:]])
             relaxed = max(0, self._relaxed - 1)
             budget = st.num_linearizations
-        if new_objective:
+        if self.qp.objective is not resolved:  # also undoes an objective whose cycle raised
             self.qp.set_objective(resolved)
         stats = dict(sqp=0, qp_iters=0, qp_solves=0, lin_s=0.0, qp_s=0.0)
         status, soft, step_norm, converged, deadline_hit, message = "optimal", False, math.nan, False, False, ""
@@ -235,8 +235,8 @@ class SqpPlanner:
         """Hard QP, relaxing 5 % more of the horizon while infeasible, then the L1 form."""
         while True:
             res = self._timed_solve(self.qp, X, A, Fx, Fa, f, relaxed, t_end, stats)
-            if res.ok or res.timed_out:
-                return res, relaxed, False
+            if res.ok or res.timed_out or not res.infeasible:
+                return res, relaxed, False  # solved, out of time, or a numerical failure: no relaxing
             if time.perf_counter() >= t_end:
                 return res, relaxed, False  # out of time: the caller falls back
             if relaxed + self.block > self.max_relax:

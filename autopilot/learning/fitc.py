@@ -332,7 +332,7 @@ def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) ->
 
     failed = 0
 
-    def optimize(theta0: NDArray, Zs: NDArray, ts: NDArray, max_iter: int) -> tuple[float, NDArray] | None:
+    def optimize(theta0: NDArray, Zs: NDArray, ts: NDArray, max_iter: int) -> tuple[float, NDArray, float] | None:
         nonlocal failed
         jitter = settings.jitter
         # Find a jitter that works at the start point; it is then held fixed for exact gradients.
@@ -355,7 +355,7 @@ def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) ->
         if not np.isfinite(res.fun):
             failed += 1
             return None
-        return float(res.fun) / len(ts), res.x
+        return float(res.fun) / len(ts), res.x, jitter
 
     t0 = time.perf_counter()
     screened = [r for r in (optimize(s, Z[sub], t[sub], settings.max_iter_screen) for s in starts) if r is not None]
@@ -366,7 +366,7 @@ def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) ->
     if len(sub) == n:
         best = screened[0]
     else:
-        polished = [optimize(th, Z, t, settings.max_iter_polish) for _, th in screened[: settings.polish_top]]
+        polished = [optimize(th, Z, t, settings.max_iter_polish) for _, th, _ in screened[: settings.polish_top]]
         polished = [r for r in polished if r is not None]
         if not polished:
             raise RuntimeError("every polished FITC restart failed on the full data")
@@ -379,4 +379,5 @@ def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) ->
         screen_s=t1 - t0,
         polish_s=time.perf_counter() - t1,
     )
-    return fitc_posterior(X, y, X[inducing_idx], best[1], jitter=settings.jitter, info=info)
+    # the posterior uses the jitter the likelihood was maximised with (raised for an ill-conditioned K_uu)
+    return fitc_posterior(X, y, X[inducing_idx], best[1], jitter=best[2], info=info)

@@ -71,3 +71,17 @@ def test_land_lands_and_disarms(hovering):
     assert hovering.fc.set_mode(MODES["LAND"], hovering.fdm.truth())
     tr = hovering.run(14.0)
     assert tr.on_ground and not hovering.fc.armed
+
+
+def test_raw_thrust_option_takes_off_and_holds_altitude_after_the_timeout():
+    v = Vehicle()
+    fc = v.fc
+    fc.params["GUID_OPTIONS"] = 8.0  # SET_ATTITUDE_TARGET thrust is raw collective
+    tr = v.fdm.truth()
+    assert fc.set_mode(MODES["GUIDED_NOGPS"], tr) and fc.arm(tr)[0]
+    fc.set_attitude_target(AttitudeTarget(np.zeros(3), None, 0.6, tr.time_s))
+    tr = v.run(2.5)
+    assert not fc.landed and -tr.position_ned_m[2] > 1.0
+    alt = -v.run(3.0).position_ned_m[2]  # the target is now older than GUID_TIMEOUT
+    tr = v.run(3.0)
+    assert fc.armed and abs(-tr.position_ned_m[2] - alt) < 1.0 and tr.velocity_ned_mps[2] < 0.5

@@ -82,6 +82,7 @@ def test_garbage_and_nan_targets_change_nothing(sitl):
 def test_attitude_targets_in_guided_nogps_then_timeout(sitl):
     gcs, _, _ = sitl
     assert gcs.command(176, 1, GUIDED_NOGPS) == ACCEPTED
+    assert gcs.wait_for("HEARTBEAT", lambda m: m.custom_mode == GUIDED_NOGPS, 3).base_mode == 209  # no guided bit
     assert gcs.set_interval(30, 50) == ACCEPTED  # ATTITUDE carries vehicle time
     q = euler_to_quaternion(0.0, math.radians(-10.0), 0.0)
     gcs.drain()

@@ -201,3 +201,22 @@ def test_deadline_and_fallback_plans_satisfy_dynamics_and_bounds():
     planner.reset()
     timed = planner.plan(x0, Objective(np.zeros(4), [1.0, 0, 0, 0]), deadline_s=0.004)
     assert timed.total_s < 0.05 and timed.status in ("optimal", "relaxed", "fallback")
+
+
+def test_a_cycle_that_raised_does_not_leave_its_objective_behind():
+    model = double_integrator()
+    problem = PlannerProblem(("x_m", "v_mps"), ("acc_mps2",), horizon=20, action_lower=[-1.0], action_upper=[1.0])
+    planner = SqpPlanner(problem, model)
+    plus = Objective([1.0, 0.0], [1.0, 0.0])
+    assert planner.plan(np.zeros(2), plus).states[-1, 0] > 0
+
+    class NanModel(LinearModel):
+        def linearize(self, X, A):
+            Fx, Fa, f = super().linearize(X, A)
+            return Fx, Fa, f * np.nan
+
+    planner.set_model(NanModel(model.Ad, model.Bd))
+    with pytest.raises(ValueError):
+        planner.plan(np.zeros(2), Objective([-1.0, 0.0], [1.0, 0.0]))
+    planner.set_model(model)
+    assert planner.plan(np.zeros(2), plus).states[-1, 0] > 0  # still flying towards +1
