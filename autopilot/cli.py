@@ -56,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     inspect_p = logs_sub.add_parser("inspect", help="duration, topics, rates, planner timing, waypoints, drops")
     inspect_p.add_argument("file", type=Path, help="an MCAP flight log (a truncated one works too)")
     inspect_p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    tlog_p = logs_sub.add_parser("tlog", help="export the MAVLink traffic as a .tlog (MAVProxy, mavlogdump.py)")
+    tlog_p.add_argument("file", type=Path, help="an MCAP flight log")
+    tlog_p.add_argument("-o", "--out", type=Path, required=True, help="the .tlog to write")
 
     args = parser.parse_args(argv)
     if args.command is None:
@@ -73,10 +76,15 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "logs":
             from logs.inspect import format_summary, summarize
 
-            if args.logs_command != "inspect":
-                raise ValueError("choose a tool: autopilot logs inspect FILE")
-            summary = summarize(args.file)
-            print(json.dumps(summary) if args.json else format_summary(summary))
+            if args.logs_command == "inspect":
+                summary = summarize(args.file)
+                print(json.dumps(summary) if args.json else format_summary(summary))
+            elif args.logs_command == "tlog":
+                from logs.mavlink_log import export_tlog
+
+                print(f"wrote {export_tlog(args.file, args.out)} MAVLink frames to {args.out}")
+            else:
+                raise ValueError("choose a tool: autopilot logs inspect FILE, autopilot logs tlog FILE -o OUT")
         elif args.command == "train":
             from autopilot.train import run_train
 
