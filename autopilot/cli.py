@@ -59,6 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     tlog_p = logs_sub.add_parser("tlog", help="export the MAVLink traffic as a .tlog (MAVProxy, mavlogdump.py)")
     tlog_p.add_argument("file", type=Path, help="an MCAP flight log")
     tlog_p.add_argument("-o", "--out", type=Path, required=True, help="the .tlog to write")
+    rerun_p = logs_sub.add_parser("rerun", help="build a Rerun recording (.rrd) of a flight, or show it live")
+    rerun_p.add_argument("file", type=Path, help="an MCAP flight log")
+    rerun_p.add_argument("-o", "--out", type=Path, default=None, help="the .rrd to write (default: beside the log)")
+    rerun_p.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead of writing a file")
 
     args = parser.parse_args(argv)
     if args.command is None:
@@ -83,8 +87,16 @@ def main(argv: list[str] | None = None) -> int:
                 from logs.mavlink_log import export_tlog
 
                 print(f"wrote {export_tlog(args.file, args.out)} MAVLink frames to {args.out}")
+            elif args.logs_command == "rerun":
+                from logs.rerun_export import export_rerun
+
+                n = export_rerun(args.file, args.out, spawn=args.spawn)
+                print(
+                    f"converted {n} messages"
+                    + ("" if args.spawn else f" to {args.out or args.file.with_suffix('.rrd')}")
+                )
             else:
-                raise ValueError("choose a tool: autopilot logs inspect FILE, autopilot logs tlog FILE -o OUT")
+                raise ValueError("choose a tool: autopilot logs inspect | tlog | rerun (see --help)")
         elif args.command == "train":
             from autopilot.train import run_train
 
