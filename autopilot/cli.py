@@ -63,6 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     rerun_p.add_argument("file", type=Path, help="an MCAP flight log")
     rerun_p.add_argument("-o", "--out", type=Path, default=None, help="the .rrd to write (default: beside the log)")
     rerun_p.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead of writing a file")
+    plot_p = logs_sub.add_parser("plot", help="the paper's Figure 4 and 5 style PNGs of a flight")
+    plot_p.add_argument("file", type=Path, help="an MCAP flight log")
+    plot_p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: beside the log)")
+    plot_p.add_argument("--speed-limit", type=float, default=1.0, help="the velocity box to draw, m/s (default 1)")
 
     args = parser.parse_args(argv)
     if args.command is None:
@@ -95,8 +99,21 @@ def main(argv: list[str] | None = None) -> int:
                     f"converted {n} messages"
                     + ("" if args.spawn else f" to {args.out or args.file.with_suffix('.rrd')}")
                 )
+            elif args.logs_command == "plot":
+                from logs.figures import flight_series, plot_flight
+                from logs.reader import read_log
+
+                records = list(read_log(args.file))
+                waypoints = [
+                    (m.data["north_m"], m.data["east_m"])
+                    for m in records
+                    if m.topic == "/mission" and "north_m" in m.data and "east_m" in m.data
+                ]
+                out = args.out or args.file.with_suffix("")
+                for p in plot_flight(flight_series(records), out, args.speed_limit, waypoints or None):
+                    print(f"wrote {p}")
             else:
-                raise ValueError("choose a tool: autopilot logs inspect | tlog | rerun (see --help)")
+                raise ValueError("choose a tool: autopilot logs inspect | tlog | rerun | plot (see --help)")
         elif args.command == "train":
             from autopilot.train import run_train
 

@@ -63,3 +63,65 @@ def plot_cartpole(records: list[dict], out_dir: Path) -> list[Path]:
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
     return paths
+
+
+def flight_series(records) -> dict[str, np.ndarray]:
+    """Vehicle time and x, y, vx, vy (m, m/s) from /state messages (x_m/north_m, vx_mps/vn_mps names)."""
+    t, x, y, vx, vy = [], [], [], [], []
+    for m in records:
+        if m.topic != "/state" or m.data.get("t_vehicle_s") is None:
+            continue
+        v = dict(zip(m.data.get("names", []), m.data.get("values", [])))
+        px, py = v.get("x_m", v.get("north_m")), v.get("y_m", v.get("east_m"))
+        ux, uy = v.get("vx_mps", v.get("vn_mps")), v.get("vy_mps", v.get("ve_mps"))
+        if None in (px, py, ux, uy):
+            continue
+        t.append(m.data["t_vehicle_s"])
+        x.append(px)
+        y.append(py)
+        vx.append(ux)
+        vy.append(uy)
+    return {k: np.asarray(v, dtype=float) for k, v in (("t", t), ("x", x), ("y", y), ("vx", vx), ("vy", vy))}
+
+
+def plot_flight(s: dict[str, np.ndarray], out_dir: Path, speed_limit_mps: float = 1.0, waypoints=None) -> list[Path]:
+    """Figure 4 (x-y path: blue accelerating, red decelerating, green constant speed) and Figure 5
+    (x, y position and velocity over time, the velocity constraint dotted)."""
+    if len(s["t"]) < 3:
+        raise ValueError("the log has fewer than 3 state messages with positions and velocities")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    speed = np.hypot(s["vx"], s["vy"])
+    accel = np.gradient(speed, s["t"])
+    colour = np.where(accel > 0.1, "tab:blue", np.where(accel < -0.1, "tab:red", "tab:green"))
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for k in range(len(s["t"]) - 1):
+        ax.plot(s["x"][k : k + 2], s["y"][k : k + 2], color=colour[k], lw=2)
+    if waypoints:
+        w = np.asarray(waypoints, dtype=float)
+        ax.plot(w[:, 0], w[:, 1], "ks", ms=8, label="waypoints")
+        ax.legend()
+    ax.set(xlabel="x (m)", ylabel="y (m)", title="Path: blue accelerating, red decelerating, green constant")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    paths = [out_dir / "fig4_path.png"]
+    fig.tight_layout()
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    a1.plot(s["t"], s["x"], label="x")
+    a1.plot(s["t"], s["y"], label="y")
+    a1.set(ylabel="position (m)")
+    a2.plot(s["t"], s["vx"], label="vx")
+    a2.plot(s["t"], s["vy"], label="vy")
+    for lim in (speed_limit_mps, -speed_limit_mps):
+        a2.axhline(lim, color="k", ls=":", lw=1)
+    a2.set(xlabel="vehicle time (s)", ylabel="velocity (m/s)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend(loc="upper right")
+    paths.append(out_dir / "fig5_position_velocity.png")
+    fig.tight_layout()
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths

@@ -33,3 +33,21 @@ def test_rerun_recording_has_the_path_plan_and_series(tmp_path):
         "/world/waypoints/0",
     ):
         assert e in entities, (e, sorted(entities))
+
+
+def test_flight_plot_tool_writes_figures_4_and_5(tmp_path):
+    log = tmp_path / "flight.mcap"
+    with Recorder(log) as rec:
+        for k in range(100):
+            t = 0.04 * k
+            v = min(1.0, t)  # accelerate, then constant
+            rec.record("/state", {"t_vehicle_s": t, "names": NAMES, "values": [0, 0, v, 0, 0.5 * min(t, 1) ** 2, 0]})
+        rec.record(
+            "/mission", {"t_vehicle_s": 0.0, "event": "waypoint", "waypoint_index": 0, "north_m": 2.0, "east_m": 3.0}
+        )
+    assert main(["logs", "plot", str(log), "-o", str(tmp_path / "figs")]) == 0
+    for name in ("fig4_path.png", "fig5_position_velocity.png"):
+        assert (tmp_path / "figs" / name).stat().st_size > 10_000
+    empty = tmp_path / "empty.mcap"
+    Recorder(empty).close()
+    assert main(["logs", "plot", str(empty)]) == 2  # a clear error, not a traceback
