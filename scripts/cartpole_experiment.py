@@ -25,6 +25,19 @@ from autopilot.progress import Progress  # noqa: E402
 from logs.figures import cartpole_curves, plot_cartpole  # noqa: E402
 
 
+def run_all(args, modes: list[str]) -> list[dict]:
+    """Every (mode, seed) run on the worker processes, with a progress bar; sorted records."""
+    tasks = [(m, args.seed + r) for r in range(args.runs) for m in modes]
+    records = []
+    with ProcessPoolExecutor(max_workers=args.workers) as pool, Progress(len(tasks), "runs", force=True) as bar:
+        futures = {pool.submit(run_cartpole, m, args.episodes, s, args.deadline_ms / 1e3): (m, s) for m, s in tasks}
+        for fut in as_completed(futures):
+            records.append(fut.result())
+            bar.update(f"({futures[fut][0]} seed {futures[fut][1]})")
+    records.sort(key=lambda r: (r["selection"], r["seed"]))
+    return records
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=50, help="independent runs per mode (default 50, the paper's)")
@@ -35,6 +48,13 @@ def main() -> None:
     ap.add_argument("--modes", default="ard,manual", help="variable selections, comma separated")
     ap.add_argument("--deadline-ms", type=float, default=20.0, help="planning budget per step (default 20 = period)")
     ap.add_argument("--quick", action="store_true", help="a few runs, enough episodes to learn (under 5 minutes)")
+    ap.add_argument(
+        "--summarize",
+        type=Path,
+        default=None,
+        metavar="RESULTS_JSON",
+        help="redraw the figures and the summary from an earlier results.json, running nothing",
+    )
     args = ap.parse_args()
     if args.quick:
         args.runs, args.episodes = 3, 6
@@ -46,14 +66,15 @@ def main() -> None:
         ap.error("--runs, --episodes and --workers must be >= 1")
 
     t0 = time.perf_counter()
-    tasks = [(m, args.seed + r) for r in range(args.runs) for m in modes]
-    records = []
-    with ProcessPoolExecutor(max_workers=args.workers) as pool, Progress(len(tasks), "runs", force=True) as bar:
-        futures = {pool.submit(run_cartpole, m, args.episodes, s, args.deadline_ms / 1e3): (m, s) for m, s in tasks}
-        for fut in as_completed(futures):
-            records.append(fut.result())
-            bar.update(f"({futures[fut][0]} seed {futures[fut][1]})")
-    records.sort(key=lambda r: (r["selection"], r["seed"]))
+    if args.summarize is not None:
+        saved = json.loads(args.summarize.read_text())
+        records, wall_s = saved["runs"], saved.get("summary", {}).get("wall_s")
+        args.runs = len({r["seed"] for r in records})
+        args.episodes = min(len(r["episodes"]) for r in records)
+        modes = sorted({r["selection"] for r in records})
+    else:
+        records = run_all(args, modes)
+        wall_s = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     figures = plot_cartpole(records, args.out)
     curves = cartpole_curves(records)
@@ -63,13 +84,13 @@ def main() -> None:
         "episodes": args.episodes,
         "modes": modes,
         "seed": args.seed,
-        "wall_s": time.perf_counter() - t0,
+        "wall_s": wall_s,
         "plan_ms_median": float(np.median(plan_ms)),
         "plan_ms_p99": float(np.percentile(plan_ms, 99)),
         "plan_ms_max": float(plan_ms.max()),
         "plan_steps": int(plan_ms.size),
         "learn_s_mean": float(np.mean([e["learn_s"] for r in records for e in r["episodes"]])),
-        "curves": curves,
+        **curves,  # per mode: success_rate, failures, final_distance_m_mean, final_distance_m_median
         "figures": [str(p) for p in figures],
         "results": str(args.out / "results.json"),
     }

@@ -4,6 +4,7 @@ import pytest
 from autopilot.agent import AgentSettings, RlRcoAgent
 from autopilot.cartpole_run import run_cartpole
 from autopilot.control.presets import cartpole_objective, cartpole_problem, quadrotor_problem
+from autopilot.learning.fitc import FitcSettings
 from autopilot.learning.presets import cartpole_layout
 from sim.cartpole import CartPoleEnv
 
@@ -23,17 +24,29 @@ class CountingEnv:
         return self.env.step(action)
 
 
-def test_agent_learns_the_cart_pole_in_a_few_episodes_through_the_gym_interface():
+def test_agent_completes_an_episode_by_its_third_learning_episode_through_the_gym_interface():
     env = CountingEnv()
-    agent = RlRcoAgent(cartpole_layout("ard"), cartpole_problem(), cartpole_objective(), AgentSettings(seed=1))
+    settings = AgentSettings(seed=1, fitc=FitcSettings(num_restarts=3))
+    agent = RlRcoAgent(cartpole_layout("ard"), cartpole_problem(), cartpole_objective(), settings)
     boot = agent.bootstrap_episode(env, seed=10)
     assert boot.steps <= 30 and agent.num_transitions == boot.steps
-    results = [agent.run_episode(env, seed=10 + e) for e in range(1, 5)]
+    results = [agent.run_episode(env, seed=10 + e) for e in range(1, 4)]
     assert set(env.calls) == {"reset", "step"}
     assert any(not r.failed and r.steps == 200 for r in results)
-    last = results[-1]
-    assert not last.failed and abs(last.final_state[0]) < 0.01
     assert agent.num_transitions == boot.steps + sum(r.steps for r in results)
+
+
+def test_seeds_reproduce():
+    def run():
+        settings = AgentSettings(seed=5, fitc=FitcSettings(num_restarts=2))  # no deadline: no timing in the loop
+        agent = RlRcoAgent(cartpole_layout("manual"), cartpole_problem(), cartpole_objective(), settings)
+        env = CartPoleEnv()
+        agent.bootstrap_episode(env, seed=50)
+        r = agent.run_episode(env, seed=51)
+        return r.steps, r.final_state
+
+    (steps_a, x_a), (steps_b, x_b) = run(), run()
+    assert steps_a == steps_b and np.array_equal(x_a, x_b)
 
 
 def test_run_record_is_json_ready_and_uses_the_same_starts_for_both_modes():

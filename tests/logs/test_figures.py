@@ -16,9 +16,9 @@ def test_curves_and_figures(tmp_path):
         record("manual", 0, [(True, 0.02), (True, 0.002), (True, 0.0002)]),
     ]
     curves = cartpole_curves(records)
-    assert curves["ard"]["success_rate_pct"] == [50.0, 100.0, 100.0]
-    assert curves["ard"]["final_distance_mean_m"][0] == 0.1  # failed runs do not count
-    assert curves["manual"]["final_distance_median_m"][2] == 0.0002
+    assert curves["ard"]["success_rate"] == [0.5, 1.0, 1.0] and curves["ard"]["failures"] == [1, 0, 0]
+    assert curves["ard"]["final_distance_m_mean"][0] == 0.1  # failed runs do not count
+    assert curves["manual"]["final_distance_m_median"][2] == 0.0002
     paths = plot_cartpole(records, tmp_path)
     assert [p.name for p in paths] == ["fig2_success_rate.png", "fig3_final_distance.png"]
     for p in paths:

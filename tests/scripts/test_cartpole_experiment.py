@@ -30,7 +30,7 @@ def test_experiment_script_writes_results_and_figures(tmp_path):
     )
     summary = json.loads(out.stdout)
     assert summary["runs"] == 1 and summary["modes"] == ["manual"]
-    assert len(summary["curves"]["manual"]["success_rate_pct"]) == 2
+    assert len(summary["manual"]["success_rate"]) == 2
     assert (tmp_path / "fig2_success_rate.png").exists() and (tmp_path / "fig3_final_distance.png").exists()
     saved = json.loads((tmp_path / "results.json").read_text())
     assert len(saved["runs"]) == 1

@@ -32,3 +32,16 @@ def test_non_finite_action_is_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError):
         env.step([np.nan])
+
+
+def test_one_step_against_the_equations_by_hand():
+    # x = 0, xdot = 0.5, theta = 0.1, thetadot = -0.2, F = 10 N; total mass 1.1 kg, m l = 0.05 kg m
+    # temp = (10 + 0.05 * 0.04 * sin 0.1) / 1.1 = 9.09109061
+    # thetaacc = (9.8 sin 0.1 - cos 0.1 * temp) / (0.5 (4/3 - 0.1 cos^2 0.1 / 1.1)) = -8.06730545 / 0.62166515
+    #          = -12.97693
+    # xacc = temp - 0.05 * thetaacc * cos 0.1 / 1.1 = 9.67801
+    env = CartPoleEnv()
+    env.reset(state=np.array([0.0, 0.5, 0.1, -0.2]))
+    x, *_ = env.step([10.0])
+    expected = [0.0 + 0.02 * 0.5, 0.5 + 0.02 * 9.67801, 0.1 + 0.02 * -0.2, -0.2 + 0.02 * -12.97693]
+    assert np.allclose(x, expected, atol=2e-6)
