@@ -159,7 +159,8 @@ class PlannerSettings:
     relax_fraction: float = 0.05  # constraints are relaxed on this fraction of the horizon at a time
     max_relax_fraction: float = 0.1  # beyond this, fall back to the L1 exact-penalty QP
     penalty_weight: float = 1e4  # L1 penalty per unit of constraint violation in the fallback QP
-    qp_tol: float = 1e-6  # Clarabel gap and feasibility tolerances
+    qp_tol: float = 1e-6  # Clarabel feasibility tolerance (constraints hold to about this)
+    qp_gap_tol: float = 1e-4  # Clarabel duality-gap tolerances: a step need not be optimal to 1e-6
     qp_max_iter: int = 50  # Clarabel iterations per QP
     iterative_refinement: bool = False  # Clarabel's iterative refinement (off: faster, enough for SQP)
     feasibility_tol: float = 1e-6  # a state further than this outside a bound counts as a violation
@@ -169,7 +170,7 @@ class PlannerSettings:
             raise ValueError("num_linearizations and max_initial_iterations must be >= 1")
         if not 0.0 < self.relax_fraction <= self.max_relax_fraction <= 1.0:
             raise ValueError("need 0 < relax_fraction <= max_relax_fraction <= 1")
-        if self.qp_tol <= 0 or self.step_tol <= 0 or self.defect_tol <= 0 or self.penalty_weight <= 0:
+        if min(self.qp_tol, self.qp_gap_tol, self.step_tol, self.defect_tol, self.penalty_weight) <= 0:
             raise ValueError("tolerances and penalty_weight must be positive")
 
 

@@ -315,7 +315,8 @@ class StagewiseQp:
         s.verbose = False
         s.presolve_enable = False  # presolve would forbid data updates
         s.max_threads = 1
-        s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = self.settings.qp_tol
+        s.tol_feas = self.settings.qp_tol
+        s.tol_gap_abs = s.tol_gap_rel = self.settings.qp_gap_tol
         s.max_iter = self.settings.qp_max_iter
         s.iterative_refinement_enable = self.settings.iterative_refinement
         s.time_limit = max(time_limit_s, 1e-4)

@@ -8,7 +8,7 @@ from autopilot.control.rollout import HoverPlanner, rollout
 from autopilot.control.sqp import SqpPlanner
 from sim.reference_models import CartPoleModel
 
-TIGHT = PlannerSettings(qp_tol=1e-10, step_tol=1e-10, defect_tol=1e-12, qp_max_iter=100)
+TIGHT = PlannerSettings(qp_tol=1e-10, qp_gap_tol=1e-10, step_tol=1e-10, defect_tol=1e-12, qp_max_iter=100)
 
 
 class LinearModel:
