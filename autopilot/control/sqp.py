@@ -235,8 +235,11 @@ class SqpPlanner:
         """Hard QP, relaxing 5 % more of the horizon while infeasible, then the L1 form."""
         while True:
             res = self._timed_solve(self.qp, X, A, Fx, Fa, f, relaxed, t_end, stats)
-            if res.ok or res.timed_out or not res.infeasible:
-                return res, relaxed, False  # solved, out of time, or a numerical failure: no relaxing
+            if res.ok or res.timed_out:
+                return res, relaxed, False
+            # infeasible, or a numerical failure (InsufficientProgress, MaxIterations): relaxing and
+            # the L1 form rescue most of the latter too; falling back at once lost the cart pole
+            # in bench_mpc (104 fallbacks in 500 cycles against 2)
             if time.perf_counter() >= t_end:
                 return res, relaxed, False  # out of time: the caller falls back
             if relaxed + self.block > self.max_relax:
