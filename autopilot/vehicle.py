@@ -110,7 +110,7 @@ class Offboard:
         ]
         v = self._v
         t_ms = int(v.time_s * 1000) & 0xFFFFFFFF
-        v.link.send(
+        v.send(
             v.mav.set_attitude_target_encode(t_ms, v.target_system, v.target_component, 0x07, q, 0, 0, 0, float(thrust))
         )
 
@@ -124,6 +124,8 @@ class Vehicle:
         self.time_s = 0.0  # vehicle time of the latest timestamped message
         self.last_heartbeat_wall_s = time.monotonic()
         self.ignored = 0  # messages from other systems
+        self.last_message_wall_s = time.monotonic()  # any message from the autopilot
+        self.observers: list = []  # callables(direction "in" | "out", msg): e.g. the flight recorder
         self._acks: dict[int, asyncio.Future] = {}
         self._tasks: list[asyncio.Task] = []
 
@@ -167,11 +169,25 @@ class Vehicle:
         async for msg in self.link:
             self._dispatch(msg)
 
+    def send(self, msg) -> None:
+        """Send one message to the vehicle (and show it to the observers)."""
+        self.link.send(msg)
+        for observe in self.observers:
+            observe("out", msg)
+
+    @property
+    def message_age_s(self) -> float:
+        """Wall seconds since any message from the autopilot (the link-loss signal)."""
+        return time.monotonic() - self.last_message_wall_s
+
     def _dispatch(self, msg) -> None:
+        for observe in self.observers:
+            observe("in", msg)
         if msg.get_srcSystem() != self.target_system:
             self.ignored += 1
             return
         kind = msg.get_type()
+        self.last_message_wall_s = time.monotonic()
         if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             self.last_heartbeat_wall_s = time.monotonic()
         if kind == "COMMAND_ACK":
@@ -185,7 +201,7 @@ class Vehicle:
 
     async def _heartbeat(self) -> None:
         while True:
-            self.link.send(
+            self.send(
                 self.mav.heartbeat_encode(
                     M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
                 )
@@ -198,7 +214,7 @@ class Vehicle:
         for attempt in range(attempts):
             fut = asyncio.get_running_loop().create_future()
             self._acks[command] = fut
-            self.link.send(
+            self.send(
                 self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p)
             )
             try:

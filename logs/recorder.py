@@ -18,6 +18,7 @@ from pathlib import Path
 
 from mcap.writer import Writer
 
+from logs.mavlink_log import mavlink_record
 from logs.topics import TOPICS
 
 
@@ -60,6 +61,11 @@ class Recorder:
             self.dropped += 1
             return False
 
+    def record_mavlink(self, direction: str, msg, t_vehicle_s: float | None = None) -> bool:
+        """Queue a pymavlink message for /mavlink/in or /mavlink/out; it is decoded to fields and
+        base64 frame bytes on the writer thread, not on the caller's."""
+        return self.record("/mavlink/in" if direction == "in" else "/mavlink/out", msg, t_vehicle_s)
+
     def _run(self) -> None:
         last_flush = time.monotonic()
         while True:
@@ -72,12 +78,14 @@ class Recorder:
             if item is not None:
                 topic, message, wall_ns, vehicle_ns = item
                 try:
+                    if not isinstance(message, dict):
+                        message = mavlink_record(message)  # a pymavlink message (record_mavlink)
                     data = json.dumps(message, allow_nan=True, default=_to_json).encode()
                     self._writer.add_message(
                         self._channels[topic], log_time=wall_ns, data=data, publish_time=vehicle_ns
                     )
                     self.written += 1
-                except (TypeError, ValueError, OSError) as e:
+                except (TypeError, ValueError, OSError, AttributeError) as e:
                     self.error = e
                     self.dropped += 1
             if time.monotonic() - last_flush >= self.flush_s:

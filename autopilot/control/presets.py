@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from autopilot.control.problem import Objective, PlannerProblem
 from autopilot.learning.presets import CARTPOLE_ACTIONS, CARTPOLE_STATES, QUAD_ACTIONS, QUAD_STATES
@@ -40,13 +41,25 @@ def quadrotor_problem(
     tilt_limit_rad: float = 0.35,
     rate_limit_radps: float = 3.0,
     speed_margin_mps: float = 0.005,
+    action_limit_rad: float | None = None,
+    position_rows: tuple[NDArray, NDArray] | None = None,
 ) -> PlannerProblem:
     """The paper's indoor box |vx|, |vy| <= 1 m/s, plus limits on angles, rates and attitude targets.
 
     The velocity bounds are tightened at every stage by `speed_margin_mps` (the paper's margin of
     error for model and observation error) and twice that at the terminal stage.
+    `action_limit_rad` (default: the tilt limit) bounds the attitude targets, e.g. to the range the
+    training data covered; `position_rows` = (P [r, 2], c [r]) adds the linear constraints
+    P @ [x_m, y_m] <= c on every stage (a geofence in the heading frame).
     """
     v, a, r = speed_limit_mps, tilt_limit_rad, rate_limit_radps
+    u = a if action_limit_rad is None else min(a, action_limit_rad)
+    G_x = g = None
+    if position_rows is not None:
+        P, c = (np.asarray(m, dtype=float) for m in position_rows)
+        G_x = np.zeros((len(c), 8))
+        G_x[:, 6:8] = P
+        g = -c
     return PlannerProblem(
         QUAD_STATES,
         QUAD_ACTIONS,
@@ -54,18 +67,27 @@ def quadrotor_problem(
         dt_s=0.04,
         state_lower=[-a, -a, -r, -r, -v, -v, -INF, -INF],
         state_upper=[a, a, r, r, v, v, INF, INF],
-        action_lower=[-a, -a],
-        action_upper=[a, a],
+        action_lower=[-u, -u],
+        action_upper=[u, u],
         stage_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0],
         terminal_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0],
+        G_x=G_x,
+        g=g,
     )
 
 
-def waypoint_objective(north_m: float, east_m: float) -> Objective:
-    """Reward proportional to minus the squared distance to a target point (x forward, y right)."""
+def waypoint_objective(
+    north_m: float, east_m: float, velocity_weight: float = 0.0, rate_weight: float = 1.0
+) -> Objective:
+    """Reward proportional to minus the squared distance to a target point (x forward, y right).
+
+    `velocity_weight` (s^2) adds -|v|^2 times it: damping that makes the plan arrive slower
+    (less overshoot when the next waypoint turns the path); `rate_weight` penalizes changes of
+    the attitude targets between steps (smoothness)."""
+    w = velocity_weight
     return Objective(
         target_state=[0, 0, 0, 0, 0, 0, north_m, east_m],
-        state_weights=[0, 0, 0, 0, 0, 0, 1.0, 1.0],
+        state_weights=[0, 0, 0, 0, w, w, 1.0, 1.0],
         action_weights=[0.1, 0.1],
-        rate_weights=[1.0, 1.0],
+        rate_weights=[rate_weight, rate_weight],
     )

@@ -20,7 +20,8 @@ EPISODE_COLUMN = "episode"
 
 
 def load_table(path: str | Path) -> dict[str, NDArray]:
-    """Read a table of named numeric columns from .npz (one 1-D array each) or .csv (header row)."""
+    """Read a table of named numeric columns from .npz (one 1-D array each) or .csv (header row),
+    or the samples of a flight log (.mcap of the companion, .tlog; see logs.training_source)."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such data file")
@@ -32,8 +33,15 @@ def load_table(path: str | Path) -> dict[str, NDArray]:
             raise ValueError(f"{path}: cannot read as .npz of numeric columns: {e}") from None
     elif path.suffix == ".csv":
         table = _read_csv(path)
+    elif path.suffix in (".mcap", ".tlog"):
+        from logs.training_source import samples_from_log  # flight logs: one sample per control cycle
+
+        try:
+            table = samples_from_log(path)
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
     else:
-        raise ValueError(f"{path}: unknown data format {path.suffix!r} (use .npz or .csv)")
+        raise ValueError(f"{path}: unknown data format {path.suffix!r} (use .npz, .csv, .mcap or .tlog)")
     lengths = {k: v.shape for k, v in table.items()}
     if not table or any(len(s) != 1 for s in lengths.values()) or len({s for s in lengths.values()}) != 1:
         raise ValueError(f"{path}: columns must be 1-D arrays of equal length, got {lengths}")

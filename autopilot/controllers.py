@@ -1,0 +1,194 @@
+"""What the companion's loop asks each cycle: `step(state, cycle) -> ((roll_rad, pitch_rad), info)`.
+
+- `ExcitationPilot` (for `autopilot collect`): smooth random attitude targets inside a safe box,
+  like a pilot keeping a drone in a room; info is None (no planner).
+- `WaypointController` (for `autopilot fly`): the learned-GP MPC (Algorithm 1) flying waypoints
+  in the heading frame; info is the planner cycle for the log.
+
+Both have `done`, `altitude_m` (the altitude the loop holds), `resume()` (after a link loss) and
+`pop_events()` (mission events for the log).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopilot.control.presets import waypoint_objective
+from autopilot.control.sqp import SqpPlanner
+from autopilot.estimate import QuadState, to_heading_frame
+from autopilot.mission import Waypoint
+
+
+class ExcitationPilot:
+    """Attitude targets = an Ornstein-Uhlenbeck process (time constant `tau_s`, stationary std
+    about sigma sqrt(tau/2)) plus a pilot's pull back towards the box centre and below
+    `max_speed_mps`; clipped to +-`max_tilt_rad`. Done after `duration_s` of vehicle time."""
+
+    def __init__(
+        self,
+        duration_s: float,
+        altitude_m: float,
+        seed: int = 0,
+        period_s: float = 0.04,
+        max_tilt_rad: float = 0.3,
+        max_speed_mps: float = 0.9,
+        tau_s: float = 1.0,
+        sigma: float = 0.12,
+        pull_per_s: float = 0.4,
+    ) -> None:
+        if duration_s <= 0:
+            raise ValueError(f"collection duration must be positive, got {duration_s}")
+        self.duration_s, self.altitude_m, self.period_s = duration_s, altitude_m, period_s
+        self.max_tilt_rad, self.max_speed_mps, self.tau_s, self.sigma = max_tilt_rad, max_speed_mps, tau_s, sigma
+        self.pull_per_s = pull_per_s
+        self.rng = np.random.default_rng(seed)
+        self.ou = np.zeros(2)
+        self.t0: float | None = None
+        self.done = False
+        self.samples = 0
+
+    def resume(self) -> None:
+        self.ou[:] = 0.0
+
+    def pop_events(self) -> list:
+        return []
+
+    def step(self, state: QuadState, cycle: int):
+        if self.t0 is None:
+            self.t0 = state.t_s
+        if state.t_s - self.t0 >= self.duration_s:
+            self.done = True
+        dt = self.period_s
+        self.ou += -self.ou * dt / self.tau_s + self.sigma * math.sqrt(dt) * self.rng.normal(size=2)
+        x = state.values
+        v_des = np.clip(-self.pull_per_s * x[6:8], -self.max_speed_mps, self.max_speed_mps)
+        # roll right accelerates +y, pitch up accelerates -x
+        pilot = np.array([0.25 * (v_des[1] - x[5]), -0.25 * (v_des[0] - x[4])])
+        a = np.clip(pilot + self.ou, -self.max_tilt_rad, self.max_tilt_rad)
+        self.samples += 1
+        return (float(a[0]), float(a[1])), None
+
+
+class WaypointController:
+    """The learned-GP MPC over waypoints given north/east/down from home (converted to the heading
+    frame). A waypoint counts as reached within `tolerance_m`; the next one is the objective in the
+    same cycle. After the last: done (`at_end` land) or keep holding it (`hover`). When the planner
+    falls back (no QP solved in time) the previous plan, shifted, is flown for up to
+    `max_stale_cycles` cycles; beyond that the target is level (hover) until it recovers.
+    `set_waypoints()` changes the mission while flying (the next cycle plans for it)."""
+
+    def __init__(
+        self,
+        planner: SqpPlanner,
+        waypoints: list[Waypoint],
+        heading_rad: float,
+        altitude_m: float,
+        at_end: str = "land",
+        tolerance_m: float = 0.1,
+        budget_s: float = 0.03,
+        model=None,
+        max_stale_cycles: int = 3,
+        velocity_weight: float = 1.5,
+        rate_weight: float = 5.0,
+    ) -> None:
+        if at_end not in ("land", "hover"):
+            raise ValueError(f"--at-end must be land or hover, got {at_end!r}")
+        self.planner, self.heading_rad, self.default_altitude_m = planner, heading_rad, altitude_m
+        self.at_end, self.tolerance_m, self.budget_s = at_end, tolerance_m, budget_s
+        self.model = model if model is not None else planner.model
+        self.problem = planner.problem
+        self.done = False
+        self._events: list = []
+        self.max_stale_cycles = max_stale_cycles
+        self.velocity_weight, self.rate_weight = velocity_weight, rate_weight
+        self.fallbacks_in_row = 0
+        self.set_waypoints(waypoints)
+
+    def set_waypoints(self, waypoints: list[Waypoint]) -> None:
+        """A new mission from its first waypoint (the Python API; also DO_REPOSITION / uploads)."""
+        if not waypoints:
+            raise ValueError("a mission needs at least one waypoint")
+        self.waypoints = list(waypoints)
+        self.targets = [to_heading_frame(w.north_m, w.east_m, self.heading_rad) for w in self.waypoints]
+        self.objectives = [waypoint_objective(x, y, self.velocity_weight, self.rate_weight) for x, y in self.targets]
+        self.index = 0
+        self.finished = False
+        self.done = False
+        self._events.append(
+            (
+                "mission",
+                {
+                    "waypoints": [[w.north_m, w.east_m, w.down_m] for w in self.waypoints],
+                    "waypoint_index": 0,
+                    "heading_rad": self.heading_rad,
+                    "speed_limit_mps": float(self.problem.state_upper[4]),
+                    "tilt_limit_rad": float(self.problem.action_upper[0]),
+                    "north_m": self.waypoints[0].north_m,
+                    "east_m": self.waypoints[0].east_m,
+                },
+            )
+        )
+
+    @property
+    def altitude_m(self) -> float:
+        w = self.waypoints[self.index]
+        return self.default_altitude_m if w.down_m is None else -w.down_m
+
+    def resume(self) -> None:
+        self.planner.reset()
+
+    def pop_events(self) -> list:
+        events, self._events = self._events, []
+        return events
+
+    def step(self, state: QuadState, cycle: int):
+        x = state.values
+        tx, ty = self.targets[self.index]
+        if not self.finished and math.hypot(x[6] - tx, x[7] - ty) < self.tolerance_m:
+            w = self.waypoints[self.index]
+            self._events.append(("waypoint_reached", {"waypoint_index": self.index, "north_m": w.north_m, "east_m": w.east_m}))
+            if self.index + 1 < len(self.waypoints):
+                self.index += 1
+                n = self.waypoints[self.index]
+                self._events.append(("next_waypoint", {"waypoint_index": self.index, "north_m": n.north_m, "east_m": n.east_m}))
+            else:
+                self.finished = True
+                self._events.append(("mission_complete", {"waypoint_index": self.index}))
+                self.done = self.at_end == "land"
+        try:
+            plan = self.planner.plan(x, self.objectives[self.index], deadline_s=self.budget_s)
+        except ValueError as e:  # a non-finite model output: never fly on it
+            return (0.0, 0.0), {"status": "fallback", "message": f"planner refused: {e}"}
+        pr = self.problem
+        a = plan.action
+        # a fallback plan is the previous plan shifted: fine for a few cycles (the planner only ran
+        # out of time once); persistent trouble -> the level hover target
+        self.fallbacks_in_row = self.fallbacks_in_row + 1 if plan.status == "fallback" else 0
+        ok = self.fallbacks_in_row <= self.max_stale_cycles and np.all(np.isfinite(a))
+        action = np.clip(a, pr.action_lower, pr.action_upper) if ok else np.zeros(2)
+        message = plan.message
+        if plan.status == "fallback":
+            message += "; flying the previous plan" if ok else "; level hover target"
+        std = self.model.std(plan.states[:-1], plan.actions) if hasattr(self.model, "std") else None
+        info = {
+            "status": plan.status,
+            "message": message,
+            "level_hover": not ok,
+            "waypoint_index": self.index,
+            "relaxed_stages": plan.relaxed_stages,
+            "violating_stages": plan.violating_stages,
+            "soft": plan.soft,
+            "sqp_iterations": plan.sqp_iterations,
+            "qp_iterations": plan.qp_iterations,
+            "qp_solves": plan.qp_solves,
+            "cycle_ms": plan.total_s * 1e3,
+            "qp_ms": plan.qp_s * 1e3,
+            "linearize_ms": plan.linearize_s * 1e3,
+            "deadline_hit": plan.deadline_hit,
+            "states": plan.states.copy(),
+            "actions": plan.actions.copy(),
+            "std": std,
+        }
+        return (float(action[0]), float(action[1])), info

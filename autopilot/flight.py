@@ -1,0 +1,140 @@
+"""`autopilot collect` and `autopilot fly`: one flight of the companion, from connect to disarm.
+
+Both connect (`--connect URL`), record everything to an MCAP log, prepare the vehicle (streams,
+EKF origin, GUIDED, arming with retries, takeoff), run the 25 Hz loop with their controller and
+land. SIGINT or SIGTERM: level, LAND, wait for disarm, close the log. A pilot's mode change ends
+the flight without landing (the pilot has the vehicle).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import signal
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.companion import Companion, FlightSettings, FlightSummary
+from autopilot.control.presets import quadrotor_problem
+from autopilot.control.sqp import SqpPlanner
+from autopilot.controllers import ExcitationPilot, WaypointController
+from autopilot.mission import Fence, Waypoint, check_mission
+from autopilot.vehicle import Vehicle, VehicleError
+
+
+def default_log_path(kind: str) -> Path:
+    return Path("runs") / "flights" / f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+
+
+def planner_for(
+    model,
+    heading_rad: float,
+    fence: Fence | None,
+    speed_limit_mps: float = 1.0,
+    speed_margin_mps: float = 0.08,
+    fence_margin_m: float = 0.1,
+):
+    """The SQP planner on the learned model: the velocity box, angle, rate and action limits within
+    the region the training data covered, and the fence as linear constraints in the heading frame."""
+    lo, hi = model.data_min, model.data_max
+    sym = lambda i: float(min(-lo[i], hi[i]))  # noqa: E731  (largest symmetric range the data covers)
+    tilt = min(0.35, sym(0), sym(1))
+    rate = min(3.0, sym(2), sym(3))
+    action = min(0.35, sym(8), sym(9))
+    if min(tilt, rate, action) <= 0.02:
+        raise ValueError("the model's training data barely moved the vehicle (angles, rates or targets near 0)")
+    rows = None
+    if fence is not None:
+        c, s = math.cos(heading_rad), math.sin(heading_rad)
+        R = np.array([[c, -s], [s, c]])  # [north, east] = R @ [x, y]
+        rows = (fence.A @ R, fence.b - fence_margin_m)
+    problem = quadrotor_problem(
+        speed_limit_mps=speed_limit_mps,
+        speed_margin_mps=speed_margin_mps,
+        tilt_limit_rad=tilt, rate_limit_radps=rate, action_limit_rad=action, position_rows=rows
+    )
+    return SqpPlanner(problem, model)
+
+
+async def fly_once(
+    connect: str,
+    settings: FlightSettings,
+    log_path: Path,
+    make_controller,
+    say=print,
+    companion_ready=None,
+) -> tuple[FlightSummary, Path]:
+    """Connect, prepare, fly `make_controller(companion)` until done, land; returns the summary."""
+    from logs.recorder import Recorder
+
+    recorder = Recorder(log_path)
+    loop = asyncio.get_running_loop()
+    vehicle = None
+    summary = FlightSummary(result="not flown")
+    try:
+        try:
+            vehicle = await Vehicle.connect(connect)
+        except OSError as e:
+            raise VehicleError(f"cannot open {connect}: {e}") from None
+        companion = Companion(vehicle, settings, recorder, say)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, companion.stop_requested.set)
+        say(f"connected to system {vehicle.target_system} on {connect}; logging to {log_path}")
+        await companion.prepare()
+        controller = make_controller(companion)
+        if companion_ready is not None:
+            companion_ready(companion, controller)
+        summary = await companion.fly(controller)
+        if summary.result in ("complete", "stopped"):
+            await companion.land_and_disarm()
+        elif summary.result == "pilot":
+            say("the pilot has the vehicle: not landing")
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+        if vehicle is not None:
+            await vehicle.close()
+        recorder.close()
+        say(f"log: {log_path} ({recorder.written} messages, {recorder.dropped} dropped)")
+    return summary, log_path
+
+
+def collect(connect: str, settings: FlightSettings, duration_s: float, log_path: Path, seed: int = 0, say=print):
+    """Fly the excitation pattern for `duration_s` of vehicle time; returns (summary, log path)."""
+    make = lambda c: ExcitationPilot(duration_s, settings.altitude_m, seed, settings.period_s)  # noqa: E731
+    return asyncio.run(fly_once(connect, settings, log_path, make, say))
+
+
+def fly(
+    connect: str,
+    settings: FlightSettings,
+    model,
+    waypoints: list[Waypoint],
+    log_path: Path,
+    fence: Fence | None = None,
+    at_end: str = "land",
+    budget_s: float = 0.03,
+    say=print,
+    companion_ready=None,
+):
+    """Fly a waypoint mission with the learned-GP MPC; returns (summary, log path)."""
+    check_mission(waypoints, fence)
+
+    def make(companion: Companion):
+        heading = companion.estimator.heading_rad
+        planner = planner_for(model, heading, fence)
+        return WaypointController(planner, waypoints, heading, settings.altitude_m, at_end, budget_s=budget_s, model=model)
+
+    return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready))
+
+
+def settings_from_args(args) -> FlightSettings:
+    return replace(
+        FlightSettings(),
+        altitude_m=args.altitude,
+        heading_deg=args.heading,
+        mode=args.mode,
+    )

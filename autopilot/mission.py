@@ -1,0 +1,168 @@
+"""Waypoint missions and geofences in the local frame of home (north, east, down; metres).
+
+Sources: `--waypoint N,E[,D]` strings, a QGroundControl `.plan` file (its NAV_WAYPOINT items and
+its first inclusion polygon as the fence; latitudes and longitudes are converted to metres from
+the plan's `plannedHomePosition`, which is taken to be the vehicle's home), or the mission
+stored on the vehicle (see `autopilot.mission_protocol`). Every error names the file and item.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+EARTH_RADIUS_M = 6378137.0
+MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = 16, 21, 22
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    north_m: float
+    east_m: float
+    down_m: float | None = None  # None: keep the flight altitude
+
+    def __post_init__(self) -> None:
+        values = (self.north_m, self.east_m) + (() if self.down_m is None else (self.down_m,))
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"waypoint coordinates must be finite numbers, got {values}")
+        if self.down_m is not None and self.down_m > -0.3:
+            raise ValueError(f"waypoint D = {self.down_m} m is not at least 0.3 m above home (D is down)")
+
+
+@dataclass(frozen=True)
+class Fence:
+    """A convex inclusion fence as half-planes: A @ [north, east] <= b."""
+
+    A: NDArray  # [k, 2]
+    b: NDArray  # [k]
+
+    @staticmethod
+    def box(north_min: float, north_max: float, east_min: float, east_max: float) -> Fence:
+        if not (north_min < north_max and east_min < east_max):
+            raise ValueError(f"fence box needs N_MIN < N_MAX and E_MIN < E_MAX, got {north_min, north_max, east_min, east_max}")
+        A = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        return Fence(A, np.array([north_max, -north_min, east_max, -east_min]))
+
+    @staticmethod
+    def polygon(vertices_ne: NDArray, where: str = "fence") -> Fence:
+        """From the vertices [k, 2] of a convex polygon (either orientation)."""
+        V = np.asarray(vertices_ne, dtype=float)
+        if V.ndim != 2 or V.shape[1] != 2 or len(V) < 3 or not np.all(np.isfinite(V)):
+            raise ValueError(f"{where}: a fence polygon needs at least 3 finite vertices")
+        edges = np.roll(V, -1, axis=0) - V
+        cross = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+        if not (np.all(cross > 1e-9) or np.all(cross < -1e-9)):
+            raise ValueError(f"{where}: the fence polygon is not convex (only convex fences become linear constraints)")
+        sign = 1.0 if cross[0] > 0 else -1.0  # counter-clockwise in (N, E) coordinates: interior on the left
+        normals = sign * np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        return Fence(normals, np.einsum("ij,ij->i", normals, V))
+
+    def margin_m(self, north_m: float, east_m: float) -> float:
+        """Distance inside the fence (negative outside)."""
+        return float(np.min(self.b - self.A @ np.array([north_m, east_m])))
+
+    def contains(self, north_m: float, east_m: float, margin_m: float = 0.0) -> bool:
+        return self.margin_m(north_m, east_m) >= margin_m
+
+
+def parse_waypoint(text: str) -> Waypoint:
+    """'N,E' or 'N,E,D' in metres from home (D down, so -3 is 3 m up)."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3):
+        raise ValueError(f"--waypoint takes N,E or N,E,D in metres, got {text!r}")
+    return Waypoint(*values)
+
+
+def parse_fence(text: str) -> Fence:
+    """'N_MIN,N_MAX,E_MIN,E_MAX' in metres from home."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 4:
+        raise ValueError(f"--fence takes N_MIN,N_MAX,E_MIN,E_MAX in metres, got {text!r}")
+    return Fence.box(*values)
+
+
+def _local_ne(lat: float, lon: float, home: tuple[float, float]) -> tuple[float, float]:
+    north = math.radians(lat - home[0]) * EARTH_RADIUS_M
+    east = math.radians(lon - home[1]) * EARTH_RADIUS_M * math.cos(math.radians(home[0]))
+    return north, east
+
+
+def load_plan(path: str | Path) -> tuple[list[Waypoint], Fence | None, bool]:
+    """(waypoints, fence or None, lands at the end) from a QGroundControl .plan file."""
+    path = Path(path)
+    try:
+        plan = json.loads(path.read_text())
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read the plan file: {e}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: not a QGroundControl .plan file (invalid JSON: {e})") from None
+    if not isinstance(plan, dict) or plan.get("fileType") != "Plan" or not isinstance(plan.get("mission"), dict):
+        raise ValueError(f"{path}: not a QGroundControl .plan file (needs fileType 'Plan' and a 'mission')")
+    mission = plan["mission"]
+    home = mission.get("plannedHomePosition")
+    if not (isinstance(home, list) and len(home) >= 2 and all(isinstance(v, int | float) for v in home[:2])):
+        raise ValueError(f"{path}: mission.plannedHomePosition must be [lat, lon, alt]")
+    items = mission.get("items")
+    if not isinstance(items, list):
+        raise ValueError(f"{path}: mission.items must be a list")
+    waypoints, lands = [], False
+    for k, item in enumerate(items):
+        where = f"{path}: mission item {k + 1}"
+        if not isinstance(item, dict) or item.get("type") != "SimpleItem":
+            raise ValueError(f"{where}: only SimpleItem items are supported (surveys and other complex items are not)")
+        command, params = item.get("command"), item.get("params")
+        if command == MAV_CMD_NAV_TAKEOFF:
+            continue  # the companion takes off to --altitude itself
+        if command == MAV_CMD_NAV_LAND:
+            lands = True
+            continue
+        if command != MAV_CMD_NAV_WAYPOINT:
+            raise ValueError(f"{where}: command {command} is not supported (NAV_WAYPOINT 16, TAKEOFF 22, LAND 21 are)")
+        if not (isinstance(params, list) and len(params) == 7):
+            raise ValueError(f"{where}: params must be a list of 7 numbers")
+        lat, lon, alt = params[4], params[5], params[6]
+        if not all(isinstance(v, int | float) and math.isfinite(v) for v in (lat, lon, alt)):
+            raise ValueError(f"{where}: latitude, longitude and altitude must be numbers")
+        if item.get("frame", 3) != 3:
+            raise ValueError(f"{where}: only frame 3 (altitude relative to home) is supported")
+        north, east = _local_ne(lat, lon, (home[0], home[1]))
+        try:
+            waypoints.append(Waypoint(north, east, -float(alt)))
+        except ValueError as e:
+            raise ValueError(f"{where}: {e}") from None
+    if not waypoints:
+        raise ValueError(f"{path}: the mission has no NAV_WAYPOINT items")
+    fence = None
+    polygons = (plan.get("geoFence") or {}).get("polygons") or []
+    inclusion = [p for p in polygons if isinstance(p, dict) and p.get("inclusion", True)]
+    if inclusion:
+        vertices = inclusion[0].get("polygon")
+        if not (isinstance(vertices, list) and all(isinstance(v, list) and len(v) == 2 for v in vertices)):
+            raise ValueError(f"{path}: geoFence polygon must be a list of [lat, lon] pairs")
+        fence = Fence.polygon([_local_ne(v[0], v[1], (home[0], home[1])) for v in vertices], f"{path}: geoFence")
+    return waypoints, fence, lands
+
+
+def check_mission(waypoints: list[Waypoint], fence: Fence | None, margin_m: float = 0.2) -> None:
+    """Pre-flight: a non-empty mission, every waypoint at least `margin_m` inside the fence."""
+    if not waypoints:
+        raise ValueError("the mission has no waypoints")
+    if fence is None:
+        return
+    for k, w in enumerate(waypoints):
+        if not fence.contains(w.north_m, w.east_m, margin_m):
+            raise ValueError(
+                f"waypoint {k + 1} ({w.north_m:.2f} N, {w.east_m:.2f} E) is not {margin_m} m inside the fence"
+            )

@@ -1,0 +1,138 @@
+"""Flight metrics from a companion log: one module for `autopilot logs inspect`, the quadrotor
+experiment script and the flight tests.
+
+Ground truth comes from SIM_STATE in /mavlink/in (simulators send it), positions relative to the
+latest HOME_POSITION (both in degE7, converted with the equirectangular formula of
+`autopilot.mission`), rotated into the heading frame logged with /state. Without SIM_STATE the
+metrics fall back to the estimated state (/state) and say so (`truth_source`).
+
+- max_speed_mps: the largest |v_x| or |v_y| (heading frame) between the mission start and its end;
+- overshoot: for the leg that ends at waypoint i (direction u from the previous waypoint, or from
+  where the mission started), the largest (p - w_i) . u after w_i was reached, until the next
+  waypoint is reached (or the data ends);
+- leg time: from reaching the previous waypoint (or the mission start) to reaching this one; its
+  minimum is distance / v_max + v_max / (g tan(tilt_max)) (accelerate, cruise, brake).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from logs.reader import read_log
+
+GRAVITY_MPS2 = 9.80665
+EARTH_RADIUS_M = 6378137.0
+
+
+def _ne(lat_e7: float, lon_e7: float, home_e7: tuple[float, float]) -> tuple[float, float]:
+    lat0 = home_e7[0] / 1e7
+    north = math.radians((lat_e7 - home_e7[0]) / 1e7) * EARTH_RADIUS_M
+    east = math.radians((lon_e7 - home_e7[1]) / 1e7) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    return north, east
+
+
+def flight_metrics(path: str | Path, records=None) -> dict:
+    """Waypoints reached, max speed, overshoot, leg times, cycle times, relaxations, deadline misses."""
+    records = list(read_log(path)) if records is None else records
+    heading, home = 0.0, None
+    truth_t, truth_ne, truth_v = [], [], []
+    est_t, est_xy, est_v = [], [], []
+    mission, mission_t0, mission_t1, reached = None, None, None, []
+    cycle_ms, compute_ms, statuses = [], [], {}
+    for m in records:
+        d = m.data
+        if m.topic == "/mavlink/in":
+            kind, f = d.get("type"), d.get("fields", {})
+            if kind == "HOME_POSITION":
+                home = (f["latitude"], f["longitude"])
+            elif kind == "SIM_STATE" and home is not None:
+                truth_t.append(m.vehicle_ns / 1e9)
+                truth_ne.append(_ne(f["lat_int"], f["lon_int"], home))
+                truth_v.append((f["vn"], f["ve"]))
+        elif m.topic == "/state":
+            heading = d.get("heading_rad", heading)
+            v = dict(zip(d.get("names", []), d.get("values", [])))
+            if {"x_m", "y_m", "vx_mps", "vy_mps"} <= set(v):
+                est_t.append(d["t_vehicle_s"])
+                est_xy.append((v["x_m"], v["y_m"]))
+                est_v.append((v["vx_mps"], v["vy_mps"]))
+        elif m.topic == "/mission":
+            ev = d.get("event")
+            if ev == "mission":
+                mission, mission_t0, mission_t1, reached = d, d.get("t_vehicle_s"), None, []
+                limits = d
+            elif ev == "waypoint_reached":
+                reached.append((d["waypoint_index"], d["t_vehicle_s"]))
+            elif ev == "mission_complete":
+                mission_t1 = d.get("t_vehicle_s")
+        elif m.topic == "/planner/cycle":
+            cycle_ms.append(d.get("cycle_ms", math.nan))
+            compute_ms.append(d.get("compute_ms", d.get("cycle_ms", math.nan)))
+            statuses[d.get("status", "?")] = statuses.get(d.get("status", "?"), 0) + 1
+    out: dict = {"cycles": len(cycle_ms), "statuses": statuses}
+    if compute_ms:
+        c = np.asarray(compute_ms, dtype=float)
+        out.update(
+            cycle_ms_median=float(np.nanmedian(c)),
+            cycle_ms_p99=float(np.nanpercentile(c, 99)),
+            cycle_ms_max=float(np.nanmax(c)),
+            deadline_misses=int(np.sum(c > 40.0)),
+            relaxations=int(statuses.get("relaxed", 0)),
+            fallbacks=int(statuses.get("fallback", 0)),
+        )
+    c, s = math.cos(heading), math.sin(heading)
+    if truth_t:
+        t = np.asarray(truth_t)
+        ne, vne = np.asarray(truth_ne), np.asarray(truth_v)
+        xy = np.stack([c * ne[:, 0] + s * ne[:, 1], -s * ne[:, 0] + c * ne[:, 1]], axis=1)
+        vxy = np.stack([c * vne[:, 0] + s * vne[:, 1], -s * vne[:, 0] + c * vne[:, 1]], axis=1)
+        out["truth_source"] = "SIM_STATE"
+    elif est_t:
+        t, xy, vxy = np.asarray(est_t), np.asarray(est_xy), np.asarray(est_v)
+        out["truth_source"] = "estimate"
+    else:
+        out["truth_source"] = None
+        return out
+    if mission is None:
+        out["max_speed_mps"] = float(np.abs(vxy).max())
+        return out
+    wps_ne = np.asarray([w[:2] for w in mission["waypoints"]], dtype=float)
+    wps = np.stack([c * wps_ne[:, 0] + s * wps_ne[:, 1], -s * wps_ne[:, 0] + c * wps_ne[:, 1]], axis=1)
+    t0 = mission_t0 if mission_t0 is not None else t[0]
+    t_end = mission_t1 if mission_t1 is not None else t[-1]
+    during = (t >= t0) & (t <= t_end)
+    out["waypoints_total"] = len(wps)
+    out["waypoints_reached"] = len({i for i, _ in reached})
+    out["max_speed_mps"] = float(np.abs(vxy[during]).max()) if during.any() else None
+    v_max = float(limits.get("speed_limit_mps", 1.0))
+    tilt = float(limits.get("tilt_limit_rad", 0.35))
+    start = xy[np.argmin(np.abs(t - t0))]
+    reached_t = dict(reached)
+    legs, overshoots = [], []
+    prev_point, prev_t = start, t0
+    for i, w in enumerate(wps):
+        if i not in reached_t:
+            break
+        r_t = reached_t[i]
+        dist = float(np.linalg.norm(w - prev_point))
+        t_min = dist / v_max + v_max / (GRAVITY_MPS2 * math.tan(tilt))
+        legs.append({"leg": i, "time_s": r_t - prev_t, "min_time_s": t_min, "ratio": (r_t - prev_t) / t_min})
+        u = (w - prev_point) / max(dist, 1e-9)
+        until = reached_t.get(i + 1, t[-1])
+        after = (t >= r_t) & (t <= until)
+        overshoots.append(float(max(0.0, ((xy[after] - w) @ u).max())) if after.any() else 0.0)
+        prev_point, prev_t = w, r_t
+    out["leg_times_s"] = [leg["time_s"] for leg in legs]
+    out["leg_min_times_s"] = [leg["min_time_s"] for leg in legs]
+    out["leg_time_ratio_max"] = max((leg["ratio"] for leg in legs), default=None)
+    out["overshoot_m"] = overshoots
+    out["max_overshoot_m"] = max(overshoots, default=None)
+    out["waypoint_distance_m"] = [
+        float(np.min(np.linalg.norm(xy[(t >= reached_t[i] - 0.05) & (t <= reached_t[i] + 0.05)] - w, axis=1), initial=np.inf))
+        for i, w in enumerate(wps)
+        if i in reached_t
+    ]
+    return out

@@ -1,0 +1,127 @@
+"""Flight logs as training data: one sample per control cycle, named columns like a data table.
+
+From an MCAP log of the companion: each /state message (cycle k) is paired with the /command
+sent in the same cycle k (the action in force over [t_k, t_k + dt]). From a MAVProxy / pymavlink
+`.tlog`: ATTITUDE, LOCAL_POSITION_NED and SET_ATTITUDE_TARGET are resampled on a dt grid of
+vehicle time (the latest of each at every grid point), in the heading frame of the targets' yaw.
+
+Left out: samples on the ground (not in the air), outside GUIDED / GUIDED_NOGPS, or disarmed.
+Irregular timing: a sample whose vehicle time is not dt +- 25 % after the previous one starts a
+new episode (a link gap, a skipped cycle), so no transition spans a gap; `autopilot train`
+never makes a transition across episodes.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.estimate import to_heading_frame
+from autopilot.learning.presets import QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
+from logs.reader import read_log
+
+GUIDED = {"GUIDED", "GUIDED_NOGPS"}
+TIME_COLUMN = "t_vehicle_s"
+
+
+def _table(times, rows, dt_s: float) -> dict[str, np.ndarray]:
+    names = QUAD_STATES + QUAD_ACTIONS
+    if not rows:
+        raise ValueError("no usable samples (in the air, armed, in a guided mode, with commands)")
+    t = np.asarray(times, dtype=float)
+    episode = np.zeros(len(t))
+    steps = np.diff(t)
+    breaks = np.abs(steps - dt_s) > 0.25 * dt_s
+    episode[1:] = np.cumsum(breaks)
+    data = np.asarray(rows, dtype=float)
+    table = {n: data[:, i] for i, n in enumerate(names)}
+    table["episode"] = episode
+    table[TIME_COLUMN] = t
+    return table
+
+
+def samples_from_mcap(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np.ndarray]:
+    """The table of samples of a companion flight log (see the module docstring)."""
+    states, commands = {}, {}
+    for m in read_log(path, topics=["/state", "/command"]):
+        d = m.data
+        cycle = d.get("cycle")
+        if cycle is None:
+            continue
+        if m.topic == "/state":
+            states[cycle] = d
+        elif d.get("kind") == "attitude_target":
+            commands[cycle] = d.get("fields", {})
+    times, rows = [], []
+    for cycle in sorted(states):
+        s, c = states[cycle], commands.get(cycle)
+        if c is None or not s.get("armed") or not s.get("in_air") or s.get("mode") not in GUIDED:
+            continue
+        v = dict(zip(s.get("names", []), s.get("values", [])))
+        try:
+            row = [float(v[n]) for n in QUAD_STATES] + [float(c[n]) for n in QUAD_ACTIONS]
+        except (KeyError, TypeError, ValueError):
+            continue
+        if not all(math.isfinite(x) for x in row):
+            continue
+        times.append(float(s["t_vehicle_s"]))
+        rows.append(row)
+    return _table(times, rows, dt_s)
+
+
+def samples_from_tlog(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np.ndarray]:
+    """Samples from a .tlog: ATTITUDE, LOCAL_POSITION_NED, SET_ATTITUDE_TARGET and HEARTBEAT."""
+    import os
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    from sim.flight_controller import quaternion_to_euler
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such log file")
+    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    att = pos = target = hb = None
+    t_next = None
+    times, rows = [], []
+    while True:
+        msg = log.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED", "SET_ATTITUDE_TARGET", "HEARTBEAT"])
+        if msg is None:
+            break
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            hb = msg
+        elif kind == "SET_ATTITUDE_TARGET":
+            target = msg
+        elif kind == "ATTITUDE":
+            att = msg
+        elif kind == "LOCAL_POSITION_NED":
+            pos = msg
+            t = msg.time_boot_ms / 1000.0
+            if t_next is None:
+                t_next = t
+            if t + 1e-6 < t_next - 0.3 * dt_s or None in (att, target, hb):
+                continue
+            t_next = t + dt_s
+            if not (hb.base_mode & 128) or hb.custom_mode not in (4, 20) or -pos.z < 0.3:
+                continue
+            roll_t, pitch_t, yaw_t = quaternion_to_euler(np.array(target.q, dtype=float))
+            x, y = to_heading_frame(pos.x, pos.y, yaw_t)
+            vx, vy = to_heading_frame(pos.vx, pos.vy, yaw_t)
+            row = [att.roll, att.pitch, att.rollspeed, att.pitchspeed, vx, vy, x, y, roll_t, pitch_t]
+            if all(math.isfinite(v) for v in row):
+                times.append(t)
+                rows.append(row)
+    return _table(times, rows, dt_s)
+
+
+def samples_from_log(path: str | Path) -> dict[str, np.ndarray]:
+    path = Path(path)
+    if path.suffix == ".mcap":
+        return samples_from_mcap(path)
+    if path.suffix == ".tlog":
+        return samples_from_tlog(path)
+    raise ValueError(f"{path}: not a flight log (.mcap or .tlog)")
