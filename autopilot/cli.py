@@ -21,8 +21,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    demo = sub.add_parser("demo", help="run the most complete demonstration available (no hardware needed)")
-    demo.add_argument("--episodes", type=int, default=5, help="learning episodes after the bootstrap (default 5)")
+    demo = sub.add_parser(
+        "demo",
+        help="the whole pipeline on the simulator: collect, train, fly the paper's rectangle (no hardware needed)",
+        description="Start the SITL quadrotor, fly an excitation pattern to collect data, train the GP dynamics "
+        "models, fly the paper's rectangle (+-2, +-3) m under the 1 m/s velocity box with the learned-GP MPC, "
+        "and print a summary and where the logs are. --cartpole runs the extended cart pole agent instead.",
+    )
+    demo.add_argument("--collect", type=float, default=150.0, help="seconds of excitation flight (default 150)")
+    demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
+    demo.add_argument("--cartpole", action="store_true", help="the extended cart pole agent instead of the quadrotor")
+    demo.add_argument("--episodes", type=int, default=5, help="cart pole: learning episodes (default 5)")
     demo.add_argument("--selection", choices=("ard", "manual"), default="ard", help="GP input selection (default ard)")
     demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     demo.add_argument("--json", action="store_true", help="also print the results as one JSON object")
@@ -50,6 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     from autopilot.sim_command import add_sim_parser, run_sim
 
     add_sim_parser(sub)
+    from autopilot.flight_command import add_flight_parsers, run_flight_command
+
+    flight_parsers = add_flight_parsers(sub)
 
     logs = sub.add_parser("logs", help="inspect flight logs (MCAP)")
     logs_sub = logs.add_subparsers(dest="logs_command", metavar="TOOL")
@@ -69,16 +81,24 @@ def main(argv: list[str] | None = None) -> int:
     plot_p.add_argument("--speed-limit", type=float, default=1.0, help="the velocity box to draw, m/s (default 1)")
 
     args = parser.parse_args(argv)
+    from autopilot.vehicle import VehicleError
+
     if args.command is None:
         parser.print_help()
         return 0
     try:
-        if args.command == "demo":
+        if args.command == "demo" and args.cartpole:
             from autopilot.demo import run_demo
 
             if args.episodes < 1:
                 raise ValueError("--episodes must be >= 1")
             run_demo(episodes=args.episodes, seed=args.seed, selection=args.selection, as_json=args.json)
+        elif args.command == "demo":
+            from autopilot.demo import run_quad_demo
+
+            return run_quad_demo(args.out, args.collect, args.seed, args.json)
+        elif args.command in ("collect", "fly"):
+            return run_flight_command(args, parser, flight_parsers, argv)
         elif args.command == "sim":
             return run_sim(args)
         elif args.command == "logs":
@@ -118,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
             from autopilot.train import run_train
 
             run_train(args)
-    except (ValueError, FileNotFoundError) as e:
+    except (ValueError, FileNotFoundError, VehicleError) as e:
         print(f"autopilot {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

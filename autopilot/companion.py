@@ -226,8 +226,10 @@ class Companion:
                 return
             except CommandRefused as e:
                 if time.monotonic() + delay > deadline:
-                    raise VehicleError(f"arming refused for {self.settings.arm_timeout_s:.0f} s: {e}; "
-                                       f"the vehicle said: {self.last_statustext!r}") from None
+                    raise VehicleError(
+                        f"arming refused for {self.settings.arm_timeout_s:.0f} s: {e}; "
+                        f"the vehicle said: {self.last_statustext!r}"
+                    ) from None
                 self.log(f"arming refused ({self.last_statustext or e}); retrying in {delay:.1f} s")
                 if self.stop_requested.is_set():
                     raise VehicleError("stopped while arming") from None
@@ -241,7 +243,9 @@ class Companion:
         err = altitude_m - state.altitude_m
         if abs(err) < 0.03:
             return 0.5
-        climb = float(np.clip(self.settings.climb_gain_per_s * err, -self.settings.max_climb_mps, self.settings.max_climb_mps))
+        climb = float(
+            np.clip(self.settings.climb_gain_per_s * err, -self.settings.max_climb_mps, self.settings.max_climb_mps)
+        )
         return 0.5 + climb / (2 * 2.5) if climb > 0 else 0.5 + climb / (2 * 1.5)
 
     def send_target(self, roll_rad: float, pitch_rad: float, thrust: float, cycle: int | None = None) -> None:
@@ -255,7 +259,12 @@ class Companion:
                     "t_vehicle_s": self.vehicle.time_s,
                     "cycle": cycle,
                     "kind": "attitude_target",
-                    "fields": {"roll_target_rad": roll_rad, "pitch_target_rad": pitch_rad, "yaw_rad": yaw, "thrust": thrust},
+                    "fields": {
+                        "roll_target_rad": roll_rad,
+                        "pitch_target_rad": pitch_rad,
+                        "yaw_rad": yaw,
+                        "thrust": thrust,
+                    },
                 },
             )
 
@@ -358,7 +367,11 @@ class Companion:
                 state.t_s,
             )
             if info is not None:
-                rec.record("/planner/cycle", {"t_vehicle_s": state.t_s, "cycle": cycle, "compute_ms": compute_ms, **info}, state.t_s)
+                rec.record(
+                    "/planner/cycle",
+                    {"t_vehicle_s": state.t_s, "cycle": cycle, "compute_ms": compute_ms, **info},
+                    state.t_s,
+                )
         self.cycle += 1
 
     # -- after the flight ---------------------------------------------------------------------
@@ -378,5 +391,7 @@ class Companion:
             await v.land()
         self.log("landing")
         self.event("landing")
-        await self._wait_until(lambda: not self.armed, timeout_s, "waiting for the vehicle to land and disarm", stoppable=False)
+        await self._wait_until(
+            lambda: not self.armed, timeout_s, "waiting for the vehicle to land and disarm", stoppable=False
+        )
         self.log("landed and disarmed")

@@ -148,11 +148,15 @@ class WaypointController:
         tx, ty = self.targets[self.index]
         if not self.finished and math.hypot(x[6] - tx, x[7] - ty) < self.tolerance_m:
             w = self.waypoints[self.index]
-            self._events.append(("waypoint_reached", {"waypoint_index": self.index, "north_m": w.north_m, "east_m": w.east_m}))
+            self._events.append(
+                ("waypoint_reached", {"waypoint_index": self.index, "north_m": w.north_m, "east_m": w.east_m})
+            )
             if self.index + 1 < len(self.waypoints):
                 self.index += 1
                 n = self.waypoints[self.index]
-                self._events.append(("next_waypoint", {"waypoint_index": self.index, "north_m": n.north_m, "east_m": n.east_m}))
+                self._events.append(
+                    ("next_waypoint", {"waypoint_index": self.index, "north_m": n.north_m, "east_m": n.east_m})
+                )
             else:
                 self.finished = True
                 self._events.append(("mission_complete", {"waypoint_index": self.index}))

@@ -1,6 +1,7 @@
-"""`autopilot demo`: the most complete thing the project does so far.
+"""`autopilot demo`: the whole quadrotor pipeline on the SITL (`run_quad_demo`), or with
+`--cartpole` the extended cart pole agent (`run_demo`).
 
-Now: the RL-RCO agent learns the extended cart pole from scratch in a few episodes (a 30-step
+Cart pole: the RL-RCO agent learns the extended cart pole from scratch in a few episodes (a 30-step
 sinusoid bootstrap, then FITC GP models re-learned after every episode and a 100-step SQP plan
 every 20 ms step), then the learned model's multi-step prediction accuracy is reported on
 held-out episodes of random forces.
@@ -66,3 +67,38 @@ def run_demo(episodes: int = 5, seed: int = 0, selection: str = "ard", as_json: 
     if as_json:
         print(json.dumps(result))
     return result
+
+
+def run_quad_demo(out_dir, collect_s: float = 150.0, seed: int = 0, as_json: bool = False) -> int:
+    """Collect -> train -> fly the rectangle on the SITL; prints the summary. Returns the exit code."""
+    from pathlib import Path
+
+    from autopilot.pipeline import run_pipeline
+
+    out_dir = Path(out_dir)
+    r = run_pipeline(out_dir, collect_s=collect_s, seed=seed)
+    m, f = r["metrics"], r["flight"]
+    from logs.figures import flight_series, plot_flight
+    from logs.reader import read_log
+
+    records = list(read_log(r["logs"]["fly"]))
+    figures = plot_flight(flight_series(records), out_dir, 1.0, [(2, 3), (-2, 3), (-2, -3), (2, -3)])
+    print()
+    print(f"waypoints reached: {m.get('waypoints_reached')}/{m.get('waypoints_total')} (within 10 cm)")
+    print(f"max speed (true, |vx| or |vy|): {m.get('max_speed_mps', float('nan')):.3f} m/s (box 1 m/s)")
+    print(f"max overshoot past a waypoint: {m.get('max_overshoot_m', float('nan')):.3f} m")
+    print(f"leg time / minimum, worst leg: {m.get('leg_time_ratio_max') or float('nan'):.2f}")
+    print(
+        f"cycle time median {m['cycle_ms_median']:.1f} ms, p99 {m['cycle_ms_p99']:.1f} ms; "
+        f"{m['deadline_misses']} deadline misses, {m['relaxations']} relaxed plans, {m['fallbacks']} fallbacks"
+    )
+    print(
+        f"took {r['wall_s']['total']:.0f} s (collect {r['wall_s']['collect']:.0f}, train {r['wall_s']['train']:.0f}, "
+        f"fly {r['wall_s']['fly']:.0f})"
+    )
+    print(f"logs: {r['logs']['collect']}, {r['logs']['fly']}; model: {r['model']}")
+    print(f"figures: {', '.join(str(p) for p in figures)}")
+    print(f"look at the flight: autopilot logs inspect {r['logs']['fly']}  |  autopilot logs rerun {r['logs']['fly']}")
+    if as_json:
+        print(json.dumps(r))
+    return 0 if f["result"] == "complete" and m.get("waypoints_reached") == m.get("waypoints_total") else 1

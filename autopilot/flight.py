@@ -54,7 +54,10 @@ def planner_for(
     problem = quadrotor_problem(
         speed_limit_mps=speed_limit_mps,
         speed_margin_mps=speed_margin_mps,
-        tilt_limit_rad=tilt, rate_limit_radps=rate, action_limit_rad=action, position_rows=rows
+        tilt_limit_rad=tilt,
+        rate_limit_radps=rate,
+        action_limit_rad=action,
+        position_rows=rows,
     )
     return SqpPlanner(problem, model)
 
@@ -126,7 +129,9 @@ def fly(
     def make(companion: Companion):
         heading = companion.estimator.heading_rad
         planner = planner_for(model, heading, fence)
-        return WaypointController(planner, waypoints, heading, settings.altitude_m, at_end, budget_s=budget_s, model=model)
+        return WaypointController(
+            planner, waypoints, heading, settings.altitude_m, at_end, budget_s=budget_s, model=model
+        )
 
     return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready))
 

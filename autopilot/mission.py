@@ -44,7 +44,9 @@ class Fence:
     @staticmethod
     def box(north_min: float, north_max: float, east_min: float, east_max: float) -> Fence:
         if not (north_min < north_max and east_min < east_max):
-            raise ValueError(f"fence box needs N_MIN < N_MAX and E_MIN < E_MAX, got {north_min, north_max, east_min, east_max}")
+            raise ValueError(
+                f"fence box needs N_MIN < N_MAX and E_MIN < E_MAX, got {north_min, north_max, east_min, east_max}"
+            )
         A = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
         return Fence(A, np.array([north_max, -north_min, east_max, -east_min]))
 

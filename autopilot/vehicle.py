@@ -214,9 +214,7 @@ class Vehicle:
         for attempt in range(attempts):
             fut = asyncio.get_running_loop().create_future()
             self._acks[command] = fut
-            self.send(
-                self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p)
-            )
+            self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p))
             try:
                 result = await asyncio.wait_for(fut, timeout_s)
             except TimeoutError:

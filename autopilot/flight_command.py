@@ -1,0 +1,109 @@
+"""`autopilot collect` and `autopilot fly`: the command-line side of `autopilot.flight`.
+
+Every option can also come from `--config FILE.toml` (keys are the long option names, with
+dashes or underscores; `waypoint = ["2,3", "-2,3"]`); options given on the command line win.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tomllib
+from pathlib import Path
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    add = p.add_argument
+    add(
+        "--connect",
+        default="tcp:127.0.0.1:5760",
+        metavar="URL",
+        help="the vehicle: tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or serial:/dev/ttyX:BAUD "
+        "(default tcp:127.0.0.1:5760, where `autopilot sim` and ArduPilot's SITL serve)",
+    )
+    add("--altitude", type=float, default=2.0, help="flight altitude above home, m (default 2)")
+    add("--heading", type=float, default=None, help="heading to hold, deg from north (default: the vehicle's at start)")
+    add("--mode", choices=("GUIDED", "GUIDED_NOGPS"), default="GUIDED", help="guided mode to fly in (default GUIDED)")
+    add("--log", type=Path, default=None, help="the MCAP flight log to write (default runs/flights/KIND-TIME.mcap)")
+    add("--config", type=Path, default=None, help="a TOML file with any of these options")
+
+
+def add_flight_parsers(sub) -> dict[str, argparse.ArgumentParser]:
+    c = sub.add_parser(
+        "collect",
+        help="take off and fly an excitation pattern to record training data",
+        description="Take off and fly smooth random attitude targets inside a safe box (like a pilot keeping "
+        "a drone in a room) for --duration seconds of vehicle time, recording everything to an MCAP log; "
+        "then land. Train on the log with `autopilot train LOG --preset quadrotor`.",
+    )
+    _common(c)
+    c.add_argument(
+        "--duration", type=float, default=480.0, help="seconds of vehicle time (default 480: ~12 000 samples)"
+    )
+    c.add_argument("--seed", type=int, default=0, help="seed of the random attitude targets (default 0)")
+
+    f = sub.add_parser(
+        "fly",
+        help="fly a waypoint mission with the learned-GP MPC",
+        description="Fly waypoints (local frame of home: north, east, down in metres) with the RL-RCO planner "
+        "on a learned model, at 25 Hz, under the velocity box |vx|, |vy| <= --speed-limit, the angle, rate "
+        "and attitude-target limits the training data covered, and the fence. A waypoint is reached within "
+        "10 cm. Ctrl-C lands.",
+    )
+    _common(f)
+    f.add_argument("--model", type=Path, required=False, help="a model file from `autopilot train` (required)")
+    f.add_argument("--waypoint", action="append", default=[], metavar="N,E[,D]", help="a waypoint (repeatable)")
+    f.add_argument("--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence)")
+    f.add_argument("--fence", default=None, metavar="N_MIN,N_MAX,E_MIN,E_MAX", help="a box geofence, m from home")
+    f.add_argument("--at-end", choices=("land", "hover"), default="land", help="after the last waypoint (default land)")
+    return {"collect": c, "fly": f}
+
+
+def _apply_config(parser: argparse.ArgumentParser, sub: argparse.ArgumentParser, argv: list[str] | None, args):
+    """Re-parse with the TOML file's values as defaults (command-line options still win)."""
+    try:
+        config = tomllib.loads(args.config.read_text())
+    except OSError as e:
+        raise ValueError(f"{args.config}: cannot read the config file: {e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{args.config}: not valid TOML: {e}") from None
+    defaults = {}
+    for key, value in config.items():
+        name = key.replace("-", "_")
+        if not hasattr(args, name) or name in ("command", "config"):
+            raise ValueError(f"{args.config}: unknown option {key!r}")
+        defaults[name] = Path(value) if name in ("model", "plan", "log") else value
+    sub.set_defaults(**defaults)
+    return parser.parse_args(argv)
+
+
+def run_flight_command(args, parser=None, subparsers=None, argv=None) -> int:
+    from autopilot.flight import collect, default_log_path, fly, settings_from_args
+    from autopilot.mission import check_mission, load_plan, parse_fence, parse_waypoint
+
+    if args.config is not None and parser is not None:
+        args = _apply_config(parser, subparsers[args.command], argv, args)
+    settings = settings_from_args(args)
+    log_path = args.log or default_log_path(args.command)
+    if args.command == "collect":
+        summary, path = collect(args.connect, settings, args.duration, log_path, args.seed)
+    else:
+        if args.model is None:
+            raise ValueError("--model is required (train one with `autopilot train LOG --preset quadrotor`)")
+        waypoints = [parse_waypoint(w) for w in args.waypoint]
+        fence = parse_fence(args.fence) if args.fence else None
+        at_end = args.at_end
+        if args.plan is not None:
+            plan_wps, plan_fence, lands = load_plan(args.plan)
+            waypoints += plan_wps
+            fence = fence or plan_fence
+            at_end = "land" if lands else at_end
+        if not waypoints:
+            raise ValueError("no mission: give --waypoint N,E[,D] (repeatable) or --plan FILE.plan")
+        check_mission(waypoints, fence)  # before anything connects or arms
+        from autopilot.learning.model_file import load_model
+
+        model = load_model(args.model)
+        summary, path = fly(args.connect, settings, model, waypoints, log_path, fence, at_end)
+    print(json.dumps(summary.as_dict()))
+    return 0 if summary.result in ("complete", "stopped", "pilot") else 1

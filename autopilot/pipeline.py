@@ -1,0 +1,105 @@
+"""Collect -> train -> fly on the SITL: the whole RL-RCO pipeline, for `autopilot demo`,
+`scripts/quad_rectangle.py` and the flight tests.
+
+Starts `autopilot sim` as a separate process (lockstep: the simulator advances 0.04 s per attitude
+target, so the flight is the same however fast this machine is; free-running at `speedup`
+otherwise), connects over TCP on loopback, flies the excitation pattern, trains the quadrotor
+models from that flight's log, flies the paper's rectangle (+-2, +-3) m with the learned-GP MPC
+and computes the metrics from the log (ground truth from SIM_STATE).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from autopilot.companion import FlightSettings
+from autopilot.flight import collect, fly
+from autopilot.learning.dataset import load_table, transitions
+from autopilot.learning.dynamics import train_dynamics
+from autopilot.learning.fitc import FitcSettings
+from autopilot.learning.model_file import save_model
+from autopilot.learning.presets import quadrotor_layout
+from autopilot.mission import Waypoint
+
+RECTANGLE = [Waypoint(2.0, 3.0), Waypoint(-2.0, 3.0), Waypoint(-2.0, -3.0), Waypoint(2.0, -3.0)]
+
+
+@contextlib.contextmanager
+def sitl_process(extra_args=(), speedup: float = 5.0, lockstep: bool = True, log_path: Path | None = None):
+    """`autopilot sim` in a child process serving TCP on a free loopback port; yields the URL."""
+    cmd = [sys.executable, "-m", "autopilot.cli", "sim", "--link", "tcpin:127.0.0.1:0", "--speedup", str(speedup)]
+    cmd += ["--lockstep"] if lockstep else []
+    cmd += list(extra_args)
+    out = open(log_path, "w") if log_path is not None else subprocess.DEVNULL
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=out, text=True)
+    try:
+        line = proc.stdout.readline()
+        if "serving" not in line:
+            raise RuntimeError(f"the SITL did not start: {line!r}")
+        served = line.strip().split("serving ")[1].split(",")[0]
+        yield served.replace("tcpin:", "tcp:")
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        if out is not subprocess.DEVNULL:
+            out.close()
+
+
+def train_from_logs(logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, say=print):
+    """The quadrotor models (m = 40, ARD, `restarts` restarts) from flight logs; returns the model."""
+    from autopilot.train import concat_tables
+
+    layout = quadrotor_layout()
+    X, A, Xn = transitions(concat_tables([load_table(p) for p in logs]), layout)
+    say(f"training the quadrotor GPs on {len(X)} transitions ...")
+    t0 = time.perf_counter()
+    model = train_dynamics(layout, X, A, Xn, FitcSettings(num_restarts=restarts, seed=seed))
+    save_model(model, out)
+    say(f"trained in {time.perf_counter() - t0:.1f} s; model {out}")
+    return model
+
+
+def run_pipeline(
+    out_dir: Path,
+    collect_s: float = 180.0,
+    restarts: int = 10,
+    seed: int = 0,
+    sim_args=(),
+    waypoints=RECTANGLE,
+    say=print,
+) -> dict:
+    """Collect, train, fly; returns the flight summary, the metrics and where everything went."""
+    from logs.metrics import flight_metrics
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    settings = FlightSettings()
+    t0 = time.perf_counter()
+    with sitl_process(sim_args, log_path=out_dir / "sitl.log") as url:
+        say(f"[1/3] collecting {collect_s:.0f} s of excitation flight on the SITL ({url})")
+        collect_summary, collect_log = collect(url, settings, collect_s, out_dir / "collect.mcap", seed, say)
+        if collect_summary.result != "complete":
+            raise RuntimeError(f"the collection flight ended early: {collect_summary.result}")
+        t1 = time.perf_counter()
+        say("[2/3] training")
+        model = train_from_logs([collect_log], out_dir / "quadrotor_model.npz", restarts, seed, say)
+        t2 = time.perf_counter()
+        say("[3/3] flying the rectangle with the learned-GP MPC")
+        summary, fly_log = fly(url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say)
+    t3 = time.perf_counter()
+    metrics = flight_metrics(fly_log)
+    return {
+        "flight": summary.as_dict(),
+        "metrics": metrics,
+        "collect_s": collect_s,
+        "collect_samples": collect_summary.cycles,
+        "wall_s": {"collect": t1 - t0, "train": t2 - t1, "fly": t3 - t2, "total": t3 - t0},
+        "logs": {"collect": str(collect_log), "fly": str(fly_log)},
+        "model": str(out_dir / "quadrotor_model.npz"),
+    }
