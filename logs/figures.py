@@ -99,7 +99,9 @@ def plot_flight(s: dict[str, np.ndarray], out_dir: Path, speed_limit_mps: float 
         raise ValueError("the log has fewer than 3 state messages with positions and velocities")
     out_dir.mkdir(parents=True, exist_ok=True)
     speed = np.hypot(s["vx"], s["vy"])
-    accel = np.gradient(speed, s["t"])
+    k = min(7, len(speed))  # smooth over ~0.3 s at 25 Hz: the colour shows the trend, not sensor noise
+    smooth = np.convolve(np.pad(speed, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
+    accel = np.gradient(smooth, s["t"])
     colour = np.where(accel > 0.1, "tab:blue", np.where(accel < -0.1, "tab:red", "tab:green"))
     fig, ax = plt.subplots(figsize=(6, 6))
     for k in range(len(s["t"]) - 1):

@@ -131,7 +131,11 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     out["overshoot_m"] = overshoots
     out["max_overshoot_m"] = max(overshoots, default=None)
     out["waypoint_distance_m"] = [
-        float(np.min(np.linalg.norm(xy[(t >= reached_t[i] - 0.05) & (t <= reached_t[i] + 0.05)] - w, axis=1), initial=np.inf))
+        float(
+            np.min(
+                np.linalg.norm(xy[(t >= reached_t[i] - 0.05) & (t <= reached_t[i] + 0.05)] - w, axis=1), initial=np.inf
+            )
+        )
         for i, w in enumerate(wps)
         if i in reached_t
     ]

@@ -1,0 +1,91 @@
+"""The paper's quadrotor experiment on the SITL: collect -> train -> fly the rectangle
+(+-2, +-3) m under the 1 m/s velocity box; prints one JSON object and writes Figures 4 and 5.
+
+Everything runs over real sockets: `autopilot sim` (JSBSim quadrotor, ArduCopter-like flight
+controller, lockstep) in a child process and the companion in this one. The metrics come from the
+flight log through `logs.metrics` (the same module `autopilot logs inspect` uses), judged by the
+simulator's ground truth (SIM_STATE):
+
+  waypoints_reached / waypoints_total   within 10 cm
+  max_speed_mps        largest true |v_x| or |v_y| during the mission        (target <= 1.05)
+  max_overshoot_m      largest distance past a waypoint along its leg        (target <= 0.10)
+  leg_times_s, leg_time_ratio_max   leg time over distance / 1 m/s + 1 m/s / (g tan(max tilt)) (<= 1.5)
+  cycle_ms_median, cycle_ms_p99     the control cycle's compute, wall time     (p99 < 40)
+  deadline_misses      cycles whose compute exceeded the 40 ms period          (target 0)
+  relaxations          cycles whose plan relaxed constraints (Algorithm 1)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from autopilot.pipeline import RECTANGLE, run_pipeline  # noqa: E402
+from logs.figures import flight_series, plot_flight  # noqa: E402
+from logs.reader import read_log  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument(
+        "--collect", type=float, default=480.0, help="seconds of excitation flight (default 480, as the paper)"
+    )
+    ap.add_argument("--restarts", type=int, default=10, help="GP hyperparameter restarts (default 10)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--wind", default=None, metavar="N,E", help="steady wind, m/s (default none)")
+    ap.add_argument("--gust", type=float, default=0.0, help="gust standard deviation, m/s (default 0)")
+    ap.add_argument("--out", type=Path, default=Path("runs/quad_rectangle"), help="output folder")
+    args = ap.parse_args()
+    sim_args = ["--seed", str(args.seed)]
+    if args.wind:
+        sim_args += ["--wind", args.wind]
+    if args.gust:
+        sim_args += ["--gust", str(args.gust)]
+    say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+    r = run_pipeline(args.out, args.collect, args.restarts, args.seed, sim_args, say=say)
+    m = r["metrics"]
+    wps = [(w.north_m, w.east_m) for w in RECTANGLE]
+    figures = plot_flight(flight_series(read_log(r["logs"]["fly"])), args.out, 1.0, wps)
+    keys = (
+        "waypoints_reached",
+        "waypoints_total",
+        "max_speed_mps",
+        "max_overshoot_m",
+        "overshoot_m",
+        "leg_times_s",
+        "leg_min_times_s",
+        "leg_time_ratio_max",
+        "cycle_ms_median",
+        "cycle_ms_p99",
+        "cycle_ms_max",
+        "deadline_misses",
+        "relaxations",
+        "fallbacks",
+        "waypoint_distance_m",
+        "truth_source",
+    )
+    out = {k: m.get(k) for k in keys}
+    out.update(
+        result=r["flight"]["result"],
+        late_cycles=r["flight"]["late_cycles"],
+        collect_s=r["collect_s"],
+        collect_samples=r["collect_samples"],
+        wind=args.wind,
+        gust_mps=args.gust,
+        wall_s=r["wall_s"],
+        logs=r["logs"],
+        model=r["model"],
+        figures=[str(p) for p in figures],
+    )
+    (args.out / "results.json").write_text(json.dumps(out, indent=1))
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,200 @@
+"""The companion flying the SITL over real sockets, judged by the simulator's ground truth (SIM_STATE).
+
+The module's fixture runs the whole pipeline once (a 90 s collection, 3 restarts): collect ->
+train -> fly the rectangle. The other tests reuse its model.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from autopilot.companion import FlightSettings  # noqa: E402
+from autopilot.flight import fly  # noqa: E402
+from autopilot.learning.model_file import load_model  # noqa: E402
+from autopilot.mission import Waypoint  # noqa: E402
+from autopilot.pipeline import run_pipeline, sitl_process  # noqa: E402
+from logs.inspect import summarize  # noqa: E402
+from logs.reader import read_log  # noqa: E402
+from tests.sitl.conftest import ROOT, free_udp_port  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pipeline")
+    return run_pipeline(out, collect_s=90.0, restarts=3, seed=1, say=lambda m: None), out
+
+
+def test_pipeline_flies_the_rectangle_inside_the_box(pipeline):
+    r, _ = pipeline
+    m = r["metrics"]
+    assert r["flight"]["result"] == "complete"
+    assert m["truth_source"] == "SIM_STATE"
+    assert m["waypoints_reached"] == m["waypoints_total"] == 4
+    assert max(m["waypoint_distance_m"]) <= 0.10 + 0.02  # true distance when the estimate said 10 cm
+    assert m["max_speed_mps"] <= 1.05
+    assert m["deadline_misses"] == 0
+    assert m["leg_time_ratio_max"] < 2.0
+
+
+def _fly(url, model, waypoints, log, companion_ready=None, **settings):
+    return fly(
+        url, FlightSettings(**settings), model, waypoints, log, say=lambda m: None, companion_ready=companion_ready
+    )
+
+
+def test_waypoint_changed_mid_leg_is_taken_in_the_next_cycle(pipeline, tmp_path):
+    r, _ = pipeline
+    model = load_model(r["model"])
+    changed = {}
+
+    def ready(companion, controller):
+        step = controller.step
+
+        def step_and_change(state, cycle):
+            out = step(state, cycle)
+            if "cycle" not in changed and state.values[6] > 0.8:  # mid-leg towards (3, 0)
+                controller.set_waypoints([Waypoint(0.0, 1.5)])
+                changed["cycle"] = cycle
+            return out
+
+        controller.step = step_and_change
+
+    with sitl_process() as url:
+        summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "change.mcap", ready)
+    assert summary.result == "complete"
+    cycles = {m.data["cycle"]: m.data for m in read_log(log, topics=["/planner/cycle"])}
+    nxt = cycles[changed["cycle"] + 1]
+    # the very next plan ends at the new waypoint, not the old one
+    x_T, y_T = nxt["states"][-1][6], nxt["states"][-1][7]
+    assert abs(x_T - 0.0) < 0.5 and abs(y_T - 1.5) < 0.5
+    reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
+    assert [(d["north_m"], d["east_m"]) for d in reached] == [(0.0, 1.5)]
+
+
+def test_link_outage_stops_commanding_then_resumes(pipeline, tmp_path):
+    r, _ = pipeline
+    model = load_model(r["model"])
+    # free-running at real time: the outage (vehicle time) lasts 2 wall seconds
+    sim = ["--position-delay", "2", "--outage", "8,2"]
+    with sitl_process(sim, speedup=1.0, lockstep=False) as url:
+        summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "outage.mcap")
+    assert summary.result == "complete" and summary.link_losses == 1
+    events = [m.data["event"] for m in read_log(log, topics=["/mission"])]
+    assert events.index("link_lost") < events.index("link_back") < events.index("waypoint_reached")
+    lost_t = next(m.data["t_vehicle_s"] for m in read_log(log, topics=["/mission"]) if m.data["event"] == "link_lost")
+    back_t = next(m.data["t_vehicle_s"] for m in read_log(log, topics=["/mission"]) if m.data["event"] == "link_back")
+    sent = [m for m in read_log(log, topics=["/command"]) if lost_t < m.data["t_vehicle_s"] < back_t]
+    assert sent == []  # nothing commanded while the link was down
+
+
+def test_mode_change_to_alt_hold_stops_commanding(pipeline, tmp_path):
+    r, _ = pipeline
+    model = load_model(r["model"])
+    port = free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    switched = {}
+
+    def ready(companion, controller):
+        step = controller.step
+
+        def step_and_take_over(state, cycle):
+            if "t" not in switched and state.values[6] > 0.5:
+                gcs.mav.command_long_send(1, 1, 176, 0, 1, 2, 0, 0, 0, 0, 0)  # DO_SET_MODE ALT_HOLD
+                switched["t"] = state.t_s
+            return step(state, cycle)
+
+        controller.step = step_and_take_over
+
+    try:
+        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
+            summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "pilot.mcap", ready)
+    finally:
+        gcs.close()
+    assert summary.result == "pilot"
+    beats = [m for m in read_log(log, topics=["/mavlink/in"]) if m.data["type"] == "HEARTBEAT"]
+    t_alt_hold = min(m.vehicle_ns for m in beats if m.data["fields"]["custom_mode"] == 2) / 1e9
+    targets = [m for m in read_log(log, topics=["/mavlink/out"]) if m.data["type"] == "SET_ATTITUDE_TARGET"]
+    assert targets and max(m.vehicle_ns for m in targets) / 1e9 <= t_alt_hold + 1e-6
+    assert all(m.data["fields"]["custom_mode"] == 2 for m in beats if m.vehicle_ns / 1e9 > t_alt_hold)  # never fought
+
+
+def test_sigint_to_autopilot_fly_lands_and_leaves_readable_logs(pipeline, tmp_path):
+    r, _ = pipeline
+    log = tmp_path / "sigint.mcap"
+    with sitl_process() as url:
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "autopilot.cli",
+                "fly",
+                "--connect",
+                url,
+                "--model",
+                r["model"],
+                "--waypoint",
+                "3,0",
+                "--log",
+                str(log),
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        lines = []
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if "holding heading" in line:
+                break
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=120)
+    text = "".join(lines) + out
+    assert proc.returncode == 0, text
+    assert "landing" in text and "landed and disarmed" in text
+    assert json.loads(text.strip().splitlines()[-1])["result"] == "stopped"
+    s = summarize(log)
+    assert s["complete"] and s["dropped"] == 0 and s["topics"]["/state"]["count"] > 5
+
+
+def test_malformed_plan_file_is_refused_before_anything_arms(pipeline, tmp_path):
+    r, _ = pipeline
+    bad = tmp_path / "bad.plan"
+    bad.write_text(
+        '{"fileType": "Plan", "mission": {"plannedHomePosition": [47.0, 8.0, 488], "items": [{"type": '
+        '"SimpleItem", "command": 16, "params": [0, 0, 0, null, "north", 8.0, 5]}]}}'
+    )
+    # a port nobody serves: the plan must be refused before any connection is attempted
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "autopilot.cli",
+            "fly",
+            "--connect",
+            "tcp:127.0.0.1:1",
+            "--model",
+            r["model"],
+            "--plan",
+            str(bad),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "bad.plan: mission item 1: latitude, longitude and altitude must be numbers" in proc.stderr
+    assert "connected" not in proc.stdout
