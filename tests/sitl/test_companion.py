@@ -10,7 +10,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
@@ -116,6 +115,7 @@ def test_mode_change_to_alt_hold_stops_commanding(pipeline, tmp_path):
 
     try:
         with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
+            assert gcs.wait_heartbeat(timeout=10) is not None  # the GCS learns where the vehicle is
             summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "pilot.mcap", ready)
     finally:
         gcs.close()
