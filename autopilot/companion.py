@@ -266,6 +266,7 @@ class Companion:
                         "thrust": thrust,
                     },
                 },
+                self.vehicle.time_s or None,
             )
 
     async def fly(self, controller) -> FlightSummary:

@@ -7,21 +7,25 @@ from pathlib import Path
 
 import numpy as np
 
+from logs.metrics import flight_metrics
 from logs.reader import read_log
 
 
 def summarize(path: str | Path) -> dict:
     """Duration, topics with counts and rates, planner timing and status, mission events, drops."""
+    records = list(read_log(path))
     counts: Counter = Counter()
     first, last = {}, {}
     cycle_ms, statuses, relaxed, deadline = [], Counter(), 0, 0
     speeds, waypoints, recorder = [], [], {}
     t0 = t1 = None
-    for m in read_log(path):
+    for m in records:
         counts[m.topic] += 1
         t = m.wall_ns / 1e9
-        first.setdefault(m.topic, t)
-        last[m.topic] = t
+        # rates in vehicle time where the message has it (vehicle clocks are far below the epoch)
+        tv = m.vehicle_ns / 1e9 if 0 < m.vehicle_ns < 10**17 else t
+        first.setdefault(m.topic, tv)
+        last[m.topic] = tv
         t0 = t if t0 is None else min(t0, t)
         t1 = t if t1 is None else max(t1, t)
         d = m.data
@@ -54,6 +58,7 @@ def summarize(path: str | Path) -> dict:
         "waypoints_reached": waypoints,
         "dropped": recorder.get("dropped"),
     }
+    out["flight"] = flight_metrics(path, records)  # the metrics the quadrotor experiment reports
     if cycle_ms:
         c = np.asarray(cycle_ms, dtype=float)
         out["planner"] = {
@@ -69,9 +74,9 @@ def summarize(path: str | Path) -> dict:
 
 def format_summary(s: dict) -> str:
     lines = [
-        f"{s['file']}: {s['messages']} messages over {s['duration_s']:.1f} s"
+        f"{s['file']}: {s['messages']} messages over {s['duration_s']:.1f} s of wall time"
         + ("" if s["complete"] else "  (truncated: the recorder did not close it; read up to the cut)"),
-        f"{'topic':<20} {'count':>8} {'rate (Hz)':>10}",
+        f"{'topic':<20} {'count':>8} {'rate (Hz)':>10}  (vehicle time where logged)",
     ]
     for topic, t in s["topics"].items():
         lines.append(f"{topic:<20} {t['count']:>8} {t['rate_hz']:>10.1f}")
@@ -80,10 +85,22 @@ def format_summary(s: dict) -> str:
         lines.append(
             f"planner: {p['cycles']} cycles, cycle time median {p['cycle_ms_median']:.1f} ms, "
             f"p99 {p['cycle_ms_p99']:.1f} ms; {p['relaxed_cycles']} relaxed, "
-            f"{p['deadline_misses']} deadline misses; {p['statuses']}"
+            f"{p['deadline_misses']} hit the planning budget; {p['statuses']}"
+        )
+    f = s.get("flight") or {}
+    if f.get("waypoints_total"):
+        lines.append(
+            f"mission: {f['waypoints_reached']}/{f['waypoints_total']} waypoints reached; max |vx|, |vy| "
+            f"{f['max_speed_mps']:.3f} m/s ({f['truth_source']}); max overshoot {f.get('max_overshoot_m') or 0:.3f} m; "
+            f"worst leg time / minimum {f.get('leg_time_ratio_max') or float('nan'):.2f}"
+        )
+    if f.get("cycles"):
+        lines.append(
+            f"control cycles: compute median {f['cycle_ms_median']:.1f} ms, p99 {f['cycle_ms_p99']:.1f} ms, "
+            f"{f['deadline_misses']} deadline misses (> 40 ms), {f['relaxations']} relaxed, {f['fallbacks']} fallbacks"
         )
     if s["max_speed_mps"] is not None:
-        lines.append(f"max horizontal speed {s['max_speed_mps']:.2f} m/s")
+        lines.append(f"max horizontal speed |v| (estimate) {s['max_speed_mps']:.2f} m/s")
     for w in s["waypoints_reached"]:
         lines.append(f"waypoint {w['index']} reached at t = {w['t_vehicle_s']} s")
     lines.append(f"recorder drops: {s['dropped'] if s['dropped'] is not None else 'unknown (file not closed)'}")

@@ -42,7 +42,7 @@ def test_round_trip_with_numpy_values_and_inspect(tmp_path, capsys):
     assert msgs[-1].topic == "/recorder" and msgs[-1].data["dropped"] == 0
     assert main(["logs", "inspect", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "/planner/cycle" in out and "max horizontal speed 1.00 m/s" in out and "waypoint 0" in out
+    assert "/planner/cycle" in out and "max horizontal speed |v| (estimate) 1.00 m/s" in out and "waypoint 0" in out
 
 
 def test_full_queue_drops_are_counted(tmp_path):

@@ -198,3 +198,14 @@ def test_malformed_plan_file_is_refused_before_anything_arms(pipeline, tmp_path)
     assert proc.returncode == 2
     assert "bad.plan: mission item 1: latitude, longitude and altitude must be numbers" in proc.stderr
     assert "connected" not in proc.stdout
+
+
+def test_pipeline_in_wind_with_gusts_reaches_every_waypoint_inside_the_box(tmp_path):
+    r = run_pipeline(
+        tmp_path, collect_s=90.0, restarts=3, seed=1, sim_args=["--wind", "2,0", "--gust", "0.5"], say=lambda m: None
+    )
+    m = r["metrics"]
+    assert r["flight"]["result"] == "complete"
+    assert m["waypoints_reached"] == m["waypoints_total"] == 4
+    assert max(m["waypoint_distance_m"]) <= 0.12
+    assert m["max_speed_mps"] <= 1.05
