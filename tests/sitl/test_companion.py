@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -209,3 +210,22 @@ def test_pipeline_in_wind_with_gusts_reaches_every_waypoint_inside_the_box(tmp_p
     assert m["waypoints_reached"] == m["waypoints_total"] == 4
     assert max(m["waypoint_distance_m"]) <= 0.12
     assert m["max_speed_mps"] <= 1.05
+
+
+def test_training_samples_from_the_log_and_from_its_tlog_agree(pipeline, tmp_path):
+    import numpy as np
+
+    from logs.mavlink_log import export_tlog
+    from logs.training_source import samples_from_mcap, samples_from_tlog
+
+    r, _ = pipeline
+    mcap = Path(r["logs"]["collect"])
+    a = samples_from_mcap(mcap)
+    assert len(a["x_m"]) > 0.9 * r["collect_samples"]  # one sample per control cycle in the air
+    assert np.all(np.isfinite(np.column_stack(list(a.values()))))
+    tlog = tmp_path / "collect.tlog"
+    export_tlog(mcap, tlog)
+    b = samples_from_tlog(tlog)
+    assert abs(len(b["x_m"]) - len(a["x_m"])) < 0.05 * len(a["x_m"])
+    for name in ("vx_mps", "roll_rad", "roll_target_rad"):  # the same flight, resampled from the raw stream
+        assert abs(np.std(b[name]) - np.std(a[name])) < 0.1 * np.std(a[name])
