@@ -25,11 +25,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autopilot.estimate import QuadState, StateEstimator
+from autopilot.link import mavlink
+from autopilot.mission import Waypoint
+from autopilot.mission_protocol import MissionReceiver, local_ne, waypoints_from_items
 from autopilot.vehicle import COPTER_MODES, CommandRefused, CommandTimeout, Vehicle, VehicleError
 
 GUIDED_MODE_NUMBERS = {COPTER_MODES["GUIDED"], COPTER_MODES["GUIDED_NOGPS"]}
 MODE_NAMES = {v: k for k, v in COPTER_MODES.items()}
 MAV_LANDED_STATE_IN_AIR = 2
+M = mavlink
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,11 @@ class Companion:
         self.stop_requested = asyncio.Event()  # set by SIGINT / SIGTERM handlers: land and finish
         self._new_position = asyncio.Event()
         self.cycle = 0  # control cycles since start, all flights
+        self.home_e7: tuple[int, int] | None = None  # HOME_POSITION latitude, longitude (degE7)
+        # set by the flight: called with a new mission (list of Waypoint) from a ground station;
+        # returns None to accept or the reason to refuse
+        self.mission_listener = None
+        self._receiver = MissionReceiver(vehicle, self._uploaded_mission)
         vehicle.observers.append(self._observe)
 
     # -- what the vehicle says ---------------------------------------------------------------
@@ -112,7 +121,12 @@ class Companion:
         v = self.vehicle
         if self.recorder is not None:
             self.recorder.record_mavlink(direction, msg, v.time_s)
-        if direction != "in" or msg.get_srcSystem() != v.target_system:
+        if direction != "in":
+            return
+        if getattr(msg, "target_component", None) == v.link.source[1] and msg.target_system == v.link.source[0]:
+            self._request(msg)  # addressed to the companion itself (routed by the autopilot)
+            return
+        if msg.get_srcSystem() != v.target_system:
             return
         kind = msg.get_type()
         if kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
@@ -121,12 +135,61 @@ class Companion:
                 self._new_position.set()
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             self.heartbeat = msg
+        elif kind == "HOME_POSITION":
+            self.home_e7 = (msg.latitude, msg.longitude)
         elif kind == "EXTENDED_SYS_STATE":
             self.landed_state = msg.landed_state
         elif kind == "STATUSTEXT":
             text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
             self.last_statustext = text.rstrip("\x00")
             self.log(f"vehicle: {self.last_statustext}", "warning" if msg.severity <= 4 else "info")
+
+    def _request(self, msg) -> None:
+        """A ground station's request to the companion: DO_REPOSITION or a mission upload."""
+        kind = msg.get_type()
+        if kind.startswith("MISSION_"):
+            self._receiver.handle(msg)
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            result = M.MAV_RESULT_UNSUPPORTED
+            if msg.command == M.MAV_CMD_DO_REPOSITION:
+                if kind == "COMMAND_LONG":
+                    lat_e7, lon_e7 = msg.param5 * 1e7, msg.param6 * 1e7
+                    alt = msg.param7
+                else:
+                    lat_e7, lon_e7, alt = msg.x, msg.y, msg.z
+                result = M.MAV_RESULT_DENIED
+                if self.home_e7 is not None and math.isfinite(lat_e7 + lon_e7 + alt):
+                    north, east = local_ne(lat_e7, lon_e7, self.home_e7)
+                    try:
+                        wp = Waypoint(north, east, -float(alt) if alt > 0.3 else None)
+                        reason = self._new_mission([wp], "DO_REPOSITION")
+                    except ValueError as e:
+                        reason = str(e)
+                    result = M.MAV_RESULT_ACCEPTED if reason is None else M.MAV_RESULT_DENIED
+            self.vehicle.send(
+                self.vehicle.mav.command_ack_encode(
+                    msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                )
+            )
+
+    def _uploaded_mission(self, items) -> str | None:
+        if self.home_e7 is None:
+            return "no HOME_POSITION yet"
+        try:
+            return self._new_mission(waypoints_from_items(items, self.home_e7), "mission upload")
+        except ValueError as e:
+            self.log(f"mission upload refused: {e}", "warning")
+            return str(e)
+
+    def _new_mission(self, waypoints, source: str) -> str | None:
+        if self.mission_listener is None:
+            return "not flying a mission"
+        reason = self.mission_listener(waypoints)
+        if reason is None:
+            self.log(f"new mission from the ground station ({source}): {len(waypoints)} waypoint(s)")
+        else:
+            self.log(f"{source} refused: {reason}", "warning")
+        return reason
 
     @property
     def mode(self) -> int | None:

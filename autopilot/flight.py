@@ -22,6 +22,7 @@ from autopilot.control.presets import quadrotor_problem
 from autopilot.control.sqp import SqpPlanner
 from autopilot.controllers import ExcitationPilot, WaypointController
 from autopilot.mission import Fence, Waypoint, check_mission
+from autopilot.mission_protocol import download_mission, waypoints_from_items
 from autopilot.vehicle import Vehicle, VehicleError
 
 
@@ -69,6 +70,7 @@ async def fly_once(
     make_controller,
     say=print,
     companion_ready=None,
+    preflight=None,
 ) -> tuple[FlightSummary, Path]:
     """Connect, prepare, fly `make_controller(companion)` until done, land; returns the summary."""
     from logs.recorder import Recorder
@@ -86,6 +88,8 @@ async def fly_once(
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, companion.stop_requested.set)
         say(f"connected to system {vehicle.target_system} on {connect}; logging to {log_path}")
+        if preflight is not None:
+            await preflight(companion)  # e.g. download the vehicle's mission, before anything arms
         await companion.prepare()
         controller = make_controller(companion)
         if companion_ready is not None:
@@ -115,7 +119,7 @@ def fly(
     connect: str,
     settings: FlightSettings,
     model,
-    waypoints: list[Waypoint],
+    waypoints: list[Waypoint] | None,
     log_path: Path,
     fence: Fence | None = None,
     at_end: str = "land",
@@ -123,17 +127,56 @@ def fly(
     say=print,
     companion_ready=None,
 ):
-    """Fly a waypoint mission with the learned-GP MPC; returns (summary, log path)."""
-    check_mission(waypoints, fence)
+    """Fly a waypoint mission with the learned-GP MPC; returns (summary, log path).
+    `waypoints` None: fly the mission stored on the vehicle (downloaded before arming)."""
+    preflight = None
+    if waypoints is None:
+
+        async def preflight(companion: Companion):
+            items = await download_mission(companion.vehicle)
+            home = await vehicle_home(companion, items)
+            waypoints[:] = waypoints_from_items(items, home)
+            check_mission(waypoints, fence)
+            say(f"flying the vehicle's mission: {len(waypoints)} waypoint(s)")
+
+        waypoints = []
+    else:
+        check_mission(waypoints, fence)
 
     def make(companion: Companion):
         heading = companion.estimator.heading_rad
         planner = planner_for(model, heading, fence)
-        return WaypointController(
+        controller = WaypointController(
             planner, waypoints, heading, settings.altitude_m, at_end, budget_s=budget_s, model=model
         )
 
-    return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready))
+        def change_mission(new_waypoints):  # from a ground station (DO_REPOSITION, mission upload)
+            try:
+                check_mission(new_waypoints, fence)
+            except ValueError as e:
+                return str(e)
+            controller.set_waypoints(new_waypoints)
+            return None
+
+        companion.mission_listener = change_mission
+        return controller
+
+    return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight))
+
+
+async def vehicle_home(companion: Companion, items: list) -> tuple[float, float]:
+    """Home (degE7) from HOME_POSITION (asked for, 3 s), else the mission's item 0 (ArduPilot's home)."""
+    try:
+        await companion.vehicle.set_message_interval("HOME_POSITION", 0.5)
+        for _ in range(60):
+            if companion.home_e7 is not None:
+                return companion.home_e7
+            await asyncio.sleep(0.05)
+    except VehicleError:
+        pass
+    if items and items[0].seq == 0 and (items[0].x or items[0].y):
+        return (items[0].x, items[0].y)
+    raise VehicleError("the vehicle reports no home position: cannot place its mission")
 
 
 def settings_from_args(args) -> FlightSettings:

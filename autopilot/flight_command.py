@@ -54,6 +54,11 @@ def add_flight_parsers(sub) -> dict[str, argparse.ArgumentParser]:
     f.add_argument("--model", type=Path, required=False, help="a model file from `autopilot train` (required)")
     f.add_argument("--waypoint", action="append", default=[], metavar="N,E[,D]", help="a waypoint (repeatable)")
     f.add_argument("--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence)")
+    f.add_argument(
+        "--vehicle-mission",
+        action="store_true",
+        help="fly the mission stored on the vehicle (downloaded with the mission protocol before arming)",
+    )
     f.add_argument("--fence", default=None, metavar="N_MIN,N_MAX,E_MIN,E_MAX", help="a box geofence, m from home")
     f.add_argument("--at-end", choices=("land", "hover"), default="land", help="after the last waypoint (default land)")
     return {"collect": c, "fly": f}
@@ -98,9 +103,14 @@ def run_flight_command(args, parser=None, subparsers=None, argv=None) -> int:
             waypoints += plan_wps
             fence = fence or plan_fence
             at_end = "land" if lands else at_end
-        if not waypoints:
-            raise ValueError("no mission: give --waypoint N,E[,D] (repeatable) or --plan FILE.plan")
-        check_mission(waypoints, fence)  # before anything connects or arms
+        if args.vehicle_mission:
+            if waypoints:
+                raise ValueError("--vehicle-mission flies the vehicle's mission: give no --waypoint or --plan")
+            waypoints = None
+        elif not waypoints:
+            raise ValueError("no mission: give --waypoint N,E[,D] (repeatable), --plan FILE.plan or --vehicle-mission")
+        else:
+            check_mission(waypoints, fence)  # before anything connects or arms
         from autopilot.learning.model_file import load_model
 
         model = load_model(args.model)

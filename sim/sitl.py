@@ -103,6 +103,8 @@ class LinkState:
     delayed: list = field(default_factory=list)  # (due vehicle time, frame bytes) under latency
     dropped: int = 0  # messages ignored (other systems, unknown, invalid)
     lost: int = 0  # messages lost to the fault model
+    seen: set = field(default_factory=set)  # (system, component) heard on this link, for routing
+    routed: int = 0  # messages forwarded to other links
 
 
 @dataclass(frozen=True)
@@ -218,10 +220,31 @@ class SitlVehicle:
                 if ls.faults.down(self.time_s) or (ls.faults.loss and self._rng.random() < ls.faults.loss):
                     ls.lost += 1
                     continue
+                ls.seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
+                if self._route(ls, msg):
+                    continue
                 try:
                     self._handle(ls, msg)
                 except (ValueError, TypeError, OverflowError):
                     ls.dropped += 1
+
+    def _route(self, ls: LinkState, msg) -> bool:
+        """ArduPilot's MAVLink routing: a message for another system or component goes, as its
+        original frame, to the links where that target was heard (broadcasts to all other links,
+        and are handled here too). Returns True when the message was not for this vehicle."""
+        target_sys = getattr(msg, "target_system", 0)
+        target_comp = getattr(msg, "target_component", 0)
+        broadcast = target_sys == 0
+        for other in self.links:
+            if other is ls:
+                continue
+            heard = any(
+                sys_id == target_sys and (target_comp == 0 or comp == target_comp) for sys_id, comp in other.seen
+            )
+            if (broadcast and other.seen) or heard:
+                other.link.send_bytes(bytes(msg.get_msgbuf()))
+                other.routed += 1
+        return not broadcast and (target_sys != SYSID or target_comp not in (0, COMPID))
 
     def _send(self, ls: LinkState, msg) -> None:
         """Send through the link's fault model: outage and loss drop, latency delays."""

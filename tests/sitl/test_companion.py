@@ -5,6 +5,7 @@ train -> fly the rectangle. The other tests reuse its model.
 """
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -229,3 +230,102 @@ def test_training_samples_from_the_log_and_from_its_tlog_agree(pipeline, tmp_pat
     assert abs(len(b["x_m"]) - len(a["x_m"])) < 0.05 * len(a["x_m"])
     for name in ("vx_mps", "roll_rad", "roll_target_rad"):  # the same flight, resampled from the raw stream
         assert abs(np.std(b[name]) - np.std(a[name])) < 0.1 * np.std(a[name])
+
+
+def _upload(gcs, points_ne, home, component=1):
+    """A pymavlink ground station uploads home + NAV_WAYPOINTs (relative altitude 2 m) to the
+    vehicle (component 1) or, routed through it, to the companion (component 191)."""
+    lat0, lon0 = home
+    items = [(lat0, lon0)] + [
+        (lat0 + math.degrees(n / 6378137.0), lon0 + math.degrees(e / (6378137.0 * math.cos(math.radians(lat0)))))
+        for n, e in points_ne
+    ]
+    gcs.mav.mission_count_send(1, component, len(items), 0)
+    while True:
+        msg = gcs.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=5)
+        assert msg is not None, "the vehicle stopped asking for items"
+        if msg.get_type() == "MISSION_ACK":
+            assert msg.type == 0
+            return
+        lat, lon = items[msg.seq]
+        gcs.mav.mission_item_int_send(
+            1, component, msg.seq, 6, 16, 0, 1, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 2.0, 0
+        )
+
+
+def test_vehicle_mission_then_do_reposition_from_a_ground_station(pipeline, tmp_path):
+    from sim.quadrotor_fdm import QuadrotorParams
+
+    r, _ = pipeline
+    model = load_model(r["model"])
+    home = (QuadrotorParams().home_lat_deg, QuadrotorParams().home_lon_deg)
+    port = free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    sent = {}
+    new_n, new_e = -1.0, 1.5
+    lat = home[0] + math.degrees(new_n / 6378137.0)
+    lon = home[1] + math.degrees(new_e / (6378137.0 * math.cos(math.radians(home[0]))))
+
+    def ready(companion, controller):
+        step = controller.step
+
+        def step_and_reposition(state, cycle):
+            if "t" not in sent and state.values[6] > 1.0:  # on the way to the vehicle mission's (3, 0)
+                gcs.mav.command_int_send(1, 191, 6, 192, 0, 0, -1, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 2.0)
+                sent["t"] = state.t_s
+            return step(state, cycle)
+
+        controller.step = step_and_reposition
+
+    try:
+        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
+            assert gcs.wait_heartbeat(timeout=10) is not None
+            _upload(gcs, [(3.0, 0.0)], home)
+            summary, log = _fly(url, model, None, tmp_path / "gcs.mcap", ready)
+            acks = []
+            while (m := gcs.recv_match(type="COMMAND_ACK", blocking=False)) is not None:
+                acks.append(m)
+    finally:
+        gcs.close()
+    assert summary.result == "complete"
+    assert any(a.command == 192 and a.result == 0 for a in acks)  # the companion accepted it
+    missions = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "mission"]
+    assert [w[:2] for w in missions[0]["waypoints"]] == [pytest.approx([3.0, 0.0], abs=0.02)]
+    assert [w[:2] for w in missions[1]["waypoints"]] == [pytest.approx([new_n, new_e], abs=0.02)]
+    reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
+    assert len(reached) == 1 and reached[0]["north_m"] == pytest.approx(new_n, abs=0.02)
+
+
+def test_mission_uploaded_to_the_companion_replaces_the_mission(pipeline, tmp_path):
+    import threading
+
+    from sim.quadrotor_fdm import QuadrotorParams
+
+    r, _ = pipeline
+    model = load_model(r["model"])
+    home = (QuadrotorParams().home_lat_deg, QuadrotorParams().home_lon_deg)
+    port = free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    upload = {}
+
+    def ready(companion, controller):
+        step = controller.step
+
+        def step_and_upload(state, cycle):
+            if "thread" not in upload and state.values[6] > 1.0:
+                upload["thread"] = threading.Thread(target=_upload, args=(gcs, [(0.0, 1.0), (-1.0, 1.0)], home, 191))
+                upload["thread"].start()
+            return step(state, cycle)
+
+        controller.step = step_and_upload
+
+    try:
+        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
+            assert gcs.wait_heartbeat(timeout=10) is not None
+            summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "upload.mcap", ready)
+        upload["thread"].join(timeout=10)
+    finally:
+        gcs.close()
+    assert summary.result == "complete"
+    reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
+    assert [(round(d["north_m"], 1), round(d["east_m"], 1)) for d in reached] == [(0.0, 1.0), (-1.0, 1.0)]

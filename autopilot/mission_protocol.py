@@ -1,0 +1,110 @@
+"""The MAVLink mission protocol on the companion's side.
+
+- `download_mission(vehicle)`: the mission stored on the vehicle (MISSION_REQUEST_LIST ->
+  MISSION_COUNT -> MISSION_REQUEST_INT per item -> MISSION_ITEM_INT, then MISSION_ACK), each
+  request resent up to 3 times.
+- `MissionReceiver`: a ground station uploads a mission to the companion itself (MISSION_COUNT
+  addressed to its component 191 -> it asks for each item -> MISSION_ACK), as ArduPilot routes it.
+- `waypoints_from_items`: NAV_WAYPOINT items (frame 3 / 6, altitude relative to home) to
+  waypoints in metres from home. ArduPilot keeps home as item 0; it is skipped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+from autopilot.link import mavlink
+from autopilot.mission import EARTH_RADIUS_M, MAV_CMD_NAV_WAYPOINT, Waypoint
+
+M = mavlink
+RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+
+def local_ne(lat_e7: float, lon_e7: float, home_e7: tuple[float, float]) -> tuple[float, float]:
+    """Metres north and east of home for degE7 coordinates (equirectangular, as the SITL)."""
+    north = math.radians((lat_e7 - home_e7[0]) / 1e7) * EARTH_RADIUS_M
+    east = math.radians((lon_e7 - home_e7[1]) / 1e7) * EARTH_RADIUS_M * math.cos(math.radians(home_e7[0] / 1e7))
+    return north, east
+
+
+def waypoints_from_items(items: list, home_e7: tuple[float, float]) -> list[Waypoint]:
+    """NAV_WAYPOINT items to waypoints; raises ValueError on an item it cannot fly."""
+    out = []
+    for it in items:
+        if it.seq == 0:
+            continue  # ArduPilot's convention: item 0 is home
+        if it.command != MAV_CMD_NAV_WAYPOINT:
+            continue  # takeoff, land, speed changes: the companion does those itself
+        if it.frame not in RELATIVE_FRAMES:
+            raise ValueError(f"mission item {it.seq}: frame {it.frame} (only altitude relative to home is supported)")
+        north, east = local_ne(it.x, it.y, home_e7)
+        out.append(Waypoint(north, east, -float(it.z) if it.z > 0.3 else None))
+    if not out:
+        raise ValueError("the mission has no NAV_WAYPOINT items")
+    return out
+
+
+async def download_mission(vehicle, timeout_s: float = 1.5, attempts: int = 3) -> list:
+    """The vehicle's stored mission items (MISSION_ITEM_INT), in order."""
+    mav, ts, tc = vehicle.mav, vehicle.target_system, vehicle.target_component
+
+    async def ask(msg, kind: str, accept=lambda m: True):
+        for _ in range(attempts):
+            vehicle.send(msg)
+            deadline = asyncio.get_running_loop().time() + timeout_s
+            while (left := deadline - asyncio.get_running_loop().time()) > 0:
+                try:
+                    reply = await vehicle.telemetry.next(kind, left)
+                except TimeoutError:
+                    break
+                if accept(reply):
+                    return reply
+        raise TimeoutError(f"no {kind} from the vehicle after {attempts} requests")
+
+    count = await ask(mav.mission_request_list_encode(ts, tc, 0), "MISSION_COUNT")
+    items = []
+    for seq in range(count.count):
+        items.append(
+            await ask(mav.mission_request_int_encode(ts, tc, seq, 0), "MISSION_ITEM_INT", lambda m, s=seq: m.seq == s)
+        )
+    vehicle.send(mav.mission_ack_encode(ts, tc, M.MAV_MISSION_ACCEPTED, 0))
+    return items
+
+
+class MissionReceiver:
+    """Accepts a mission upload addressed to the companion; `on_mission(items)` gets the items and
+    returns None to accept or a reason (str) to deny it."""
+
+    def __init__(self, vehicle, on_mission) -> None:
+        self.vehicle, self.on_mission = vehicle, on_mission
+        self.peer: tuple[int, int] | None = None
+        self.count = 0
+        self.items: list = []
+
+    def handle(self, msg) -> None:
+        mav, kind = self.vehicle.mav, msg.get_type()
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "MISSION_COUNT":
+            self.peer, self.count, self.items = peer, int(msg.count), []
+            if self.count == 0:
+                self._ack(M.MAV_MISSION_DENIED)
+                return
+            self.vehicle.send(mav.mission_request_int_encode(*peer, 0, 0))
+        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and peer == self.peer:
+            if msg.seq != len(self.items):
+                self.vehicle.send(mav.mission_request_int_encode(*peer, len(self.items), 0))
+                return
+            if kind == "MISSION_ITEM":  # float degrees: as MISSION_ITEM_INT
+                msg.x, msg.y = int(msg.x * 1e7), int(msg.y * 1e7)
+            self.items.append(msg)
+            if len(self.items) < self.count:
+                self.vehicle.send(mav.mission_request_int_encode(*peer, len(self.items), 0))
+                return
+            reason = self.on_mission(self.items)
+            self._ack(M.MAV_MISSION_ACCEPTED if reason is None else M.MAV_MISSION_DENIED)
+
+    def _ack(self, result: int) -> None:
+        if self.peer is not None:
+            self.vehicle.send(self.vehicle.mav.mission_ack_encode(*self.peer, result, 0))
+        self.peer = None
