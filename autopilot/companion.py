@@ -82,6 +82,15 @@ class FlightSummary:
     relaxations: int = 0  # cycles whose plan relaxed constraints
     waypoints_reached: list[tuple[int, float]] = field(default_factory=list)  # (index, vehicle time s)
 
+    def merge(self, other: FlightSummary) -> None:
+        """Add another flight phase's counts to these (the result is the latest phase's)."""
+        self.result = other.result
+        self.cycles += other.cycles
+        self.cycle_ms += other.cycle_ms
+        for name in ("deadline_misses", "late_cycles", "link_losses", "fallbacks", "relaxations"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        self.waypoints_reached += other.waypoints_reached
+
     def as_dict(self) -> dict:
         c = np.asarray(self.cycle_ms, dtype=float)
         return {

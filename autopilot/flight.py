@@ -12,6 +12,7 @@ import asyncio
 import math
 import signal
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from autopilot.companion import Companion, FlightSettings, FlightSummary
 from autopilot.control.presets import quadrotor_problem
 from autopilot.control.sqp import SqpPlanner
 from autopilot.controllers import ExcitationPilot, WaypointController
+from autopilot.learning.model_file import load_model
 from autopilot.mission import Fence, Waypoint, check_mission
 from autopilot.mission_protocol import download_mission, waypoints_from_items
 from autopilot.vehicle import Vehicle, VehicleError
@@ -71,6 +73,7 @@ async def fly_once(
     say=print,
     companion_ready=None,
     preflight=None,
+    run=None,
 ) -> tuple[FlightSummary, Path]:
     """Connect, prepare, fly `make_controller(companion)` until done, land; returns the summary."""
     from logs.recorder import Recorder
@@ -94,7 +97,7 @@ async def fly_once(
         controller = make_controller(companion)
         if companion_ready is not None:
             companion_ready(companion, controller)
-        summary = await companion.fly(controller)
+        summary = await (companion.fly(controller) if run is None else run(companion, controller))
         if summary.result in ("complete", "stopped"):
             await companion.land_and_disarm()
         elif summary.result == "pilot":
@@ -126,9 +129,16 @@ def fly(
     budget_s: float = 0.03,
     say=print,
     companion_ready=None,
+    episodes: int = 1,
+    training_logs: tuple = (),
 ):
     """Fly a waypoint mission with the learned-GP MPC; returns (summary, log path).
-    `waypoints` None: fly the mission stored on the vehicle (downloaded before arming)."""
+    `waypoints` None: fly the mission stored on the vehicle (downloaded before arming).
+    `episodes` > 1: the paper's learning loop. After each pass over the mission the models are
+    re-learned from `training_logs` plus this flight's log, in a separate process, while the
+    vehicle holds the last waypoint with the current model; then the mission is flown again."""
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
     preflight = None
     if waypoints is None:
 
@@ -161,7 +171,71 @@ def fly(
         companion.mission_listener = change_mission
         return controller
 
-    return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight))
+    async def learning_loop(companion: Companion, controller: WaypointController) -> FlightSummary:
+        total = FlightSummary()
+        mission = list(controller.waypoints)
+        for episode in range(episodes):
+            if episodes > 1:
+                companion.log(f"episode {episode + 1}/{episodes}")
+                companion.event("episode", episode=episode)
+            controller.at_end = "land" if episode < episodes - 1 else at_end
+            controller.set_waypoints(mission)
+            summary = await companion.fly(controller)
+            total.merge(summary)
+            if summary.result != "complete" or episode == episodes - 1:
+                break
+            # re-learn off the control loop, holding the last waypoint meanwhile
+            controller.at_end = "hover"
+            controller.set_waypoints(mission[-1:])
+            out = log_path.with_name(f"{log_path.stem}-model{episode + 1}.npz")
+            job = [str(p) for p in training_logs] + [str(log_path)]
+            companion.log(f"re-learning the models from {len(job)} log(s) while hovering")
+            with ProcessPoolExecutor(1) as pool:
+                future = asyncio.get_running_loop().run_in_executor(pool, retrain, job, str(out), episode)
+                hold = await companion.fly(HoldUntil(controller, future))
+                total.merge(hold)
+                if hold.result != "complete":
+                    break
+                new_model = load_model(future.result())
+            controller.planner.set_model(new_model)
+            controller.model = new_model
+            companion.log(f"flying with the re-learned model {out}")
+        return total
+
+    run = learning_loop if episodes > 1 else None
+    return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight, run))
+
+
+def retrain(logs: list[str], out: str, seed: int) -> str:
+    """Train the quadrotor models on flight logs (in a worker process); returns the model file."""
+    from autopilot.pipeline import train_from_logs
+
+    train_from_logs([Path(p) for p in logs], Path(out), seed=seed, say=lambda m: None)
+    return out
+
+
+class HoldUntil:
+    """Runs a controller until a future is done (e.g. hovering while models are re-learned)."""
+
+    def __init__(self, controller, future) -> None:
+        self.controller, self.future = controller, future
+
+    @property
+    def done(self) -> bool:
+        return self.future.done()
+
+    @property
+    def altitude_m(self) -> float:
+        return self.controller.altitude_m
+
+    def step(self, state, cycle):
+        return self.controller.step(state, cycle)
+
+    def resume(self) -> None:
+        self.controller.resume()
+
+    def pop_events(self) -> list:
+        return self.controller.pop_events()
 
 
 async def vehicle_home(companion: Companion, items: list) -> tuple[float, float]:

@@ -60,6 +60,17 @@ def add_flight_parsers(sub) -> dict[str, argparse.ArgumentParser]:
         help="fly the mission stored on the vehicle (downloaded with the mission protocol before arming)",
     )
     f.add_argument("--fence", default=None, metavar="N_MIN,N_MAX,E_MIN,E_MAX", help="a box geofence, m from home")
+    f.add_argument(
+        "--episodes",
+        type=int,
+        default=1,
+        help="fly the mission N times, re-learning the models after each from --train-log files plus this flight "
+        "(the paper's learning loop; default 1). Experimental: models re-learned with the MPC's own flight data "
+        "currently fly worse (see docs/quadrotor.md)",
+    )
+    f.add_argument(
+        "--train-log", action="append", default=[], type=Path, help="earlier logs to learn from (repeatable)"
+    )
     f.add_argument("--at-end", choices=("land", "hover"), default="land", help="after the last waypoint (default land)")
     return {"collect": c, "fly": f}
 
@@ -78,6 +89,8 @@ def _apply_config(parser: argparse.ArgumentParser, sub: argparse.ArgumentParser,
         if not hasattr(args, name) or name in ("command", "config"):
             raise ValueError(f"{args.config}: unknown option {key!r}")
         defaults[name] = Path(value) if name in ("model", "plan", "log") else value
+        if name == "train_log":
+            defaults[name] = [Path(v) for v in value]
     sub.set_defaults(**defaults)
     return parser.parse_args(argv)
 
@@ -114,6 +127,16 @@ def run_flight_command(args, parser=None, subparsers=None, argv=None) -> int:
         from autopilot.learning.model_file import load_model
 
         model = load_model(args.model)
-        summary, path = fly(args.connect, settings, model, waypoints, log_path, fence, at_end)
+        summary, path = fly(
+            args.connect,
+            settings,
+            model,
+            waypoints,
+            log_path,
+            fence,
+            at_end,
+            episodes=args.episodes,
+            training_logs=tuple(args.train_log),
+        )
     print(json.dumps(summary.as_dict()))
     return 0 if summary.result in ("complete", "stopped", "pilot") else 1

@@ -46,7 +46,13 @@ class FitcSettings:
     max_iter_polish: int = 150  # L-BFGS-B iterations when polishing on all data
     jitter: float = 1e-6  # initial diagonal jitter on K_uu, relative to sigma_f^2 (raised if needed)
     min_noise_std: float = 1e-3  # lower bound on sigma_n, in standardized target units
+    # lower bound on every length-scale, in standardized input units: shorter ones leave most
+    # data points far from all m inducing inputs, where FITC's diagonal correction K_ff - Q_ff
+    # turns into input-dependent noise and the mean collapses to the prior (the known FITC
+    # pathology). Raise it (and min_noise_std) for data from the MPC's own flights: see docs/quadrotor.md
+    min_lengthscale: float = 1e-2
     seed: int = 0  # seeds the inducing subset and the restarts
+    inducing: str = "random"  # how the m inducing inputs are picked from the data: "random" or "spread"
 
     def __post_init__(self) -> None:
         if self.num_inducing is not None and self.num_inducing < 1:
@@ -57,6 +63,8 @@ class FitcSettings:
             raise ValueError(f"polish_top must be >= 1, got {self.polish_top}")
         if not 0.0 < self.jitter < 1.0:
             raise ValueError(f"jitter must be in (0, 1), got {self.jitter}")
+        if self.inducing not in ("spread", "random"):
+            raise ValueError(f"inducing must be 'spread' or 'random', got {self.inducing!r}")
 
 
 @dataclass(frozen=True)
@@ -296,6 +304,28 @@ def _identity(X: NDArray) -> tuple[NDArray, NDArray, float, float]:
     return np.zeros(d), np.ones(d), 0.0, 1.0
 
 
+def spread_subset(Z: NDArray, m: int, rng: np.random.Generator) -> NDArray:
+    """Indices of m rows of Z [n, d] spread over the data (k-means++ seeding: each next point is
+    drawn with probability proportional to its squared distance from those already picked).
+
+    A uniformly random subset puts the inducing inputs where the data is dense (a hovering
+    vehicle, a balanced pole); the GP then fits short length-scales to that cluster and is poor
+    along the plans that leave it. Spread inputs cover the whole region the data visited."""
+    n = len(Z)
+    idx = [int(rng.integers(n))]
+    d2 = np.sum((Z - Z[idx[0]]) ** 2, axis=1)
+    for _ in range(m - 1):
+        total = d2.sum()
+        if total <= 0:  # fewer distinct points than m: fill with unused rows
+            rest = np.setdiff1d(np.arange(n), idx)
+            idx += list(rng.choice(rest, size=m - len(idx), replace=False))
+            break
+        k = int(rng.choice(n, p=d2 / total))
+        idx.append(k)
+        d2 = np.minimum(d2, np.sum((Z - Z[k]) ** 2, axis=1))
+    return np.asarray(idx)
+
+
 def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) -> FitcPredictor:
     """Learn a FITC GP from X [n, d], y [n] by maximizing (6) with random restarts.
 
@@ -309,13 +339,13 @@ def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) ->
     rng = np.random.default_rng(settings.seed)
     x_mean, x_std, y_mean, y_std = standardization(X, y)
     Z, t = (X - x_mean) / x_std, (y - y_mean) / y_std
-    inducing_idx = rng.choice(n, size=m, replace=False)
+    inducing_idx = spread_subset(Z, m, rng) if settings.inducing == "spread" else rng.choice(n, size=m, replace=False)
     Zu = Z[inducing_idx]
 
     sub = np.arange(n) if n <= settings.screen_subsample else rng.choice(n, settings.screen_subsample, replace=False)
     bounds = (
         [(np.log(1e-2), np.log(1e2))]
-        + [(np.log(1e-2), np.log(1e3))] * d
+        + [(np.log(settings.min_lengthscale), np.log(1e3))] * d
         + [(np.log(settings.min_noise_std), np.log(10.0))]
     )
     starts = [np.concatenate([[0.0], np.zeros(d), [np.log(0.1)]])]
