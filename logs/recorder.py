@@ -18,12 +18,15 @@ from pathlib import Path
 
 from mcap.writer import Writer
 
+from logs.foxglove import SCHEMAS, FoxgloveDerivation
 from logs.mavlink_log import mavlink_record
 from logs.topics import TOPICS
 
 
 class Recorder:
-    def __init__(self, path: str | Path, queue_size: int = 20_000, flush_s: float = 0.5) -> None:
+    def __init__(
+        self, path: str | Path, queue_size: int = 20_000, flush_s: float = 0.5, sinks=(), foxglove: bool = True
+    ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
@@ -35,6 +38,12 @@ class Recorder:
                 name=topic.strip("/").replace("/", "."), encoding="jsonschema", data=json.dumps(schema).encode()
             )
             self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self._fox = FoxgloveDerivation() if foxglove else None
+        for topic, (name, schema) in SCHEMAS.items() if foxglove else ():
+            sid = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self.sinks = list(sinks)  # e.g. a live Rerun sink: write(topic, message) on the writer thread
+        self.sink_errors = 0
         self._file.flush()
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self.flush_s = flush_s
@@ -85,9 +94,22 @@ class Recorder:
                         self._channels[topic], log_time=wall_ns, data=data, publish_time=vehicle_ns
                     )
                     self.written += 1
+                    for derived, body in self._fox.derive(topic, message) if self._fox else ():
+                        self._writer.add_message(
+                            self._channels[derived],
+                            log_time=wall_ns,
+                            data=json.dumps(body, default=_to_json).encode(),
+                            publish_time=vehicle_ns,
+                        )
                 except (TypeError, ValueError, OSError, AttributeError) as e:
                     self.error = e
                     self.dropped += 1
+                for sink in self.sinks:
+                    try:
+                        sink.write(topic, message)
+                    except Exception as e:  # a viewer that went away must not stop the flight log
+                        self.sink_errors += 1
+                        self.error = e
             if time.monotonic() - last_flush >= self.flush_s:
                 self._flush()
                 last_flush = time.monotonic()
@@ -110,6 +132,11 @@ class Recorder:
         self._thread.join()
         self._writer.finish()
         self._file.close()
+        for sink in self.sinks:
+            try:
+                sink.close()
+            except Exception as e:
+                self.error = e
 
     def __enter__(self) -> Recorder:
         return self

@@ -70,7 +70,7 @@ def test_a_killed_recorder_leaves_a_readable_file(tmp_path):
     time.sleep(2.5)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    msgs = list(read_log(path))
+    msgs = list(read_log(path, topics=["/log"]))
     assert len(msgs) > 150  # about 2 s at 200 Hz, less what the last flush missed
     texts = [int(m.data["text"]) for m in msgs]
     assert texts == list(range(len(texts)))  # nothing garbled, nothing out of order
@@ -82,3 +82,41 @@ def test_not_an_mcap_file(tmp_path):
     with pytest.raises(ValueError, match="not an MCAP"):
         list(read_log(bad))
     assert main(["logs", "inspect", str(bad)]) == 2
+
+
+def test_foxglove_channels_use_the_well_known_schemas(tmp_path):
+    from mcap.reader import make_reader
+
+    path = tmp_path / "fox.mcap"
+    with Recorder(path) as rec:
+        names = ["roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m"]
+        rec.record(
+            "/state",
+            {
+                "t_vehicle_s": 1.5,
+                "names": names,
+                "values": [0, 0, 0, 0, 0, 0, 1.0, 2.0],
+                "altitude_m": 3.0,
+                "yaw_rad": 0.0,
+                "heading_rad": 0.0,
+            },
+            1.5,
+        )
+        rec.record("/log", {"t_vehicle_s": 1.5, "level": "warning", "text": "hello"}, 1.5)
+        rec.record("/mission", {"t_vehicle_s": 1.5, "event": "mission", "waypoints": [[2.0, 3.0, None]]}, 1.5)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    schema_of = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert schema_of["/foxglove/pose"] == "foxglove.PoseInFrame"
+    assert schema_of["/foxglove/tf"] == "foxglove.FrameTransform"
+    assert schema_of["/foxglove/log"] == "foxglove.Log"
+    assert schema_of["/foxglove/scene"] == "foxglove.SceneUpdate"
+    msgs = {m.topic: m.data for m in read_log(path)}
+    pose = msgs["/foxglove/pose"]["pose"]
+    assert pose["position"] == {"x": 2.0, "y": 1.0, "z": 3.0}  # ENU: east 2, north 1, up 3
+    # level flight heading north: body x (forward) points north = ENU +y, a yaw of +90 deg
+    q = pose["orientation"]
+    assert abs(q["w"] - 2**-0.5) < 1e-9 and abs(q["z"] - 2**-0.5) < 1e-9
+    assert msgs["/foxglove/log"]["level"] == 3 and msgs["/foxglove/log"]["timestamp"] == {"sec": 1, "nsec": 500000000}
+    cube = msgs["/foxglove/scene"]["entities"][0]["cubes"][0]["pose"]["position"]
+    assert cube == {"x": 3.0, "y": 2.0, "z": 3.0}
