@@ -124,11 +124,16 @@ def main(argv: list[str] | None = None) -> int:
                 from logs.reader import read_log
 
                 records = list(read_log(args.file))
-                waypoints = [
-                    (m.data["north_m"], m.data["east_m"])
-                    for m in records
-                    if m.topic == "/mission" and "north_m" in m.data and "east_m" in m.data
-                ]
+                missions = [m.data["waypoints"] for m in records if m.topic == "/mission" and m.data.get("waypoints")]
+                waypoints = (
+                    [(w[0], w[1]) for w in missions[-1]]
+                    if missions
+                    else [
+                        (m.data["north_m"], m.data["east_m"])
+                        for m in records
+                        if m.topic == "/mission" and "north_m" in m.data and "east_m" in m.data
+                    ]
+                )
                 out = args.out or args.file.with_suffix("")
                 for p in plot_flight(flight_series(records), out, args.speed_limit, waypoints or None):
                     print(f"wrote {p}")

@@ -98,7 +98,7 @@ def run_quad_demo(out_dir, collect_s: float = 150.0, seed: int = 0, as_json: boo
     )
     print(f"logs: {r['logs']['collect']}, {r['logs']['fly']}; model: {r['model']}")
     print(f"figures: {', '.join(str(p) for p in figures)}")
-    print(f"look at the flight: autopilot logs inspect {r['logs']['fly']}  |  autopilot logs rerun {r['logs']['fly']}")
+    print(f"look at the flight: autopilot logs inspect {r['logs']['fly']}  |  rerun {r['logs']['rerun']}")
     if as_json:
         print(json.dumps(r))
     return 0 if f["result"] == "complete" and m.get("waypoints_reached") == m.get("waypoints_total") else 1

@@ -74,11 +74,12 @@ async def fly_once(
     companion_ready=None,
     preflight=None,
     run=None,
+    rerun: str = "file",
 ) -> tuple[FlightSummary, Path]:
     """Connect, prepare, fly `make_controller(companion)` until done, land; returns the summary."""
     from logs.recorder import Recorder
 
-    recorder = Recorder(log_path)
+    recorder = Recorder(log_path, sinks=rerun_sinks(rerun, log_path, say))
     loop = asyncio.get_running_loop()
     vehicle = None
     summary = FlightSummary(result="not flown")
@@ -109,13 +110,43 @@ async def fly_once(
             await vehicle.close()
         recorder.close()
         say(f"log: {log_path} ({recorder.written} messages, {recorder.dropped} dropped)")
+        for sink in recorder.sinks:
+            if getattr(sink, "dropped", 0):
+                say(f"rerun: {sink.dropped} messages dropped by the live recording (the MCAP log has them)")
     return summary, log_path
 
 
-def collect(connect: str, settings: FlightSettings, duration_s: float, log_path: Path, seed: int = 0, say=print):
+def rerun_sinks(target: str, log_path: Path, say=print) -> list:
+    """The live Rerun sink for `--rerun`: file (FLIGHT.rrd beside the MCAP log, the default), none,
+    spawn (a local viewer), connect[:URL] (a running viewer) or a path ending in .rrd."""
+    if target == "none":
+        return []
+    from logs.rerun_export import RerunSink
+
+    where = str(log_path.with_suffix(".rrd")) if target == "file" else target
+    if not (where in ("spawn",) or where.startswith("connect") or where.endswith(".rrd")):
+        raise ValueError(f"--rerun takes file, none, spawn, connect[:URL] or a .rrd path, got {target!r}")
+    try:
+        sink = RerunSink(where, str(log_path))
+    except Exception as e:  # no viewer to spawn or connect to: fly anyway, the MCAP log has everything
+        say(f"rerun: cannot open {where} ({e}); recording the MCAP log only")
+        return []
+    say(f"rerun: live recording to {where}")
+    return [sink]
+
+
+def collect(
+    connect: str,
+    settings: FlightSettings,
+    duration_s: float,
+    log_path: Path,
+    seed: int = 0,
+    say=print,
+    rerun: str = "file",
+):
     """Fly the excitation pattern for `duration_s` of vehicle time; returns (summary, log path)."""
     make = lambda c: ExcitationPilot(duration_s, settings.altitude_m, seed, settings.period_s)  # noqa: E731
-    return asyncio.run(fly_once(connect, settings, log_path, make, say))
+    return asyncio.run(fly_once(connect, settings, log_path, make, say, rerun=rerun))
 
 
 def fly(
@@ -131,6 +162,7 @@ def fly(
     companion_ready=None,
     episodes: int = 1,
     training_logs: tuple = (),
+    rerun: str = "file",
 ):
     """Fly a waypoint mission with the learned-GP MPC; returns (summary, log path).
     `waypoints` None: fly the mission stored on the vehicle (downloaded before arming).
@@ -169,6 +201,8 @@ def fly(
             return None
 
         companion.mission_listener = change_mission
+        if fence is not None and fence.vertices is not None:
+            companion.event("fence", vertices_ne=fence.vertices.tolist())
         return controller
 
     async def learning_loop(companion: Companion, controller: WaypointController) -> FlightSummary:
@@ -203,7 +237,7 @@ def fly(
         return total
 
     run = learning_loop if episodes > 1 else None
-    return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight, run))
+    return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight, run, rerun))
 
 
 def retrain(logs: list[str], out: str, seed: int) -> str:

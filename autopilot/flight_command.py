@@ -26,6 +26,13 @@ def _common(p: argparse.ArgumentParser) -> None:
     add("--mode", choices=("GUIDED", "GUIDED_NOGPS"), default="GUIDED", help="guided mode to fly in (default GUIDED)")
     add("--log", type=Path, default=None, help="the MCAP flight log to write (default runs/flights/KIND-TIME.mcap)")
     add("--config", type=Path, default=None, help="a TOML file with any of these options")
+    add(
+        "--rerun",
+        default="file",
+        metavar="TARGET",
+        help="live Rerun recording: file (LOG.rrd beside the MCAP log, default), none, spawn (open a viewer), "
+        "connect[:URL] (a running viewer, e.g. connect:rerun+http://127.0.0.1:9876/proxy) or PATH.rrd",
+    )
 
 
 def add_flight_parsers(sub) -> dict[str, argparse.ArgumentParser]:
@@ -104,7 +111,7 @@ def run_flight_command(args, parser=None, subparsers=None, argv=None) -> int:
     settings = settings_from_args(args)
     log_path = args.log or default_log_path(args.command)
     if args.command == "collect":
-        summary, path = collect(args.connect, settings, args.duration, log_path, args.seed)
+        summary, path = collect(args.connect, settings, args.duration, log_path, args.seed, rerun=args.rerun)
     else:
         if args.model is None:
             raise ValueError("--model is required (train one with `autopilot train LOG --preset quadrotor`)")
@@ -137,6 +144,7 @@ def run_flight_command(args, parser=None, subparsers=None, argv=None) -> int:
             at_end,
             episodes=args.episodes,
             training_logs=tuple(args.train_log),
+            rerun=args.rerun,
         )
     print(json.dumps(summary.as_dict()))
     return 0 if summary.result in ("complete", "stopped", "pilot") else 1

@@ -40,6 +40,7 @@ class Fence:
 
     A: NDArray  # [k, 2]
     b: NDArray  # [k]
+    vertices: NDArray | None = None  # [k, 2] (north, east) corners, for drawing
 
     @staticmethod
     def box(north_min: float, north_max: float, east_min: float, east_max: float) -> Fence:
@@ -48,7 +49,8 @@ class Fence:
                 f"fence box needs N_MIN < N_MAX and E_MIN < E_MAX, got {north_min, north_max, east_min, east_max}"
             )
         A = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-        return Fence(A, np.array([north_max, -north_min, east_max, -east_min]))
+        corners = np.array([[north_min, east_min], [north_max, east_min], [north_max, east_max], [north_min, east_max]])
+        return Fence(A, np.array([north_max, -north_min, east_max, -east_min]), corners)
 
     @staticmethod
     def polygon(vertices_ne: NDArray, where: str = "fence") -> Fence:
@@ -63,7 +65,7 @@ class Fence:
         sign = 1.0 if cross[0] > 0 else -1.0  # counter-clockwise in (N, E) coordinates: interior on the left
         normals = sign * np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-        return Fence(normals, np.einsum("ij,ij->i", normals, V))
+        return Fence(normals, np.einsum("ij,ij->i", normals, V), V)
 
     def margin_m(self, north_m: float, east_m: float) -> float:
         """Distance inside the fence (negative outside)."""

@@ -83,7 +83,9 @@ def run_pipeline(
     t0 = time.perf_counter()
     with sitl_process(sim_args, log_path=out_dir / "sitl.log") as url:
         say(f"[1/3] collecting {collect_s:.0f} s of excitation flight on the SITL ({url})")
-        collect_summary, collect_log = collect(url, settings, collect_s, out_dir / "collect.mcap", seed, say)
+        # the Rerun recordings are built from the MCAP logs afterwards (the flights run in
+        # lockstep, several times faster than real time: a live viewer would only slow them)
+        collect_summary, collect_log = collect(url, settings, collect_s, out_dir / "collect.mcap", seed, say, "none")
         if collect_summary.result != "complete":
             raise RuntimeError(f"the collection flight ended early: {collect_summary.result}")
         t1 = time.perf_counter()
@@ -91,8 +93,11 @@ def run_pipeline(
         model = train_from_logs([collect_log], out_dir / "quadrotor_model.npz", restarts, seed, say)
         t2 = time.perf_counter()
         say("[3/3] flying the rectangle with the learned-GP MPC")
-        summary, fly_log = fly(url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say)
+        summary, fly_log = fly(url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say, rerun="none")
     t3 = time.perf_counter()
+    from logs.rerun_export import export_rerun
+
+    export_rerun(fly_log, fly_log.with_suffix(".rrd"))
     metrics = flight_metrics(fly_log)
     return {
         "flight": summary.as_dict(),
@@ -100,6 +105,6 @@ def run_pipeline(
         "collect_s": collect_s,
         "collect_samples": collect_summary.cycles,
         "wall_s": {"collect": t1 - t0, "train": t2 - t1, "fly": t3 - t2, "total": t3 - t0},
-        "logs": {"collect": str(collect_log), "fly": str(fly_log)},
+        "logs": {"collect": str(collect_log), "fly": str(fly_log), "rerun": str(fly_log.with_suffix(".rrd"))},
         "model": str(out_dir / "quadrotor_model.npz"),
     }

@@ -88,10 +88,12 @@ def _quaternion_enu(roll: float, pitch: float, yaw_ned: float) -> dict:
 class FoxgloveDerivation:
     """Turns flight-topic messages into Foxglove messages; keeps the heading and waypoints seen."""
 
-    def __init__(self) -> None:
+    def __init__(self, scene_period_s: float = 0.2) -> None:
         self.heading_rad = 0.0
         self.altitude_m = 0.0
         self.waypoints: list = []
+        self.scene_period_s = scene_period_s  # the planned path is drawn at 5 Hz (vehicle time), not 25
+        self._next_scene_s = -float("inf")
 
     def derive(self, topic: str, d: dict) -> list[tuple[str, dict]]:
         t = d.get("t_vehicle_s")
@@ -138,14 +140,15 @@ class FoxgloveDerivation:
             ]
         if topic == "/mission" and d.get("event") == "mission":
             self.waypoints = d.get("waypoints", [])
-        if topic in ("/planner/cycle", "/mission"):
+        if topic == "/mission" or (topic == "/planner/cycle" and t >= self._next_scene_s):
+            self._next_scene_s = t + self.scene_period_s
             return [("/foxglove/scene", self._scene(t, d.get("states") if topic == "/planner/cycle" else None))]
         return []
 
     def _scene(self, t: float, states) -> dict:
         stamp, entities = _stamp(t), []
         ident = {"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}
-        if states:
+        if states is not None and len(states):
             pts = [_enu(s[6], s[7], self.heading_rad, self.altitude_m) for s in states]
             entities.append(
                 {

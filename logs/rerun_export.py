@@ -1,12 +1,19 @@
-"""`autopilot logs rerun FILE.mcap`: a Rerun recording of a flight, offline and headless by default.
+"""Rerun recordings of a flight: built from an MCAP log (`autopilot logs rerun FILE.mcap`), or
+live while flying (`RerunSink`, a recorder sink: `autopilot fly --rerun spawn|connect ADDR|FILE.rrd`).
 
-On the `vehicle_time` timeline: the vehicle position and its flown path in 3D (NED drawn with z
-up: x north, y east, height = -down), each planner cycle's planned path, the waypoints, and time
-series of every state component and the planner's cycle time. Works on truncated logs.
+On the `vehicle_time` timeline, in the 3D view `world` (ENU: x east, y north, z up, metres from
+home, as the Foxglove channels): the vehicle's pose, its flown path, each planner cycle's planned
+path, the waypoints and the geofence; time series of position, velocity with the constraint
+lines, attitude with its targets, and the control cycle's compute time. Offline and headless by
+default (saved to a file). A crashed flight's .rrd may lack its footer; the MCAP log is the
+crash-safe record and `autopilot logs rerun` rebuilds the .rrd from it, truncated or not.
 """
 
 from __future__ import annotations
 
+import math
+import queue
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -14,63 +21,151 @@ import numpy as np
 from logs.reader import read_log
 
 
-def _xyz(names: list[str], values: list[float]) -> np.ndarray | None:
-    v = dict(zip(names, values))
-    north = v.get("north_m", v.get("x_m"))
-    east = v.get("east_m", v.get("y_m"))
-    if north is None or east is None:
-        return None
-    height = -v["down_m"] if "down_m" in v else v.get("height_m", 0.0)
-    return np.array([north, east, height], dtype=float)
+def _ne(x: float, y: float, heading: float) -> tuple[float, float]:
+    c, s = math.cos(heading), math.sin(heading)
+    return c * x - s * y, s * x + c * y
+
+
+class RerunFlightLogger:
+    """Logs flight-topic messages, one at a time, to a Rerun RecordingStream."""
+
+    def __init__(self, rec, speed_limit_mps: float = 1.0) -> None:
+        import rerun as rr
+
+        self.rr, self.rec = rr, rec
+        self.heading, self.altitude = 0.0, 0.0
+        self.path: list = []
+        self.speed_limit_mps = speed_limit_mps
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def _enu(self, x: float, y: float, up: float | None = None) -> list[float]:
+        north, east = _ne(x, y, self.heading)
+        return [east, north, self.altitude if up is None else up]
+
+    def log(self, topic: str, d: dict) -> None:
+        rr, rec = self.rr, self.rec
+        t = d.get("t_vehicle_s")
+        if t is None or topic.startswith(("/mavlink", "/foxglove")):
+            return
+        rec.set_time("vehicle_time", duration=float(t))
+        if topic == "/state":
+            v = dict(zip(d.get("names", []), d.get("values", [])))
+            self.heading = float(d.get("heading_rad", self.heading))
+            self.altitude = float(d.get("altitude_m", self.altitude))
+            for name, value in v.items():
+                group = (
+                    "attitude" if name.endswith(("_rad", "_radps")) else "velocity" if "v" in name[:2] else "position"
+                )
+                rec.log(f"series/{group}/{name}", rr.Scalars(float(value)))
+            if "vx_mps" in v:
+                rec.log("series/velocity/limit_upper", rr.Scalars(self.speed_limit_mps))
+                rec.log("series/velocity/limit_lower", rr.Scalars(-self.speed_limit_mps))
+            if "x_m" in v and "y_m" in v:
+                p = self._enu(v["x_m"], v["y_m"])
+                self.path.append(p)
+                yaw_enu = math.pi / 2 - float(d.get("yaw_rad", self.heading))
+                roll, pitch = float(v.get("roll_rad", 0.0)), -float(v.get("pitch_rad", 0.0))
+                quat = _quat_xyzw(roll, pitch, yaw_enu)
+                rec.log("world/vehicle", rr.Transform3D(translation=p, quaternion=rr.Quaternion(xyzw=quat)))
+                rec.log("world/vehicle/body", rr.Boxes3D(half_sizes=[[0.25, 0.25, 0.05]]))
+                if len(self.path) % 10 == 0:
+                    rec.log("world/flown_path", rr.LineStrips3D([np.array(self.path)]))
+        elif topic == "/command":
+            f = d.get("fields", {})
+            for name in ("roll_target_rad", "pitch_target_rad"):
+                if name in f:
+                    rec.log(f"series/attitude/{name}", rr.Scalars(float(f[name])))
+        elif topic == "/planner/cycle":
+            rec.log("series/cycle/compute_ms", rr.Scalars(float(d.get("compute_ms", d.get("cycle_ms", np.nan)))))
+            states = np.asarray(d.get("states", []), dtype=float)
+            if states.ndim == 2 and states.shape[1] >= 8:
+                rec.log("world/plan", rr.LineStrips3D([np.array([self._enu(s[6], s[7]) for s in states])]))
+        elif topic == "/mission":
+            if d.get("event") == "mission" and d.get("waypoints"):
+                pts = [[w[1], w[0], self.altitude if len(w) < 3 or w[2] is None else -w[2]] for w in d["waypoints"]]
+                rec.log("world/waypoints", rr.Points3D(pts, radii=0.12, colors=[[255, 60, 60]]))
+            elif d.get("event") == "fence" and d.get("vertices_ne"):
+                ring = [[e, n, 0.0] for n, e in d["vertices_ne"]]
+                rec.log("world/fence", rr.LineStrips3D([ring + ring[:1]], colors=[[255, 200, 0]]), static=True)
+        elif topic == "/log":
+            rec.log("log", rr.TextLog(str(d.get("text", "")), level=str(d.get("level", "INFO")).upper()))
+
+    def finish(self) -> None:
+        if self.path:
+            self.rec.log("world/flown_path", self.rr.LineStrips3D([np.array(self.path)]))
+
+
+def _quat_xyzw(roll: float, pitch: float, yaw: float) -> list[float]:
+    cr, sr, cp, sp, cy, sy = (f(a / 2) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
+    return [
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    ]
+
+
+def open_stream(target: str, recording_id: str):
+    """A RecordingStream to `spawn` (a local viewer), `connect:URL` (a running viewer, e.g.
+    connect:rerun+http://127.0.0.1:9876/proxy) or a .rrd file path (offline, the default)."""
+    import rerun as rr  # imported here: it costs about 0.6 s
+
+    rec = rr.RecordingStream("rlrco-autopilot", recording_id=recording_id)
+    if target == "spawn":
+        rec.spawn()
+    elif target.startswith("connect"):
+        url = target.partition(":")[2] or None
+        rec.connect_grpc(url) if url else rec.connect_grpc()
+    else:
+        path = Path(target)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rec.save(str(path))
+    return rec
+
+
+class RerunSink:
+    """A recorder sink that logs the flight to Rerun as it happens, on its own thread with a
+    bounded queue: a slow viewer drops Rerun messages (counted in `dropped`), never MCAP ones."""
+
+    def __init__(self, target: str, recording_id: str, queue_size: int = 5000) -> None:
+        self.rec = open_stream(target, recording_id)
+        self.logger = RerunFlightLogger(self.rec)
+        self.dropped = 0
+        self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._thread = threading.Thread(target=self._run, name="rerun-sink", daemon=True)
+        self._thread.start()
+
+    def write(self, topic: str, message: dict) -> None:
+        if not isinstance(message, dict) or topic.startswith(("/mavlink", "/foxglove")):
+            return
+        try:
+            self._queue.put_nowait((topic, message))
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        while (item := self._queue.get()) is not None:
+            self.logger.log(*item)
+
+    def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
+        self.logger.finish()
+        self.rec.flush()
+        self.rec.disconnect()
 
 
 def export_rerun(mcap_path: str | Path, rrd_path: str | Path | None = None, spawn: bool = False) -> int:
-    """Build the recording; save it to `rrd_path` (or spawn a viewer). Returns messages converted."""
-    import rerun as rr  # imported here: it costs about 0.6 s
-
-    rec = rr.RecordingStream("rlrco-autopilot", recording_id=str(mcap_path))
-    if spawn:
-        rec.spawn()
-    else:
-        rrd_path = Path(rrd_path or Path(mcap_path).with_suffix(".rrd"))
-        rrd_path.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(str(rrd_path))
-    path: list[np.ndarray] = []
-    state_names: list[str] = []
+    """Build the recording from a log; save it to `rrd_path` (or spawn a viewer). Returns messages converted."""
+    target = "spawn" if spawn else str(rrd_path or Path(mcap_path).with_suffix(".rrd"))
+    rec = open_stream(target, str(mcap_path))
+    logger = RerunFlightLogger(rec)
     n = 0
     for m in read_log(mcap_path):
-        d = m.data
-        t = d.get("t_vehicle_s")
-        if t is None:
-            continue
-        rec.set_time("vehicle_time", duration=float(t))
-        if m.topic == "/state":
-            state_names = d.get("names", [])
-            for name, value in zip(state_names, d.get("values", [])):
-                rec.log(f"state/{name}", rr.Scalars(float(value)))
-            p = _xyz(state_names, d.get("values", []))
-            if p is not None:
-                path.append(p)
-                rec.log("world/vehicle", rr.Points3D([p], radii=0.08))
-                if len(path) % 10 == 0:
-                    rec.log("world/flown_path", rr.LineStrips3D([np.array(path)]))
-        elif m.topic == "/planner/cycle":
-            rec.log("planner/cycle_ms", rr.Scalars(float(d.get("cycle_ms", np.nan))))
-            states = np.asarray(d.get("states", []), dtype=float)
-            if states.ndim == 2 and state_names and states.shape[1] == len(state_names):
-                pts = [q for q in (_xyz(state_names, row) for row in states) if q is not None]
-                if pts:
-                    rec.log("world/plan", rr.LineStrips3D([np.array(pts)]))
-        elif m.topic == "/mission" and "north_m" in d:
-            rec.log(
-                f"world/waypoints/{d.get('waypoint_index', 0)}",
-                rr.Points3D([[d["north_m"], d.get("east_m", 0.0), d.get("height_m", 0.0)]], radii=0.15),
-            )
-        elif m.topic == "/log":
-            rec.log("log", rr.TextLog(str(d.get("text", "")), level=str(d.get("level", "INFO")).upper()))
-        n += 1
-    if path:
-        rec.log("world/flown_path", rr.LineStrips3D([np.array(path)]))
+        if m.data.get("t_vehicle_s") is not None and not m.topic.startswith(("/mavlink", "/foxglove")):
+            logger.log(m.topic, m.data)
+            n += 1
+    logger.finish()
     rec.flush()
     rec.disconnect()
     return n

@@ -120,3 +120,13 @@ def test_foxglove_channels_use_the_well_known_schemas(tmp_path):
     assert msgs["/foxglove/log"]["level"] == 3 and msgs["/foxglove/log"]["timestamp"] == {"sec": 1, "nsec": 500000000}
     cube = msgs["/foxglove/scene"]["entities"][0]["cubes"][0]["pose"]["position"]
     assert cube == {"x": 3.0, "y": 2.0, "z": 3.0}
+
+
+def test_planner_cycles_with_numpy_plans_derive_a_scene_without_drops(tmp_path):
+    path = tmp_path / "plan.mcap"
+    with Recorder(path) as rec:
+        for k in range(3):
+            rec.record("/planner/cycle", {"t_vehicle_s": 0.3 * k, "status": "optimal", "states": np.zeros((101, 8))})
+    assert rec.dropped == 0 and rec.error is None
+    scenes = [m.data for m in read_log(path, topics=["/foxglove/scene"])]
+    assert len(scenes) == 3 and len(scenes[0]["entities"][0]["lines"][0]["points"]) == 101

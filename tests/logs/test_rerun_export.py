@@ -6,32 +6,69 @@ from logs.recorder import Recorder
 NAMES = ["roll_rad", "pitch_rad", "vx_mps", "vy_mps", "x_m", "y_m"]
 
 
-def test_rerun_recording_has_the_path_plan_and_series(tmp_path):
+STATE8 = ["roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m"]
+EXPECTED = (
+    "/world/vehicle",
+    "/world/vehicle/body",
+    "/world/flown_path",
+    "/world/plan",
+    "/world/waypoints",
+    "/world/fence",
+    "/series/position/x_m",
+    "/series/velocity/vx_mps",
+    "/series/velocity/limit_upper",
+    "/series/attitude/roll_rad",
+    "/series/attitude/roll_target_rad",
+    "/series/cycle/compute_ms",
+)
+
+
+def fly_records(rec):
+    rec.record("/mission", {"t_vehicle_s": 0.0, "event": "mission", "waypoints": [[2.0, 3.0, None], [-2.0, 3.0, -2.5]]})
+    rec.record("/mission", {"t_vehicle_s": 0.0, "event": "fence", "vertices_ne": [[-3, -4], [3, -4], [3, 4], [-3, 4]]})
+    for k in range(30):
+        t = 0.04 * k
+        values = [0.01, -0.02, 0, 0, 1.0, 0, t, 0.5 * t]
+        rec.record(
+            "/state", {"t_vehicle_s": t, "names": STATE8, "values": values, "altitude_m": 2.0, "heading_rad": 0.0}
+        )
+        rec.record(
+            "/command",
+            {
+                "t_vehicle_s": t,
+                "kind": "attitude_target",
+                "fields": {"roll_target_rad": 0.02, "pitch_target_rad": -0.1},
+            },
+        )
+        plan = np.column_stack([np.zeros((5, 6)), t + np.arange(5) * 0.04, np.full(5, 0.5 * t)])
+        rec.record("/planner/cycle", {"t_vehicle_s": t, "status": "optimal", "compute_ms": 6.0, "states": plan})
+
+
+def entities_of(path):
     import rerun as rr
 
+    return {str(chunk.entity_path) for chunk in rr.chunk.RrdReader(str(path)).stream()}
+
+
+def test_rerun_recording_has_the_pose_paths_waypoints_fence_and_series(tmp_path):
     log = tmp_path / "flight.mcap"
     with Recorder(log) as rec:
-        for k in range(30):
-            t = 0.04 * k
-            rec.record("/state", {"t_vehicle_s": t, "names": NAMES, "values": [0, 0, 1.0, 0, t, 0.5 * t]})
-            plan = np.column_stack([np.zeros((5, 4)), t + np.arange(5) * 0.04, np.full(5, 0.5 * t)])
-            rec.record("/planner/cycle", {"t_vehicle_s": t, "status": "optimal", "cycle_ms": 6.0, "states": plan})
-        rec.record(
-            "/mission", {"t_vehicle_s": 0.0, "event": "waypoint", "waypoint_index": 0, "north_m": 2.0, "east_m": 3.0}
-        )
+        fly_records(rec)
     out = tmp_path / "flight.rrd"
     assert main(["logs", "rerun", str(log), "-o", str(out)]) == 0
-    entities = set()
-    for chunk in rr.chunk.RrdReader(str(out)).stream():
-        entities.add(str(chunk.entity_path))
-    for e in (
-        "/world/vehicle",
-        "/world/flown_path",
-        "/world/plan",
-        "/state/x_m",
-        "/planner/cycle_ms",
-        "/world/waypoints/0",
-    ):
+    entities = entities_of(out)
+    for e in EXPECTED:
+        assert e in entities, (e, sorted(entities))
+
+
+def test_live_rerun_sink_records_while_flying(tmp_path):
+    from logs.rerun_export import RerunSink
+
+    live = tmp_path / "live.rrd"
+    with Recorder(tmp_path / "flight.mcap", sinks=[RerunSink(str(live), "test")]) as rec:
+        fly_records(rec)
+    entities = entities_of(live)
+    for e in EXPECTED:
         assert e in entities, (e, sorted(entities))
 
 
