@@ -1,0 +1,57 @@
+"""Recording the SITL's full MAVLink stream for 10 simulated minutes, as fast as the simulator
+runs, loses nothing: every frame received is in the MCAP log."""
+
+import asyncio
+import time
+
+from autopilot.pipeline import sitl_process
+from autopilot.vehicle import Vehicle
+from logs.reader import read_log
+from logs.recorder import Recorder
+
+STREAMS_HZ = {  # everything the SITL sends, at ArduPilot's highest usual rates
+    "ATTITUDE": 50,
+    "ATTITUDE_QUATERNION": 50,
+    "LOCAL_POSITION_NED": 50,
+    "GLOBAL_POSITION_INT": 50,
+    "SIM_STATE": 50,
+    "HIGHRES_IMU": 50,
+    "SCALED_IMU": 50,
+    "SYS_STATUS": 5,
+    "BATTERY_STATUS": 2,
+    "EXTENDED_SYS_STATE": 5,
+    "HOME_POSITION": 1,
+}
+
+
+def test_ten_simulated_minutes_of_the_full_stream_with_zero_drops(tmp_path):
+    path = tmp_path / "stream.mcap"
+
+    async def record(url):
+        vehicle = await Vehicle.connect(url)
+        rec = Recorder(path)
+        received = {"n": 0}
+
+        def observe(direction, msg):
+            if direction == "in":
+                received["n"] += 1
+            rec.record_mavlink(direction, msg, vehicle.time_s or None)
+
+        vehicle.observers.append(observe)
+        for name, hz in STREAMS_HZ.items():
+            await vehicle.set_message_interval(name, hz)
+        t_start = vehicle.time_s
+        wall = time.monotonic()
+        while vehicle.time_s - t_start < 600.0:
+            assert time.monotonic() - wall < 300, "the simulator stalled"
+            await asyncio.sleep(0.1)
+        await vehicle.close()
+        rec.close()
+        return rec, received["n"], vehicle.time_s - t_start, time.monotonic() - wall
+
+    with sitl_process(speedup=40.0, lockstep=False) as url:
+        rec, received, sim_s, wall_s = asyncio.run(record(url))
+    assert sim_s >= 600.0
+    assert rec.dropped == 0 and rec.error is None
+    stored = sum(1 for _ in read_log(path, topics=["/mavlink/in"]))
+    assert stored == received and received > 600 * 300  # ~400 messages per simulated second
