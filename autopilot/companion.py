@@ -46,6 +46,7 @@ class FlightSettings:
     telemetry_rate_hz: float = 50.0  # ATTITUDE and LOCAL_POSITION_NED rates asked for
     mode: str = "GUIDED"  # the guided mode to fly in: GUIDED or GUIDED_NOGPS
     link_timeout_s: float = 1.0  # wall seconds without any message from the vehicle: link lost
+    link_lost_abort_s: float = 30.0  # wall seconds of link loss after which the flight is given up
     arm_timeout_s: float = 120.0  # wall seconds of arming retries before giving up
     position_timeout_s: float = 120.0  # wall seconds to wait for LOCAL_POSITION_NED (the EKF origin)
     takeoff_timeout_s: float = 60.0  # wall seconds to reach the flight altitude
@@ -72,7 +73,8 @@ class FlightSettings:
 class FlightSummary:
     """What one `fly()` did."""
 
-    result: str = "running"  # complete | stopped (SIGINT) | pilot (mode change) | disarmed
+    # complete | timeout (a waypoint not reached in time) | stopped (SIGINT) | pilot | disarmed | link_lost
+    result: str = "running"
     cycles: int = 0
     cycle_ms: list[float] = field(default_factory=list)  # compute time per cycle, wall ms
     deadline_misses: int = 0  # cycles whose compute took longer than the period
@@ -354,7 +356,7 @@ class Companion:
                 summary.result = "stopped"
                 break
             if controller.done:
-                summary.result = "complete"
+                summary.result = getattr(controller, "result", "complete")
                 break
             try:
                 await asyncio.wait_for(self._new_position.wait(), timeout=0.25)
@@ -362,6 +364,10 @@ class Companion:
                 pass
             self._new_position.clear()
             if v.message_age_s > s.link_timeout_s:
+                if v.message_age_s > s.link_lost_abort_s:
+                    summary.result = "link_lost"
+                    self.log(f"no link for {v.message_age_s:.0f} s: giving up (the vehicle's failsafe has it)", "error")
+                    break
                 if not link_lost:
                     link_lost = True
                     summary.link_losses += 1

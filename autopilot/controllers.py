@@ -90,6 +90,7 @@ class WaypointController:
         budget_s: float = 0.03,
         model=None,
         max_stale_cycles: int = 3,
+        max_leg_s: float = 120.0,
         velocity_weight: float = 1.5,
         rate_weight: float = 5.0,
     ) -> None:
@@ -102,6 +103,7 @@ class WaypointController:
         self.done = False
         self._events: list = []
         self.max_stale_cycles = max_stale_cycles
+        self.max_leg_s = max_leg_s  # vehicle seconds to reach a waypoint before the flight is ended
         self.velocity_weight, self.rate_weight = velocity_weight, rate_weight
         self.fallbacks_in_row = 0
         self.set_waypoints(waypoints)
@@ -116,6 +118,8 @@ class WaypointController:
         self.index = 0
         self.finished = False
         self.done = False
+        self.result = "complete"
+        self._leg_start_s: float | None = None  # vehicle time the current leg began
         self._events.append(
             (
                 "mission",
@@ -145,12 +149,18 @@ class WaypointController:
 
     def step(self, state: QuadState, cycle: int):
         x = state.values
+        if self._leg_start_s is None:
+            self._leg_start_s = state.t_s
+        if not self.finished and state.t_s - self._leg_start_s > self.max_leg_s:
+            self._events.append(("waypoint_timeout", {"waypoint_index": self.index}))
+            self.result, self.done = "timeout", True  # never circle forever: land
         tx, ty = self.targets[self.index]
         if not self.finished and math.hypot(x[6] - tx, x[7] - ty) < self.tolerance_m:
             w = self.waypoints[self.index]
             self._events.append(
                 ("waypoint_reached", {"waypoint_index": self.index, "north_m": w.north_m, "east_m": w.east_m})
             )
+            self._leg_start_s = state.t_s
             if self.index + 1 < len(self.waypoints):
                 self.index += 1
                 n = self.waypoints[self.index]

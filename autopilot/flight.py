@@ -99,7 +99,7 @@ async def fly_once(
         if companion_ready is not None:
             companion_ready(companion, controller)
         summary = await (companion.fly(controller) if run is None else run(companion, controller))
-        if summary.result in ("complete", "stopped"):
+        if summary.result in ("complete", "stopped", "timeout"):
             await companion.land_and_disarm()
         elif summary.result == "pilot":
             say("the pilot has the vehicle: not landing")

@@ -37,6 +37,7 @@ def pipeline(tmp_path_factory):
 def test_pipeline_flies_the_rectangle_inside_the_box(pipeline):
     r, _ = pipeline
     m = r["metrics"]
+    print(m)  # shown when an assertion fails
     assert r["flight"]["result"] == "complete"
     assert m["truth_source"] == "SIM_STATE"
     assert m["waypoints_reached"] == m["waypoints_total"] == 4
@@ -207,6 +208,7 @@ def test_pipeline_in_wind_with_gusts_reaches_every_waypoint_inside_the_box(tmp_p
         tmp_path, collect_s=90.0, restarts=3, seed=1, sim_args=["--wind", "2,0", "--gust", "0.5"], say=lambda m: None
     )
     m = r["metrics"]
+    print(m)  # shown when an assertion fails
     assert r["flight"]["result"] == "complete"
     assert m["waypoints_reached"] == m["waypoints_total"] == 4
     assert max(m["waypoint_distance_m"]) <= 0.12
