@@ -261,6 +261,7 @@ class Companion:
             s.position_timeout_s,
             "waiting for LOCAL_POSITION_NED (is the EKF origin set?)",
         )
+        await self._check_telemetry_rates()
         if self.armed and self.in_air(self.estimator.estimate()) and self.mode in GUIDED_MODE_NUMBERS:
             self.log(f"already flying in {self.mode_name}: taking over from here")
         else:
@@ -278,6 +279,31 @@ class Companion:
         if s.heading_deg is None:
             self.estimator.heading_rad = float(self.estimator.attitude.yaw)
         self.log(f"holding heading {math.degrees(self.estimator.heading_rad):.1f} deg; x forward, y right")
+
+    async def _check_telemetry_rates(self, window_s: float = 1.0) -> None:
+        """Pre-flight: ATTITUDE and LOCAL_POSITION_NED at least at the control rate (vehicle time)."""
+        need = self.settings.control_rate_hz
+        stamps = {"ATTITUDE": [], "LOCAL_POSITION_NED": []}
+
+        def count(direction, msg):
+            kind = msg.get_type()
+            if direction == "in" and kind in stamps and msg.get_srcSystem() == self.vehicle.target_system:
+                stamps[kind].append(msg.time_boot_ms / 1000.0)
+
+        self.vehicle.observers.append(count)
+        try:
+            await self._wait_until(
+                lambda: all(len(t) > 1 and t[-1] - t[0] >= window_s for t in stamps.values()),
+                10.0,
+                "measuring the telemetry rates (ATTITUDE, LOCAL_POSITION_NED)",
+            )
+        finally:
+            self.vehicle.observers.remove(count)
+        rates = {k: (len(t) - 1) / (t[-1] - t[0]) for k, t in stamps.items()}
+        slow = {k: round(r, 1) for k, r in rates.items() if r < 0.9 * need}
+        if slow:
+            raise VehicleError(f"telemetry too slow for a {need:.0f} Hz control loop: {slow} Hz")
+        self.log("telemetry: " + ", ".join(f"{k} {r:.0f} Hz" for k, r in rates.items()))
 
     async def _set_mode_with_retries(self, mode: str) -> None:
         deadline = time.monotonic() + self.settings.arm_timeout_s
