@@ -80,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     plot_p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: beside the log)")
     plot_p.add_argument("--speed-limit", type=float, default=1.0, help="the velocity box to draw, m/s (default 1)")
 
+    argv = join_negative_values(sys.argv[1:] if argv is None else list(argv))
     args = parser.parse_args(argv)
     from autopilot.vehicle import VehicleError
 
@@ -150,6 +151,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"autopilot {args.command}: interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+COMMA_OPTIONS = ("--waypoint", "--fence", "--wind", "--noise", "--outage")
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """`--waypoint -2,3` as `--waypoint=-2,3`: argparse would read '-2,3' as an option."""
+    out: list[str] = []
+    for a in argv:
+        if out and out[-1] in COMMA_OPTIONS and a.startswith("-") and a[1:2].isdigit():
+            out[-1] = f"{out[-1]}={a}"
+        else:
+            out.append(a)
+    return out
 
 
 def load_layout_arg(args) -> DynamicsLayout:  # noqa: F821

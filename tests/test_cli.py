@@ -80,3 +80,18 @@ def test_sim_options_parse_into_settings_and_bad_ones_are_refused():
     with pytest.raises(ValueError, match="--wind"):
         settings_from_args(bad)
     assert main(["sim", "--link", "ftp:1.2.3.4:5"]) == 2
+
+
+def test_negative_comma_values_are_values_not_options():
+    from autopilot.cli import join_negative_values
+
+    argv = ["fly", "--waypoint", "-2,3", "--waypoint", "2,-3", "--fence", "-3,3,-4,4", "--heading", "-5"]
+    assert join_negative_values(argv) == [
+        "fly",
+        "--waypoint=-2,3",
+        "--waypoint",
+        "2,-3",
+        "--fence=-3,3,-4,4",
+        "--heading",
+        "-5",
+    ]
