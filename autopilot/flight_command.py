@@ -53,7 +53,7 @@ def add_flight_parsers(sub) -> dict[str, argparse.ArgumentParser]:
         "fly",
         help="fly a waypoint mission with the learned-GP MPC",
         description="Fly waypoints (local frame of home: north, east, down in metres) with the RL-RCO planner "
-        "on a learned model, at 25 Hz, under the velocity box |vx|, |vy| <= --speed-limit, the angle, rate "
+        "on a learned model, at 25 Hz, under the velocity box |vx|, |vy| <= 1 m/s, the angle, rate "
         "and attitude-target limits the training data covered, and the fence. A waypoint is reached within "
         "10 cm. Ctrl-C lands.",
     )
