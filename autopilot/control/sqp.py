@@ -63,6 +63,7 @@ class SqpPlanner:
         self._relaxed = 0
         self._a_prev = np.clip(np.zeros(self.problem.q), self.problem.action_lower, self.problem.action_upper)
         self._iter_s = 0.0  # running estimate of one SQP iteration's time
+        self._qp_solve_s = 0.0  # running estimate of one successful QP solve's time
         self._fallback_s = 0.0  # running estimate of a fallback rollout's time (reserved in the budget)
         self._lin = None  # the model's linearization at (_X, _A), reused shifted by the next cycle
 
@@ -244,6 +245,8 @@ class SqpPlanner:
                 return res, relaxed, False  # out of time: the caller falls back
             if relaxed + self.block > self.max_relax:
                 break
+            if time.perf_counter() + 2.0 * self._qp_solve_s > t_end:
+                break  # no time to climb block by block: the L1 form answers in one solve
             relaxed += self.block
         T = self.problem.horizon
         if self._soft_qp is None:
@@ -257,7 +260,10 @@ class SqpPlanner:
         t = time.perf_counter()
         limit = t_end - t if math.isfinite(t_end) else 10.0
         res = qp.solve(X, A, self._a_prev, Fx, Fa, f, relaxed, limit)
-        stats["qp_s"] += time.perf_counter() - t
+        elapsed = time.perf_counter() - t
+        stats["qp_s"] += elapsed
+        if res.ok:  # running estimate of one QP solve (for the relaxation shortcut)
+            self._qp_solve_s = 0.8 * self._qp_solve_s + 0.2 * elapsed if self._qp_solve_s else elapsed
         stats["qp_iters"] += res.iterations
         stats["qp_solves"] += 1
         return res
