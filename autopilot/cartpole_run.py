@@ -6,6 +6,7 @@ import numpy as np
 
 from autopilot.agent import AgentSettings, RlRcoAgent
 from autopilot.control.presets import cartpole_objective, cartpole_problem
+from autopilot.control.problem import PlannerSettings
 from autopilot.learning.presets import cartpole_layout
 from sim.cartpole import CartPoleEnv, CartPoleParams
 
@@ -31,7 +32,7 @@ def run_cartpole(
         cartpole_layout(selection),
         cartpole_problem(),
         cartpole_objective(target_x_m),
-        AgentSettings(deadline_s=deadline_s, seed=seed),
+        AgentSettings(deadline_s=deadline_s, seed=seed, planner=PlannerSettings(relax_shortcut=True)),
     )
     boot = agent.bootstrap_episode(env, seed=1000 * seed)
     record = {"selection": selection, "seed": seed, "bootstrap_steps": boot.steps, "episodes": []}

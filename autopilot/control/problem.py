@@ -164,6 +164,10 @@ class PlannerSettings:
     qp_max_iter: int = 50  # Clarabel iterations per QP
     iterative_refinement: bool = False  # Clarabel's iterative refinement (off: faster, enough for SQP)
     feasibility_tol: float = 1e-6  # a state further than this outside a bound counts as a violation
+    # when the budget left cannot afford two more QP solves, skip the block-by-block relaxation and
+    # solve the L1 form at once (helped the cart pole under a 20 ms budget; the quadrotor, whose
+    # L1 form is slower, fell back more often with it: off by default)
+    relax_shortcut: bool = False
 
     def __post_init__(self) -> None:
         if self.num_linearizations < 1 or self.max_initial_iterations < 1:

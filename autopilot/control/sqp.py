@@ -245,7 +245,7 @@ class SqpPlanner:
                 return res, relaxed, False  # out of time: the caller falls back
             if relaxed + self.block > self.max_relax:
                 break
-            if time.perf_counter() + 2.0 * self._qp_solve_s > t_end:
+            if self.settings.relax_shortcut and time.perf_counter() + 2.0 * self._qp_solve_s > t_end:
                 break  # no time to climb block by block: the L1 form answers in one solve
             relaxed += self.block
         T = self.problem.horizon
