@@ -242,13 +242,11 @@ class Companion:
         """Streams, EKF origin, guided mode, arming with retries, takeoff to the flight altitude."""
         v, s = self.vehicle, self.settings
         for name, hz in (
-            ("HEARTBEAT", 1),
             ("ATTITUDE", s.telemetry_rate_hz),
             ("LOCAL_POSITION_NED", s.telemetry_rate_hz),
             ("EXTENDED_SYS_STATE", 5),
         ):
-            if name != "HEARTBEAT":
-                await v.set_message_interval(name, hz)
+            await v.set_message_interval(name, hz)
         for name, hz in (("HOME_POSITION", 0.5), ("SIM_STATE", s.control_rate_hz if s.request_truth else 0)):
             if hz:
                 try:

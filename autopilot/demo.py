@@ -73,7 +73,7 @@ def run_quad_demo(out_dir, collect_s: float = 150.0, seed: int = 0, as_json: boo
     """Collect -> train -> fly the rectangle on the SITL; prints the summary. Returns the exit code."""
     from pathlib import Path
 
-    from autopilot.pipeline import run_pipeline
+    from autopilot.pipeline import RECTANGLE, run_pipeline
 
     out_dir = Path(out_dir)
     r = run_pipeline(out_dir, collect_s=collect_s, seed=seed)
@@ -82,7 +82,7 @@ def run_quad_demo(out_dir, collect_s: float = 150.0, seed: int = 0, as_json: boo
     from logs.reader import read_log
 
     records = list(read_log(r["logs"]["fly"]))
-    figures = plot_flight(flight_series(records), out_dir, 1.0, [(2, 3), (-2, 3), (-2, -3), (2, -3)])
+    figures = plot_flight(flight_series(records), out_dir, 1.0, [(w.north_m, w.east_m) for w in RECTANGLE])
     print()
     print(f"waypoints reached: {m.get('waypoints_reached')}/{m.get('waypoints_total')} (within 10 cm)")
     print(f"max speed (true, |vx| or |vy|): {m.get('max_speed_mps', float('nan')):.3f} m/s (box 1 m/s)")

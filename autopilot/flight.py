@@ -13,7 +13,6 @@ import math
 import signal
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -288,9 +287,4 @@ async def vehicle_home(companion: Companion, items: list) -> tuple[float, float]
 
 
 def settings_from_args(args) -> FlightSettings:
-    return replace(
-        FlightSettings(),
-        altitude_m=args.altitude,
-        heading_deg=args.heading,
-        mode=args.mode,
-    )
+    return FlightSettings(altitude_m=args.altitude, heading_deg=args.heading, mode=args.mode)

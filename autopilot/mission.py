@@ -97,10 +97,16 @@ def parse_fence(text: str) -> Fence:
     return Fence.box(*values)
 
 
-def _local_ne(lat: float, lon: float, home: tuple[float, float]) -> tuple[float, float]:
-    north = math.radians(lat - home[0]) * EARTH_RADIUS_M
-    east = math.radians(lon - home[1]) * EARTH_RADIUS_M * math.cos(math.radians(home[0]))
+def local_ne(lat_e7: float, lon_e7: float, home_e7: tuple[float, float]) -> tuple[float, float]:
+    """Metres north and east of home for degE7 coordinates (equirectangular, as the SITL)."""
+    north = math.radians((lat_e7 - home_e7[0]) / 1e7) * EARTH_RADIUS_M
+    east = math.radians((lon_e7 - home_e7[1]) / 1e7) * EARTH_RADIUS_M * math.cos(math.radians(home_e7[0] / 1e7))
     return north, east
+
+
+def _local_ne(lat: float, lon: float, home: tuple[float, float]) -> tuple[float, float]:
+    """The same for degrees."""
+    return local_ne(lat * 1e7, lon * 1e7, (home[0] * 1e7, home[1] * 1e7))
 
 
 def load_plan(path: str | Path) -> tuple[list[Waypoint], Fence | None, bool]:

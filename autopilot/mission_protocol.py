@@ -12,20 +12,12 @@
 from __future__ import annotations
 
 import asyncio
-import math
 
 from autopilot.link import mavlink
-from autopilot.mission import EARTH_RADIUS_M, MAV_CMD_NAV_WAYPOINT, Waypoint
+from autopilot.mission import MAV_CMD_NAV_WAYPOINT, Waypoint, local_ne
 
 M = mavlink
 RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-
-
-def local_ne(lat_e7: float, lon_e7: float, home_e7: tuple[float, float]) -> tuple[float, float]:
-    """Metres north and east of home for degE7 coordinates (equirectangular, as the SITL)."""
-    north = math.radians((lat_e7 - home_e7[0]) / 1e7) * EARTH_RADIUS_M
-    east = math.radians((lon_e7 - home_e7[1]) / 1e7) * EARTH_RADIUS_M * math.cos(math.radians(home_e7[0] / 1e7))
-    return north, east
 
 
 def waypoints_from_items(items: list, home_e7: tuple[float, float]) -> list[Waypoint]:

@@ -16,6 +16,9 @@ from __future__ import annotations
 
 import math
 
+from autopilot.estimate import from_heading_frame
+from sim.flight_controller import euler_to_quaternion
+
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
 _QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
@@ -68,21 +71,14 @@ def _stamp(t_s: float) -> dict:
 
 def _enu(x_m: float, y_m: float, heading_rad: float, up_m: float) -> dict:
     """Heading frame (x forward, y right) to ENU."""
-    c, s = math.cos(heading_rad), math.sin(heading_rad)
-    north, east = c * x_m - s * y_m, s * x_m + c * y_m
+    north, east = from_heading_frame(x_m, y_m, heading_rad)
     return {"x": east, "y": north, "z": up_m}
 
 
-def _quaternion_enu(roll: float, pitch: float, yaw_ned: float) -> dict:
+def quaternion_enu(roll: float, pitch: float, yaw_ned: float) -> dict:
     """Body FLU in ENU from NED Euler angles (roll, pitch, yaw from north clockwise)."""
-    r, p, y = roll, -pitch, math.pi / 2 - yaw_ned
-    cr, sr, cp, sp, cy, sy = (f(a / 2) for a in (r, p, y) for f in (math.cos, math.sin))
-    return {
-        "w": cr * cp * cy + sr * sp * sy,
-        "x": sr * cp * cy - cr * sp * sy,
-        "y": cr * sp * cy + sr * cp * sy,
-        "z": cr * cp * sy - sr * sp * cy,
-    }
+    w, x, y, z = euler_to_quaternion(roll, -pitch, math.pi / 2 - yaw_ned)
+    return {"w": float(w), "x": float(x), "y": float(y), "z": float(z)}
 
 
 class FoxgloveDerivation:
@@ -106,7 +102,7 @@ class FoxgloveDerivation:
             self.heading_rad = float(d.get("heading_rad", self.heading_rad))
             self.altitude_m = float(d.get("altitude_m", self.altitude_m))
             position = _enu(v["x_m"], v["y_m"], self.heading_rad, self.altitude_m)
-            q = _quaternion_enu(v["roll_rad"], v["pitch_rad"], float(d.get("yaw_rad", self.heading_rad)))
+            q = quaternion_enu(v["roll_rad"], v["pitch_rad"], float(d.get("yaw_rad", self.heading_rad)))
             stamp = _stamp(t)
             return [
                 (

@@ -21,17 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.mission import local_ne
 from logs.reader import read_log
 
 GRAVITY_MPS2 = 9.80665
-EARTH_RADIUS_M = 6378137.0
-
-
-def _ne(lat_e7: float, lon_e7: float, home_e7: tuple[float, float]) -> tuple[float, float]:
-    lat0 = home_e7[0] / 1e7
-    north = math.radians((lat_e7 - home_e7[0]) / 1e7) * EARTH_RADIUS_M
-    east = math.radians((lon_e7 - home_e7[1]) / 1e7) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
-    return north, east
 
 
 def flight_metrics(path: str | Path, records=None) -> dict:
@@ -50,7 +43,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 home = (f["latitude"], f["longitude"])
             elif kind == "SIM_STATE" and home is not None:
                 truth_t.append(m.vehicle_ns / 1e9)
-                truth_ne.append(_ne(f["lat_int"], f["lon_int"], home))
+                truth_ne.append(local_ne(f["lat_int"], f["lon_int"], home))
                 truth_v.append((f["vn"], f["ve"]))
         elif m.topic == "/state":
             heading = d.get("heading_rad", heading)

@@ -11,19 +11,15 @@ crash-safe record and `autopilot logs rerun` rebuilds the .rrd from it, truncate
 
 from __future__ import annotations
 
-import math
 import queue
 import threading
 from pathlib import Path
 
 import numpy as np
 
+from autopilot.estimate import from_heading_frame
+from logs.foxglove import quaternion_enu
 from logs.reader import read_log
-
-
-def _ne(x: float, y: float, heading: float) -> tuple[float, float]:
-    c, s = math.cos(heading), math.sin(heading)
-    return c * x - s * y, s * x + c * y
 
 
 class RerunFlightLogger:
@@ -39,7 +35,7 @@ class RerunFlightLogger:
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     def _enu(self, x: float, y: float, up: float | None = None) -> list[float]:
-        north, east = _ne(x, y, self.heading)
+        north, east = from_heading_frame(x, y, self.heading)
         return [east, north, self.altitude if up is None else up]
 
     def log(self, topic: str, d: dict) -> None:
@@ -63,10 +59,9 @@ class RerunFlightLogger:
             if "x_m" in v and "y_m" in v:
                 p = self._enu(v["x_m"], v["y_m"])
                 self.path.append(p)
-                yaw_enu = math.pi / 2 - float(d.get("yaw_rad", self.heading))
-                roll, pitch = float(v.get("roll_rad", 0.0)), -float(v.get("pitch_rad", 0.0))
-                quat = _quat_xyzw(roll, pitch, yaw_enu)
-                rec.log("world/vehicle", rr.Transform3D(translation=p, quaternion=rr.Quaternion(xyzw=quat)))
+                q = quaternion_enu(v.get("roll_rad", 0.0), v.get("pitch_rad", 0.0), d.get("yaw_rad", self.heading))
+                xyzw = [q["x"], q["y"], q["z"], q["w"]]
+                rec.log("world/vehicle", rr.Transform3D(translation=p, quaternion=rr.Quaternion(xyzw=xyzw)))
                 rec.log("world/vehicle/body", rr.Boxes3D(half_sizes=[[0.25, 0.25, 0.05]]))
                 if len(self.path) % 10 == 0:
                     rec.log("world/flown_path", rr.LineStrips3D([np.array(self.path)]))
@@ -93,16 +88,6 @@ class RerunFlightLogger:
     def finish(self) -> None:
         if self.path:
             self.rec.log("world/flown_path", self.rr.LineStrips3D([np.array(self.path)]))
-
-
-def _quat_xyzw(roll: float, pitch: float, yaw: float) -> list[float]:
-    cr, sr, cp, sp, cy, sy = (f(a / 2) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
-    return [
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    ]
 
 
 def open_stream(target: str, recording_id: str):

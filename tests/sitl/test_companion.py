@@ -52,22 +52,30 @@ def _fly(url, model, waypoints, log, companion_ready=None, **settings):
     )
 
 
-def test_waypoint_changed_mid_leg_is_taken_in_the_next_cycle(pipeline, tmp_path):
-    r, _ = pipeline
-    model = load_model(r["model"])
-    changed = {}
+def once_past(x_m, action):
+    """A `companion_ready` callback that, once the vehicle is past x = `x_m`, runs
+    `action(controller, state, cycle)` right after that cycle's step; returns (callback, record)."""
+    record = {}
 
     def ready(companion, controller):
         step = controller.step
 
-        def step_and_change(state, cycle):
+        def step_then_act(state, cycle):
             out = step(state, cycle)
-            if "cycle" not in changed and state.values[6] > 0.8:  # mid-leg towards (3, 0)
-                controller.set_waypoints([Waypoint(0.0, 1.5)])
-                changed["cycle"] = cycle
+            if not record and state.values[6] > x_m:
+                record.update(cycle=cycle, t=state.t_s, result=action(controller, state, cycle))
             return out
 
-        controller.step = step_and_change
+        controller.step = step_then_act
+
+    return ready, record
+
+
+def test_waypoint_changed_mid_leg_is_taken_in_the_next_cycle(pipeline, tmp_path):
+    r, _ = pipeline
+    model = load_model(r["model"])
+    # mid-leg towards (3, 0)
+    ready, changed = once_past(0.8, lambda controller, state, cycle: controller.set_waypoints([Waypoint(0.0, 1.5)]))
 
     with sitl_process() as url:
         summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "change.mcap", ready)
@@ -102,18 +110,10 @@ def test_mode_change_to_alt_hold_stops_commanding(pipeline, tmp_path):
     model = load_model(r["model"])
     port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    switched = {}
-
-    def ready(companion, controller):
-        step = controller.step
-
-        def step_and_take_over(state, cycle):
-            if "t" not in switched and state.values[6] > 0.5:
-                gcs.mav.command_long_send(1, 1, 176, 0, 1, 2, 0, 0, 0, 0, 0)  # DO_SET_MODE ALT_HOLD
-                switched["t"] = state.t_s
-            return step(state, cycle)
-
-        controller.step = step_and_take_over
+    # DO_SET_MODE ALT_HOLD from the ground station
+    ready, _ = once_past(
+        0.5, lambda controller, state, cycle: gcs.mav.command_long_send(1, 1, 176, 0, 1, 2, 0, 0, 0, 0, 0)
+    )
 
     try:
         with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
@@ -262,21 +262,14 @@ def test_vehicle_mission_then_do_reposition_from_a_ground_station(pipeline, tmp_
     home = (QuadrotorParams().home_lat_deg, QuadrotorParams().home_lon_deg)
     port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    sent = {}
     new_n, new_e = -1.0, 1.5
     lat = home[0] + math.degrees(new_n / 6378137.0)
     lon = home[1] + math.degrees(new_e / (6378137.0 * math.cos(math.radians(home[0]))))
 
-    def ready(companion, controller):
-        step = controller.step
+    def reposition(controller, state, cycle):  # on the way to the vehicle mission's (3, 0)
+        gcs.mav.command_int_send(1, 191, 6, 192, 0, 0, -1, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 2.0)
 
-        def step_and_reposition(state, cycle):
-            if "t" not in sent and state.values[6] > 1.0:  # on the way to the vehicle mission's (3, 0)
-                gcs.mav.command_int_send(1, 191, 6, 192, 0, 0, -1, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 2.0)
-                sent["t"] = state.t_s
-            return step(state, cycle)
-
-        controller.step = step_and_reposition
+    ready, _ = once_past(1.0, reposition)
 
     try:
         with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
@@ -307,24 +300,19 @@ def test_mission_uploaded_to_the_companion_replaces_the_mission(pipeline, tmp_pa
     home = (QuadrotorParams().home_lat_deg, QuadrotorParams().home_lon_deg)
     port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    upload = {}
 
-    def ready(companion, controller):
-        step = controller.step
+    def start_upload(controller, state, cycle):
+        thread = threading.Thread(target=_upload, args=(gcs, [(0.0, 1.0), (-1.0, 1.0)], home, 191))
+        thread.start()
+        return thread
 
-        def step_and_upload(state, cycle):
-            if "thread" not in upload and state.values[6] > 1.0:
-                upload["thread"] = threading.Thread(target=_upload, args=(gcs, [(0.0, 1.0), (-1.0, 1.0)], home, 191))
-                upload["thread"].start()
-            return step(state, cycle)
-
-        controller.step = step_and_upload
+    ready, upload = once_past(1.0, start_upload)
 
     try:
         with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
             assert gcs.wait_heartbeat(timeout=10) is not None
             summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "upload.mcap", ready)
-        upload["thread"].join(timeout=10)
+        upload["result"].join(timeout=10)
     finally:
         gcs.close()
     assert summary.result == "complete"
