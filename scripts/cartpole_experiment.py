@@ -29,10 +29,18 @@ def run_all(args, modes: list[str]) -> list[dict]:
     """Every (mode, seed) run on the worker processes, with a progress bar; sorted records."""
     tasks = [(m, args.seed + r) for r in range(args.runs) for m in modes]
     records = []
-    with ProcessPoolExecutor(max_workers=args.workers) as pool, Progress(len(tasks), "runs", force=True) as bar:
+    args.out.mkdir(parents=True, exist_ok=True)
+    partial = args.out / "runs.jsonl"  # one line per finished run, so a stopped sweep keeps its runs
+    with (
+        ProcessPoolExecutor(max_workers=args.workers) as pool,
+        Progress(len(tasks), "runs", force=True) as bar,
+        open(partial, "w") as log,
+    ):
         futures = {pool.submit(run_cartpole, m, args.episodes, s, args.deadline_ms / 1e3): (m, s) for m, s in tasks}
         for fut in as_completed(futures):
             records.append(fut.result())
+            log.write(json.dumps(records[-1]) + "\n")
+            log.flush()
             bar.update(f"({futures[fut][0]} seed {futures[fut][1]})")
     records.sort(key=lambda r: (r["selection"], r["seed"]))
     return records
@@ -53,7 +61,8 @@ def main() -> None:
         type=Path,
         default=None,
         metavar="RESULTS_JSON",
-        help="redraw the figures and the summary from an earlier results.json, running nothing",
+        help="redraw the figures and the summary from an earlier results.json "
+        "(or the runs.jsonl of a stopped sweep), running nothing",
     )
     args = ap.parse_args()
     if args.quick:
@@ -67,8 +76,12 @@ def main() -> None:
 
     t0 = time.perf_counter()
     if args.summarize is not None:
-        saved = json.loads(args.summarize.read_text())
-        records, wall_s = saved["runs"], saved.get("summary", {}).get("wall_s")
+        text = args.summarize.read_text()
+        if args.summarize.suffix == ".jsonl":  # the runs a stopped sweep finished
+            records, wall_s = [json.loads(line) for line in text.splitlines() if line.strip()], None
+        else:
+            saved = json.loads(text)
+            records, wall_s = saved["runs"], saved.get("summary", {}).get("wall_s")
         args.runs = len({r["seed"] for r in records})
         args.episodes = min(len(r["episodes"]) for r in records)
         modes = sorted({r["selection"] for r in records})
