@@ -49,6 +49,7 @@ class EpisodeResult:
     total_reward: float
     plan_s: list[float] = field(default_factory=list)  # planning time of each step
     statuses: dict[str, int] = field(default_factory=dict)
+    fallback_reasons: dict[str, int] = field(default_factory=dict)  # the planner's message, counted
     learn_s: float = 0.0  # time spent learning before this episode
 
 
@@ -110,6 +111,8 @@ class RlRcoAgent:
             plan = self.planner.plan(x, self.objective, deadline_s=self.settings.deadline_s)
             result.plan_s.append(plan.total_s)
             result.statuses[plan.status] = result.statuses.get(plan.status, 0) + 1
+            if plan.status == "fallback":
+                result.fallback_reasons[plan.message] = result.fallback_reasons.get(plan.message, 0) + 1
             return plan.action
 
         return self._episode(env, seed, act, result, None)

@@ -52,6 +52,7 @@ def run_cartpole(
                 "plan_ms_max": float(plan_ms.max()),
                 "plan_ms": plan_ms.round(3).tolist(),
                 "statuses": r.statuses,
+                "fallback_reasons": r.fallback_reasons,
                 "transitions": agent.num_transitions,
             }
         )

@@ -24,6 +24,7 @@ Each SQP iteration writes numbers into preallocated arrays and calls `solver.upd
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import clarabel
@@ -189,6 +190,11 @@ class StagewiseQp:
         self._b = np.zeros(nrow)
         self.objective: Objective | None = None
         self.solver = None
+        # Clarabel 0.11's clock for `time_limit` also counts its setup and a little of every
+        # earlier solve (Clarabel.rs issue #233: about 1-3 us per solve here), so a long-lived
+        # solver would end every solve with MaxTime after some thousand cycles; each solve's
+        # limit is extended by the clock's measured excess over the wall time
+        self._clock_excess_s = 0.0
         self.relaxed = 0
 
     # -- pattern helpers -------------------------------------------------------------------
@@ -277,14 +283,18 @@ class StagewiseQp:
         self.relaxed = relaxed
         self._fill(X, A, a_prev, Fx, Fa, f)
         if self.solver is None:
+            t_build = time.perf_counter()
             self._build(time_limit_s)
+            self._clock_excess_s = time.perf_counter() - t_build  # the setup counts in the first solve
         else:
-            st = self.solver.get_settings()
-            st.time_limit = max(time_limit_s, 1e-4)
-            self.solver.update(settings=st)
             # Python lists cross into Clarabel 2-3x faster than numpy arrays (measured: 0.35 vs 0.83 ms)
             self.solver.update(A=self.A_pat.data(self._A_vals).tolist(), b=self._b.tolist(), q=self._c.tolist())
+        st = self.solver.get_settings()
+        st.time_limit = max(time_limit_s, 1e-4) + self._clock_excess_s
+        self.solver.update(settings=st)
+        t_solve = time.perf_counter()
         sol = self.solver.solve()
+        self._clock_excess_s = max(0.0, sol.solve_time - (time.perf_counter() - t_solve))
         status = sol.status
         x = np.asarray(sol.x)
         ok = status in OK and np.all(np.isfinite(x))

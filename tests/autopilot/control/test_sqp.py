@@ -220,3 +220,24 @@ def test_a_cycle_that_raised_does_not_leave_its_objective_behind():
         planner.plan(np.zeros(2), Objective([-1.0, 0.0], [1.0, 0.0]))
     planner.set_model(model)
     assert planner.plan(np.zeros(2), plus).states[-1, 0] > 0  # still flying towards +1
+
+
+def test_a_long_lived_planner_keeps_its_budget_despite_clarabels_clock():
+    """Clarabel's `time_limit` clock keeps some time from every earlier solve (Clarabel.rs #233):
+    after some thousand solves an uncompensated solver ends every solve with MaxTime at once, which
+    lost the cart pole in late episodes. Age the planner's solver, then plan on a budget that the
+    real solve fits easily but the accumulated clock does not."""
+    model = double_integrator()
+    problem = PlannerProblem(("x_m", "v_mps"), ("acc_mps2",), horizon=20, action_lower=[-1.0], action_upper=[1.0])
+    planner = SqpPlanner(problem, model)
+    objective = Objective([1.0, 0.0], [1.0, 0.0])
+    assert planner.plan(np.zeros(2), objective).status == "optimal"
+    for _ in range(25_000):
+        sol = planner.qp.solver.solve()  # the same solver object, aged as a long flight ages it
+    real_solve_s = 1e-3  # generous: this QP solves in about 0.1 ms
+    assert sol.solve_time > 3 * real_solve_s, "Clarabel's clock no longer accumulates: the compensation can go"
+    statuses = []
+    for _ in range(20):
+        planner.reset()
+        statuses.append(planner.plan(np.zeros(2), objective, deadline_s=3 * real_solve_s).status)
+    assert statuses.count("optimal") >= 15, statuses
