@@ -284,7 +284,7 @@ class StagewiseQp:
         self._fill(X, A, a_prev, Fx, Fa, f)
         if self.solver is None:
             t_build = time.perf_counter()
-            self._build(time_limit_s)
+            self._build()
             self._clock_excess_s = time.perf_counter() - t_build  # the setup counts in the first solve
         else:
             # Python lists cross into Clarabel 2-3x faster than numpy arrays (measured: 0.35 vs 0.83 ms)
@@ -320,7 +320,7 @@ class StagewiseQp:
             last_slack_stage=last_slack_stage,
         )
 
-    def _build(self, time_limit_s: float) -> None:
+    def _build(self) -> None:
         s = clarabel.DefaultSettings()
         s.verbose = False
         s.presolve_enable = False  # presolve would forbid data updates
@@ -329,7 +329,6 @@ class StagewiseQp:
         s.tol_gap_abs = s.tol_gap_rel = self.settings.qp_gap_tol
         s.max_iter = self.settings.qp_max_iter
         s.iterative_refinement_enable = self.settings.iterative_refinement
-        s.time_limit = max(time_limit_s, 1e-4)
         cones = [clarabel.ZeroConeT(self.n_eq), clarabel.NonnegativeConeT(self.nrow - self.n_eq)]
         P = self.P_pat.matrix(self._P_vals)
         A = self.A_pat.matrix(self._A_vals)
