@@ -123,7 +123,7 @@ def rerun_sinks(target: str, log_path: Path, say=print) -> list:
     from logs.rerun_export import RerunSink
 
     where = str(log_path.with_suffix(".rrd")) if target == "file" else target
-    if not (where in ("spawn",) or where.startswith("connect") or where.endswith(".rrd")):
+    if not (where == "spawn" or where.startswith("connect") or where.endswith(".rrd")):
         raise ValueError(f"--rerun takes file, none, spawn, connect[:URL] or a .rrd path, got {target!r}")
     try:
         sink = RerunSink(where, str(log_path))

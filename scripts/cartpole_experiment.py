@@ -109,6 +109,8 @@ def main() -> None:
     }
     with open(args.out / "results.json", "w") as f:
         json.dump({"summary": summary, "runs": records}, f)
+    if args.summarize is None:
+        (args.out / "runs.jsonl").unlink(missing_ok=True)  # results.json now holds every run
     print(json.dumps(summary))
     print(f"wrote {args.out}/results.json and {len(figures)} figures", file=sys.stderr)
 

@@ -191,7 +191,7 @@ class StagewiseQp:
         self.objective: Objective | None = None
         self.solver = None
         # Clarabel 0.11's clock for `time_limit` also counts its setup and a little of every
-        # earlier solve (Clarabel.rs issue #233: about 1-3 us per solve here), so a long-lived
+        # earlier solve (Clarabel.rs issue #233: 0.3-3 us per solve, more for larger QPs), so a long-lived
         # solver would end every solve with MaxTime after some thousand cycles; each solve's
         # limit is extended by the clock's measured excess over the wall time
         self._clock_excess_s = 0.0

@@ -49,7 +49,8 @@ class FitcSettings:
     # lower bound on every length-scale, in standardized input units: shorter ones leave most
     # data points far from all m inducing inputs, where FITC's diagonal correction K_ff - Q_ff
     # turns into input-dependent noise and the mean collapses to the prior (the known FITC
-    # pathology). Raise it (and min_noise_std) for data from the MPC's own flights: see docs/quadrotor.md
+    # pathology). Raising it (and min_noise_std) did not fix the fits on the MPC's own flight
+    # data (docs/quadrotor.md, re-learning)
     min_lengthscale: float = 1e-2
     seed: int = 0  # seeds the inducing subset and the restarts
     inducing: str = "random"  # how the m inducing inputs are picked from the data: "random" or "spread"
