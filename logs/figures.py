@@ -92,6 +92,20 @@ def flight_series(records) -> dict[str, np.ndarray]:
     return {k: np.asarray(v, dtype=float) for k, v in (("t", t), ("x", x), ("y", y), ("vx", vx), ("vy", vy))}
 
 
+def waypoints_of(records) -> list[tuple[float, float]] | None:
+    """The (north, east) waypoints of a flight log's last mission, or None (logs written before
+    /mission carried the whole list: the per-event waypoints)."""
+    missions = [m.data["waypoints"] for m in records if m.topic == "/mission" and m.data.get("waypoints")]
+    if missions:
+        return [(w[0], w[1]) for w in missions[-1]]
+    legacy = [
+        (m.data["north_m"], m.data["east_m"])
+        for m in records
+        if m.topic == "/mission" and "north_m" in m.data and "east_m" in m.data
+    ]
+    return legacy or None
+
+
 def plot_flight(s: dict[str, np.ndarray], out_dir: Path, speed_limit_mps: float = 1.0, waypoints=None) -> list[Path]:
     """Figure 4 (x-y path: blue accelerating, red decelerating, green constant speed) and Figure 5
     (x, y position and velocity over time, the velocity constraint dotted)."""

@@ -16,8 +16,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.estimate import from_heading_frame
-from sim.flight_controller import euler_to_quaternion
+from autopilot.geometry import euler_to_quaternion, from_heading_frame
 
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
 _QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}

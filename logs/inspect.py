@@ -9,6 +9,7 @@ import numpy as np
 
 from logs.metrics import flight_metrics
 from logs.reader import read_log
+from logs.topics import plan_ms
 
 
 def summarize(path: str | Path) -> dict:
@@ -16,7 +17,7 @@ def summarize(path: str | Path) -> dict:
     records = list(read_log(path))
     counts: Counter = Counter()
     first, last = {}, {}
-    cycle_ms, statuses, relaxed, deadline = [], Counter(), 0, 0
+    planner_ms, statuses, relaxed, deadline = [], Counter(), 0, 0
     speeds, waypoints, recorder = [], [], {}
     t0 = t1 = None
     for m in records:
@@ -30,7 +31,7 @@ def summarize(path: str | Path) -> dict:
         t1 = t if t1 is None else max(t1, t)
         d = m.data
         if m.topic == "/planner/cycle":
-            cycle_ms.append(d.get("cycle_ms", np.nan))
+            planner_ms.append(plan_ms(d))
             statuses[d.get("status", "?")] += 1
             relaxed += bool(d.get("relaxed_stages"))
             deadline += bool(d.get("deadline_hit"))
@@ -59,12 +60,12 @@ def summarize(path: str | Path) -> dict:
         "dropped": recorder.get("dropped"),
     }
     out["flight"] = flight_metrics(path, records)  # the metrics the quadrotor experiment reports
-    if cycle_ms:
-        c = np.asarray(cycle_ms, dtype=float)
+    if planner_ms:
+        c = np.asarray(planner_ms, dtype=float)
         out["planner"] = {
             "cycles": len(c),
-            "cycle_ms_median": float(np.nanmedian(c)),
-            "cycle_ms_p99": float(np.nanpercentile(c, 99)),
+            "plan_ms_median": float(np.nanmedian(c)),
+            "plan_ms_p99": float(np.nanpercentile(c, 99)),
             "statuses": dict(statuses),
             "relaxed_cycles": relaxed,
             "deadline_misses": deadline,
@@ -83,8 +84,8 @@ def format_summary(s: dict) -> str:
     if "planner" in s:
         p = s["planner"]
         lines.append(
-            f"planner: {p['cycles']} cycles, cycle time median {p['cycle_ms_median']:.1f} ms, "
-            f"p99 {p['cycle_ms_p99']:.1f} ms; {p['relaxed_cycles']} relaxed, "
+            f"planner: {p['cycles']} cycles, planning time median {p['plan_ms_median']:.1f} ms, "
+            f"p99 {p['plan_ms_p99']:.1f} ms; {p['relaxed_cycles']} relaxed, "
             f"{p['deadline_misses']} hit the planning budget; {p['statuses']}"
         )
     f = s.get("flight") or {}

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.mission import local_ne
+from autopilot.geometry import local_ne_e7
 from logs.reader import read_log
+from logs.topics import plan_ms
 
 GRAVITY_MPS2 = 9.80665
 
@@ -34,7 +35,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     truth_t, truth_ne, truth_v = [], [], []
     est_t, est_xy, est_v = [], [], []
     mission, mission_t0, mission_t1, reached = None, None, None, []
-    cycle_ms, compute_ms, statuses = [], [], {}
+    compute_ms, statuses = [], {}
     for m in records:
         d = m.data
         if m.topic == "/mavlink/in":
@@ -43,7 +44,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 home = (f["latitude"], f["longitude"])
             elif kind == "SIM_STATE" and home is not None:
                 truth_t.append(m.vehicle_ns / 1e9)
-                truth_ne.append(local_ne(f["lat_int"], f["lon_int"], home))
+                truth_ne.append(local_ne_e7(f["lat_int"], f["lon_int"], home))
                 truth_v.append((f["vn"], f["ve"]))
         elif m.topic == "/state":
             heading = d.get("heading_rad", heading)
@@ -62,10 +63,9 @@ def flight_metrics(path: str | Path, records=None) -> dict:
             elif ev == "mission_complete":
                 mission_t1 = d.get("t_vehicle_s")
         elif m.topic == "/planner/cycle":
-            cycle_ms.append(d.get("cycle_ms", math.nan))
-            compute_ms.append(d.get("compute_ms", d.get("cycle_ms", math.nan)))
+            compute_ms.append(d.get("compute_ms", plan_ms(d)))
             statuses[d.get("status", "?")] = statuses.get(d.get("status", "?"), 0) + 1
-    out: dict = {"cycles": len(cycle_ms), "statuses": statuses}
+    out: dict = {"cycles": len(compute_ms), "statuses": statuses}
     if compute_ms:
         c = np.asarray(compute_ms, dtype=float)
         out.update(

@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.estimate import from_heading_frame
+from autopilot.geometry import from_heading_frame
 from logs.foxglove import quaternion_enu
 from logs.reader import read_log
+from logs.topics import plan_ms
 
 
 class RerunFlightLogger:
@@ -71,7 +72,7 @@ class RerunFlightLogger:
                 if name in f:
                     rec.log(f"series/attitude/{name}", rr.Scalars(float(f[name])))
         elif topic == "/planner/cycle":
-            rec.log("series/cycle/compute_ms", rr.Scalars(float(d.get("compute_ms", d.get("cycle_ms", np.nan)))))
+            rec.log("series/cycle/compute_ms", rr.Scalars(float(d.get("compute_ms", plan_ms(d)))))
             states = np.asarray(d.get("states", []), dtype=float)
             if states.ndim == 2 and states.shape[1] >= 8:
                 rec.log("world/plan", rr.LineStrips3D([np.array([self._enu(s[6], s[7]) for s in states])]))

@@ -39,7 +39,7 @@ TOPICS: dict[str, dict] = {
             "sqp_iterations": {"type": "integer"},
             "qp_iterations": {"type": "integer"},
             "qp_solves": {"type": "integer"},
-            "cycle_ms": {"type": "number"},
+            "plan_ms": {"type": "number"},  # the planner's share of the cycle (logs before 2026-12-16: cycle_ms)
             "qp_ms": {"type": "number"},
             "linearize_ms": {"type": "number"},
             "deadline_hit": {"type": "boolean"},
@@ -64,3 +64,8 @@ TOPICS: dict[str, dict] = {
         "properties": {**TIMED, "dropped": {"type": "integer"}, "written": {"type": "integer"}},
     },
 }
+
+
+def plan_ms(cycle: dict) -> float:
+    """The planner's time of a /planner/cycle record, wall ms (older logs called it cycle_ms)."""
+    return cycle.get("plan_ms", cycle.get("cycle_ms", float("nan")))

@@ -18,11 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.estimate import to_heading_frame
-from autopilot.learning.presets import QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
+from autopilot.geometry import quaternion_to_euler, to_heading_frame
+from autopilot.link.modes import COPTER_MODE_NAMES, GUIDED_MODES
+from autopilot.link.tlog import read_tlog
+from autopilot.vocabulary import QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
 from logs.reader import read_log
 
-GUIDED = {"GUIDED", "GUIDED_NOGPS"}
+GUIDED = {COPTER_MODE_NAMES[m] for m in GUIDED_MODES}
+ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 TIME_COLUMN = "t_vehicle_s"
 
 
@@ -73,24 +76,13 @@ def samples_from_mcap(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np
 
 def samples_from_tlog(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np.ndarray]:
     """Samples from a .tlog: ATTITUDE, LOCAL_POSITION_NED, SET_ATTITUDE_TARGET and HEARTBEAT."""
-    import os
-
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import mavutil
-
-    from sim.flight_controller import quaternion_to_euler
-
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such log file")
-    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
     att = pos = target = hb = None
     t_next = None
     times, rows = [], []
-    while True:
-        msg = log.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED", "SET_ATTITUDE_TARGET", "HEARTBEAT"])
-        if msg is None:
-            break
+    for msg in read_tlog(path, ["ATTITUDE", "LOCAL_POSITION_NED", "SET_ATTITUDE_TARGET", "HEARTBEAT"]):
         kind = msg.get_type()
         if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             hb = msg
@@ -106,7 +98,7 @@ def samples_from_tlog(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np
             if t + 1e-6 < t_next - 0.3 * dt_s or None in (att, target, hb):
                 continue
             t_next = t + dt_s
-            if not (hb.base_mode & 128) or hb.custom_mode not in (4, 20) or -pos.z < 0.3:
+            if not (hb.base_mode & ARMED_FLAG) or hb.custom_mode not in GUIDED_MODES or -pos.z < 0.3:
                 continue
             roll_t, pitch_t, yaw_t = quaternion_to_euler(np.array(target.q, dtype=float))
             x, y = to_heading_frame(pos.x, pos.y, yaw_t)

@@ -14,17 +14,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
-
-from logs.recorder import Recorder  # noqa: E402
+from autopilot.link import mavlink
+from logs.recorder import Recorder
 
 
 def messages():

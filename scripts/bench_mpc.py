@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 
 from autopilot.control.presets import cartpole_objective, cartpole_problem, quadrotor_problem, waypoint_objective  # noqa: E402
 from autopilot.control.sqp import SqpPlanner  # noqa: E402
-from autopilot.demo import random_force_episodes  # noqa: E402
+from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.fitc import FitcSettings  # noqa: E402
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa: E402

@@ -1,7 +1,7 @@
 """Benchmark the SITL vehicle; prints one JSON object.
 
 The vehicle runs as `autopilot sim` in its own process, as fast as it can (`--speedup 1000`),
-while this process is its ground station over loopback UDP (pymavlink), streaming ATTITUDE,
+while this process is its ground station over loopback UDP (the companion's vehicle facade), streaming ATTITUDE,
 LOCAL_POSITION_NED and SIM_STATE at 50 Hz each in vehicle time:
 - realtime_factor: vehicle seconds per wall second while hovering in GUIDED (median, min of runs);
 - hover_drift_m_per_min: position hold at 5 m in GUIDED, no wind, no noise: distance between the
@@ -12,43 +12,32 @@ LOCAL_POSITION_NED and SIM_STATE at 50 Hz each in vehicle time:
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
-import math
-import os
 import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MAVLINK20", "1")
+import numpy as np
 
-import numpy as np  # noqa: E402
-from pymavlink import mavutil  # noqa: E402
+from autopilot.geometry import local_ne_e7
+from autopilot.vehicle import Vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
+STREAMS = ("ATTITUDE", "LOCAL_POSITION_NED", "SIM_STATE")
 
 
-def ned_from_sim_state(s, lat0, lon0, alt0):
+def ned_from_sim_state(s, home_e7, alt0_m) -> np.ndarray:
     """NED metres from SIM_STATE's lat_int/lon_int (degE7; its float32 degrees round to 0.3 m)."""
-    north = math.radians((s.lat_int - lat0) / 1e7) * 6378137.0
-    east = math.radians((s.lon_int - lon0) / 1e7) * 6378137.0 * math.cos(math.radians(s.lat_int / 1e7))
-    return np.array([north, east, alt0 - s.alt])
+    return np.array([*local_ne_e7(s.lat_int, s.lon_int, home_e7), alt0_m - s.alt])
 
 
-def command(conn, cmd, *params):
-    p = list(params) + [0.0] * (7 - len(params))
-    conn.mav.command_long_send(1, 1, cmd, 0, *p)
-    ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
-    return None if ack is None else ack.result
-
-
-def one_run(seconds: float, controller_hz: float) -> dict:
+async def one_run(seconds: float, controller_hz: float) -> dict:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -68,23 +57,23 @@ def one_run(seconds: float, controller_hz: float) -> dict:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+    vehicle = await Vehicle.connect(f"udpin:127.0.0.1:{port}", source=(255, 190), timeout_s=20)
     try:
-        conn.wait_heartbeat(timeout=20)
-        for mid in (30, 32, 108):
-            command(conn, 511, mid, 20000)
-        command(conn, 176, 1, 4)
-        command(conn, 400, 1)
-        command(conn, 22, 0, 0, 0, 0, 0, 0, 5.0)
-        counts = {"ATTITUDE": 0, "LOCAL_POSITION_NED": 0, "SIM_STATE": 0}
+        for name in STREAMS:
+            await vehicle.set_message_interval(name, 50)
+        await vehicle.set_mode("GUIDED")
+        await vehicle.arm()
+        await vehicle.takeoff(5.0)
+        counts = dict.fromkeys(STREAMS, 0)
         first = last = None
-        lat0 = lon0 = alt0 = None
+        home = alt0 = None
         start_pos = pos = None
         excursion = 0.0
         wall0 = None
+        queue: asyncio.Queue = asyncio.Queue()
+        vehicle.observers.append(lambda d, m: d == "in" and m.get_type() in counts and queue.put_nowait(m))
         while True:
-            msg = conn.recv_match(type=list(counts), blocking=True, timeout=10)
-            if msg is None:
-                raise RuntimeError("telemetry stopped")
+            msg = await asyncio.wait_for(queue.get(), 10)
             kind = msg.get_type()
             if kind == "ATTITUDE":
                 t = msg.time_boot_ms / 1000
@@ -100,9 +89,9 @@ def one_run(seconds: float, controller_hz: float) -> dict:
                 continue
             counts[kind] += 1
             if kind == "SIM_STATE":
-                if lat0 is None:
-                    lat0, lon0, alt0 = msg.lat_int, msg.lon_int, msg.alt
-                pos = ned_from_sim_state(msg, lat0, lon0, alt0)
+                if home is None:
+                    home, alt0 = (msg.lat_int, msg.lon_int), msg.alt
+                pos = ned_from_sim_state(msg, home, alt0)
                 start_pos = pos if start_pos is None else start_pos
                 excursion = max(excursion, float(np.linalg.norm(pos - start_pos)))
         wall = time.perf_counter() - wall0
@@ -114,9 +103,9 @@ def one_run(seconds: float, controller_hz: float) -> dict:
             "telemetry_hz": float(np.mean(list(counts.values()))) / span,
         }
     finally:
+        await vehicle.close()
         proc.terminate()
         proc.wait(timeout=10)
-        conn.close()
 
 
 def main() -> None:
@@ -125,7 +114,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0, help="vehicle seconds timed per run (default 60)")
     ap.add_argument("--controller-hz", type=float, default=100.0, help="flight-controller rate (default 100)")
     args = ap.parse_args()
-    runs = [one_run(args.seconds, args.controller_hz) for _ in range(args.runs)]
+    runs = [asyncio.run(one_run(args.seconds, args.controller_hz)) for _ in range(args.runs)]
     rtf = [r["realtime_factor"] for r in runs]
     print(
         json.dumps(

@@ -20,8 +20,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from autopilot.cartpole_run import run_cartpole  # noqa: E402
-from autopilot.progress import Progress  # noqa: E402
+from autopilot.experiments.cartpole import run_cartpole  # noqa: E402
+from autopilot.experiments.progress import Progress  # noqa: E402
 from logs.figures import cartpole_curves, plot_cartpole  # noqa: E402
 
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from autopilot.pipeline import RECTANGLE, run_pipeline  # noqa: E402
+from autopilot.experiments.pipeline import RECTANGLE, run_pipeline  # noqa: E402
 from logs.figures import flight_series, plot_flight  # noqa: E402
 from logs.reader import read_log  # noqa: E402
 

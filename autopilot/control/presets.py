@@ -6,7 +6,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.control.problem import Objective, PlannerProblem
-from autopilot.learning.presets import CARTPOLE_ACTIONS, CARTPOLE_STATES, QUAD_ACTIONS, QUAD_STATES
+from autopilot.vocabulary import (
+    CARTPOLE_ACTIONS,
+    CARTPOLE_DT_S,
+    CARTPOLE_STATES,
+    POSITION,
+    QUAD_ACTIONS,
+    QUAD_DT_S,
+    QUAD_STATES,
+)
 
 INF = np.inf
 
@@ -18,7 +26,7 @@ def cartpole_problem(horizon: int = 100, x_limit_m: float = 2.4, theta_limit_deg
         CARTPOLE_STATES,
         CARTPOLE_ACTIONS,
         horizon=horizon,
-        dt_s=0.02,
+        dt_s=CARTPOLE_DT_S,
         state_lower=[-x_limit_m, -INF, -th, -INF],
         state_upper=[x_limit_m, INF, th, INF],
         action_lower=[-10.0],
@@ -57,14 +65,14 @@ def quadrotor_problem(
     G_x = g = None
     if position_rows is not None:
         P, c = (np.asarray(m, dtype=float) for m in position_rows)
-        G_x = np.zeros((len(c), 8))
-        G_x[:, 6:8] = P
+        G_x = np.zeros((len(c), len(QUAD_STATES)))
+        G_x[:, POSITION] = P
         g = -c
     return PlannerProblem(
         QUAD_STATES,
         QUAD_ACTIONS,
         horizon=horizon,
-        dt_s=0.04,
+        dt_s=QUAD_DT_S,
         state_lower=[-a, -a, -r, -r, -v, -v, -INF, -INF],
         state_upper=[a, a, r, r, v, v, INF, INF],
         action_lower=[-u, -u],
@@ -76,9 +84,7 @@ def quadrotor_problem(
     )
 
 
-def waypoint_objective(
-    north_m: float, east_m: float, velocity_weight: float = 0.0, rate_weight: float = 1.0
-) -> Objective:
+def waypoint_objective(x_m: float, y_m: float, velocity_weight: float = 0.0, rate_weight: float = 1.0) -> Objective:
     """Reward proportional to minus the squared distance to a target point (x forward, y right).
 
     `velocity_weight` (s^2) adds -|v|^2 times it: damping that makes the plan arrive slower
@@ -86,7 +92,7 @@ def waypoint_objective(
     the attitude targets between steps (smoothness)."""
     w = velocity_weight
     return Objective(
-        target_state=[0, 0, 0, 0, 0, 0, north_m, east_m],
+        target_state=[0, 0, 0, 0, 0, 0, x_m, y_m],
         state_weights=[0, 0, 0, 0, w, w, 1.0, 1.0],
         action_weights=[0.1, 0.1],
         rate_weights=[rate_weight, rate_weight],

@@ -20,8 +20,8 @@ EPISODE_COLUMN = "episode"
 
 
 def load_table(path: str | Path) -> dict[str, NDArray]:
-    """Read a table of named numeric columns from .npz (one 1-D array each) or .csv (header row),
-    or the samples of a flight log (.mcap of the companion, .tlog; see logs.training_source)."""
+    """Read a table of named numeric columns from .npz (one 1-D array each) or .csv (header row).
+    Flight logs (.mcap, .tlog) become tables in `logs.training_source`."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such data file")
@@ -33,19 +33,17 @@ def load_table(path: str | Path) -> dict[str, NDArray]:
             raise ValueError(f"{path}: cannot read as .npz of numeric columns: {e}") from None
     elif path.suffix == ".csv":
         table = _read_csv(path)
-    elif path.suffix in (".mcap", ".tlog"):
-        from logs.training_source import samples_from_log  # flight logs: one sample per control cycle
-
-        try:
-            table = samples_from_log(path)
-        except ValueError as e:
-            raise ValueError(f"{path}: {e}") from None
     else:
         raise ValueError(f"{path}: unknown data format {path.suffix!r} (use .npz, .csv, .mcap or .tlog)")
+    check_table(table, path)
+    return table
+
+
+def check_table(table: dict[str, NDArray], where: str | Path) -> None:
+    """Columns must be 1-D arrays of one length (ValueError naming `where` otherwise)."""
     lengths = {k: v.shape for k, v in table.items()}
     if not table or any(len(s) != 1 for s in lengths.values()) or len({s for s in lengths.values()}) != 1:
-        raise ValueError(f"{path}: columns must be 1-D arrays of equal length, got {lengths}")
-    return table
+        raise ValueError(f"{where}: columns must be 1-D arrays of equal length, got {lengths}")
 
 
 def _read_csv(path: Path) -> dict[str, NDArray]:
@@ -66,6 +64,26 @@ def _read_csv(path: Path) -> dict[str, NDArray]:
             raise ValueError(f"{path}:{line_no}: {e}") from None
     arr = np.array(values, dtype=float).reshape(-1, len(header))
     return {name: arr[:, i] for i, name in enumerate(header)}
+
+
+def concat_tables(tables: list[dict]) -> dict:
+    """Stack tables row-wise, keeping the columns they all have; each table's episodes stay
+    apart (episode ids are offset)."""
+    names = set(tables[0])
+    for t in tables[1:]:
+        names &= set(t)
+    out, offset = {n: [] for n in names if n != EPISODE_COLUMN}, 0.0
+    episodes = []
+    for t in tables:
+        length = len(next(iter(t.values())))
+        ep = t.get(EPISODE_COLUMN, np.zeros(length))
+        episodes.append(ep - ep.min() + offset)
+        offset = episodes[-1].max() + 1.0
+        for n in out:
+            out[n].append(t[n])
+    table = {n: np.concatenate(v) for n, v in out.items()}
+    table[EPISODE_COLUMN] = np.concatenate(episodes)
+    return table
 
 
 def save_table(table: dict[str, NDArray], path: str | Path) -> Path:

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
 from autopilot.learning.kernel import ArdSquaredExponential
 
@@ -330,8 +331,15 @@ def spread_subset(Z: NDArray, m: int, rng: np.random.Generator) -> NDArray:
 def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) -> FitcPredictor:
     """Learn a FITC GP from X [n, d], y [n] by maximizing (6) with random restarts.
 
+    BLAS runs on one thread meanwhile: its [n, m] products are small enough that threads only
+    contend for the cores (on 2 shared cores the restarts ran 10-25x slower threaded).
     Raises ValueError on bad data, RuntimeError if every restart failed.
     """
+    with threadpool_limits(1, user_api="blas"):
+        return _fit_fitc(X, y, settings)
+
+
+def _fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings) -> FitcPredictor:
     X, y = check_data(X, y)
     n, d = X.shape
     m = min(40, n) if settings.num_inducing is None else settings.num_inducing

@@ -3,14 +3,7 @@
 from __future__ import annotations
 
 from autopilot.learning.dynamics import DynamicsLayout, LearnedRate
-
-CARTPOLE_STATES = ("x_m", "xdot_mps", "theta_rad", "thetadot_radps")
-CARTPOLE_ACTIONS = ("force_n",)
-CARTPOLE_DT_S = 0.02
-
-QUAD_STATES = ("roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m")
-QUAD_ACTIONS = ("roll_target_rad", "pitch_target_rad")
-QUAD_DT_S = 0.04
+from autopilot.vocabulary import CARTPOLE_ACTIONS, CARTPOLE_DT_S, CARTPOLE_STATES, QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
 
 
 def cartpole_layout(selection: str = "ard") -> DynamicsLayout:

@@ -27,7 +27,7 @@ def test_round_trip_with_numpy_values_and_inspect(tmp_path, capsys):
                 {
                     "t_vehicle_s": k * 0.04,
                     "status": "optimal",
-                    "cycle_ms": 5.0 + k % 3,
+                    "plan_ms": 5.0 + k % 3,
                     "relaxed_stages": 0,
                     "deadline_hit": False,
                 },

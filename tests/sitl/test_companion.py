@@ -18,11 +18,11 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from autopilot.companion import FlightSettings  # noqa: E402
-from autopilot.flight import fly  # noqa: E402
+from autopilot.companion.flight import fly  # noqa: E402
+from autopilot.companion.missions import Waypoint  # noqa: E402
+from autopilot.companion.settings import FlightSettings  # noqa: E402
+from autopilot.experiments.pipeline import run_pipeline, sitl_process  # noqa: E402
 from autopilot.learning.model_file import load_model  # noqa: E402
-from autopilot.mission import Waypoint  # noqa: E402
-from autopilot.pipeline import run_pipeline, sitl_process  # noqa: E402
 from logs.inspect import summarize  # noqa: E402
 from logs.reader import read_log  # noqa: E402
 from tests.sitl.conftest import ROOT, free_udp_port  # noqa: E402

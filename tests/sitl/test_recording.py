@@ -4,7 +4,7 @@ runs, loses nothing: every frame received is in the MCAP log."""
 import asyncio
 import time
 
-from autopilot.pipeline import sitl_process
+from autopilot.experiments.pipeline import sitl_process
 from autopilot.vehicle import Vehicle
 from logs.reader import read_log
 from logs.recorder import Recorder

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from autopilot.demo import random_force_episodes
+from autopilot.experiments.cartpole import random_force_episodes
 from autopilot.learning.dynamics import DynamicsLayout, LearnedRate, train_dynamics
 from autopilot.learning.fitc import FitcSettings
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout

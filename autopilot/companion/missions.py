@@ -3,7 +3,8 @@
 Sources: `--waypoint N,E[,D]` strings, a QGroundControl `.plan` file (its NAV_WAYPOINT items and
 its first inclusion polygon as the fence; latitudes and longitudes are converted to metres from
 the plan's `plannedHomePosition`, which is taken to be the vehicle's home), or the mission
-stored on the vehicle (see `autopilot.mission_protocol`). Every error names the file and item.
+stored on the vehicle (`autopilot.vehicle.mission` downloads its items, `waypoints_from_items`
+places them). Every error names the file and item.
 """
 
 from __future__ import annotations
@@ -16,8 +17,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-EARTH_RADIUS_M = 6378137.0
-MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = 16, 21, 22
+from autopilot.geometry import local_ne, local_ne_e7
+from autopilot.link import mavlink as M  # noqa: N812  (the dialect as ArduPilot code calls it)
+
+MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = (
+    M.MAV_CMD_NAV_WAYPOINT,
+    M.MAV_CMD_NAV_LAND,
+    M.MAV_CMD_NAV_TAKEOFF,
+)
+RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
 @dataclass(frozen=True)
@@ -97,18 +105,6 @@ def parse_fence(text: str) -> Fence:
     return Fence.box(*values)
 
 
-def local_ne(lat_e7: float, lon_e7: float, home_e7: tuple[float, float]) -> tuple[float, float]:
-    """Metres north and east of home for degE7 coordinates (equirectangular, as the SITL)."""
-    north = math.radians((lat_e7 - home_e7[0]) / 1e7) * EARTH_RADIUS_M
-    east = math.radians((lon_e7 - home_e7[1]) / 1e7) * EARTH_RADIUS_M * math.cos(math.radians(home_e7[0] / 1e7))
-    return north, east
-
-
-def _local_ne(lat: float, lon: float, home: tuple[float, float]) -> tuple[float, float]:
-    """The same for degrees."""
-    return local_ne(lat * 1e7, lon * 1e7, (home[0] * 1e7, home[1] * 1e7))
-
-
 def load_plan(path: str | Path) -> tuple[list[Waypoint], Fence | None, bool]:
     """(waypoints, fence or None, lands at the end) from a QGroundControl .plan file."""
     path = Path(path)
@@ -147,7 +143,7 @@ def load_plan(path: str | Path) -> tuple[list[Waypoint], Fence | None, bool]:
             raise ValueError(f"{where}: latitude, longitude and altitude must be numbers")
         if item.get("frame", 3) != 3:
             raise ValueError(f"{where}: only frame 3 (altitude relative to home) is supported")
-        north, east = _local_ne(lat, lon, (home[0], home[1]))
+        north, east = local_ne(lat, lon, (home[0], home[1]))
         try:
             waypoints.append(Waypoint(north, east, -float(alt)))
         except ValueError as e:
@@ -161,7 +157,7 @@ def load_plan(path: str | Path) -> tuple[list[Waypoint], Fence | None, bool]:
         vertices = inclusion[0].get("polygon")
         if not (isinstance(vertices, list) and all(isinstance(v, list) and len(v) == 2 for v in vertices)):
             raise ValueError(f"{path}: geoFence polygon must be a list of [lat, lon] pairs")
-        fence = Fence.polygon([_local_ne(v[0], v[1], (home[0], home[1])) for v in vertices], f"{path}: geoFence")
+        fence = Fence.polygon([local_ne(v[0], v[1], (home[0], home[1])) for v in vertices], f"{path}: geoFence")
     return waypoints, fence, lands
 
 
@@ -176,3 +172,20 @@ def check_mission(waypoints: list[Waypoint], fence: Fence | None, margin_m: floa
             raise ValueError(
                 f"waypoint {k + 1} ({w.north_m:.2f} N, {w.east_m:.2f} E) is not {margin_m} m inside the fence"
             )
+
+
+def waypoints_from_items(items: list, home_e7: tuple[float, float]) -> list[Waypoint]:
+    """NAV_WAYPOINT items to waypoints; raises ValueError on an item it cannot fly."""
+    out = []
+    for it in items:
+        if it.seq == 0:
+            continue  # ArduPilot's convention: item 0 is home
+        if it.command != MAV_CMD_NAV_WAYPOINT:
+            continue  # takeoff, land, speed changes: the companion does those itself
+        if it.frame not in RELATIVE_FRAMES:
+            raise ValueError(f"mission item {it.seq}: frame {it.frame} (only altitude relative to home is supported)")
+        north, east = local_ne_e7(it.x, it.y, home_e7)
+        out.append(Waypoint(north, east, -float(it.z) if it.z > 0.3 else None))
+    if not out:
+        raise ValueError("the mission has no NAV_WAYPOINT items")
+    return out

@@ -1,4 +1,4 @@
-"""`autopilot collect` and `autopilot fly`: the command-line side of `autopilot.flight`.
+"""`autopilot collect` and `autopilot fly`: the command-line side of `autopilot.companion.flight`.
 
 Every option can also come from `--config FILE.toml` (keys are the long option names, with
 dashes or underscores; `waypoint = ["2,3", "-2,3"]`); options given on the command line win.
@@ -35,7 +35,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_flight_parsers(sub) -> dict[str, argparse.ArgumentParser]:
+def add_parser(sub) -> list[str]:
     c = sub.add_parser(
         "collect",
         help="take off and fly an excitation pattern to record training data",
@@ -58,7 +58,8 @@ def add_flight_parsers(sub) -> dict[str, argparse.ArgumentParser]:
         "10 cm. Ctrl-C lands.",
     )
     _common(f)
-    f.add_argument("--model", type=Path, required=False, help="a model file from `autopilot train` (required)")
+    # not required=True: --config may give it
+    f.add_argument("--model", type=Path, default=None, help="a model file from `autopilot train` (required)")
     f.add_argument("--waypoint", action="append", default=[], metavar="N,E[,D]", help="a waypoint (repeatable)")
     f.add_argument("--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence)")
     f.add_argument(
@@ -79,7 +80,11 @@ def add_flight_parsers(sub) -> dict[str, argparse.ArgumentParser]:
         "--train-log", action="append", default=[], type=Path, help="earlier logs to learn from (repeatable)"
     )
     f.add_argument("--at-end", choices=("land", "hover"), default="land", help="after the last waypoint (default land)")
-    return {"collect": c, "fly": f}
+    _SUBPARSERS.update(collect=c, fly=f)
+    return ["collect", "fly"]
+
+
+_SUBPARSERS: dict[str, argparse.ArgumentParser] = {}  # for --config: the command's own parser
 
 
 def _apply_config(parser: argparse.ArgumentParser, sub: argparse.ArgumentParser, argv: list[str] | None, args):
@@ -93,7 +98,7 @@ def _apply_config(parser: argparse.ArgumentParser, sub: argparse.ArgumentParser,
     defaults = {}
     for key, value in config.items():
         name = key.replace("-", "_")
-        if not hasattr(args, name) or name in ("command", "config"):
+        if not hasattr(args, name) or name in ("command", "config", "parser", "argv"):
             raise ValueError(f"{args.config}: unknown option {key!r}")
         defaults[name] = Path(value) if name in ("model", "plan", "log") else value
         if name == "train_log":
@@ -102,19 +107,23 @@ def _apply_config(parser: argparse.ArgumentParser, sub: argparse.ArgumentParser,
     return parser.parse_args(argv)
 
 
-def run_flight_command(args, parser=None, subparsers=None, argv=None) -> int:
-    from autopilot.flight import collect, default_log_path, fly, settings_from_args
-    from autopilot.mission import check_mission, load_plan, parse_fence, parse_waypoint
+def settings_from_args(args):
+    from autopilot.companion.settings import FlightSettings
 
-    if args.config is not None and parser is not None:
-        args = _apply_config(parser, subparsers[args.command], argv, args)
+    return FlightSettings(altitude_m=args.altitude, heading_deg=args.heading, mode=args.mode)
+
+
+def run(args) -> int:
+    from autopilot.companion.flight import collect, default_log_path, fly
+    from autopilot.companion.missions import check_mission, load_plan, parse_fence, parse_waypoint
+
+    if args.config is not None:
+        args = _apply_config(args.parser, _SUBPARSERS[args.command], args.argv, args)
     settings = settings_from_args(args)
     log_path = args.log or default_log_path(args.command)
     if args.command == "collect":
         summary, path = collect(args.connect, settings, args.duration, log_path, args.seed, rerun=args.rerun)
     else:
-        if args.model is None:
-            raise ValueError("--model is required (train one with `autopilot train LOG --preset quadrotor`)")
         waypoints = [parse_waypoint(w) for w in args.waypoint]
         fence = parse_fence(args.fence) if args.fence else None
         at_end = args.at_end
@@ -131,6 +140,8 @@ def run_flight_command(args, parser=None, subparsers=None, argv=None) -> int:
             raise ValueError("no mission: give --waypoint N,E[,D] (repeatable), --plan FILE.plan or --vehicle-mission")
         else:
             check_mission(waypoints, fence)  # before anything connects or arms
+        if args.model is None:
+            raise ValueError("--model is required (train one with `autopilot train LOG --preset quadrotor`)")
         from autopilot.learning.model_file import load_model
 
         model = load_model(args.model)

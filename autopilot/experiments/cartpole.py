@@ -1,13 +1,15 @@
-"""One run of the extended cart pole experiment: the RL-RCO agent over several episodes."""
+"""The extended cart pole experiment: one run of the RL-RCO agent over several episodes, and
+episodes of random forces to validate a learned model on."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from autopilot.agent import AgentSettings, RlRcoAgent
 from autopilot.control.presets import cartpole_objective, cartpole_problem
 from autopilot.control.problem import PlannerSettings
+from autopilot.experiments.agent import AgentSettings, RlRcoAgent
 from autopilot.learning.presets import cartpole_layout
+from autopilot.learning.validation import multistep_rmse
 from sim.cartpole import CartPoleEnv, CartPoleParams
 
 
@@ -57,10 +59,30 @@ def run_cartpole(
             }
         )
     if validate:
-        from autopilot.demo import random_force_episodes
-        from autopilot.learning.validation import multistep_rmse
-
         agent.learn()  # the model of everything seen, including the last episode
         S, U = random_force_episodes(CartPoleEnv(), 10, seed=10_000 + seed)
         record["rmse"] = {str(h): v for h, v in multistep_rmse(agent.model, S, U, (1, 10, 25)).items()}
     return record
+
+
+def random_force_episodes(env: CartPoleEnv, episodes: int, seed: int) -> tuple[list, list]:
+    """Run `episodes` episodes with smooth random forces (two sinusoids plus noise, like a
+    bootstrap episode); returns per-episode states [L+1, 4] and actions [L+1, 1] (last unused)."""
+    rng = np.random.default_rng(seed)
+    states, actions = [], []
+    for e in range(episodes):
+        x, _ = env.reset(seed=seed * 1000 + e)
+        amp, w, phase = rng.uniform(2, 10, 2), rng.uniform(1, 8, 2), rng.uniform(0, 2 * np.pi, 2)
+        S, U = [x], []
+        for t in range(env.params.max_steps):
+            ts = t * env.params.dt_s
+            force = float(np.clip((amp * np.sin(w * ts + phase)).sum() + rng.normal(0, 1), -10, 10))
+            U.append([force])
+            x, _, terminated, truncated, _ = env.step([force])
+            S.append(x)
+            if terminated or truncated:
+                break
+        U.append([0.0])
+        states.append(np.array(S))
+        actions.append(np.array(U))
+    return states, actions

@@ -16,14 +16,12 @@ import sys
 import time
 from pathlib import Path
 
-from autopilot.companion import FlightSettings
-from autopilot.flight import collect, fly
-from autopilot.learning.dataset import load_table, transitions
-from autopilot.learning.dynamics import train_dynamics
-from autopilot.learning.fitc import FitcSettings
-from autopilot.learning.model_file import save_model
-from autopilot.learning.presets import quadrotor_layout
-from autopilot.mission import Waypoint
+from autopilot.companion.flight import collect, fly
+from autopilot.companion.missions import Waypoint
+from autopilot.companion.settings import FlightSettings
+from autopilot.companion.training import train_from_logs
+from logs.metrics import flight_metrics
+from logs.rerun_export import export_rerun
 
 RECTANGLE = [Waypoint(2.0, 3.0), Waypoint(-2.0, 3.0), Waypoint(-2.0, -3.0), Waypoint(2.0, -3.0)]
 
@@ -52,20 +50,6 @@ def sitl_process(extra_args=(), speedup: float = 5.0, lockstep: bool = True, log
             out.close()
 
 
-def train_from_logs(logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, say=print):
-    """The quadrotor models (m = 40, ARD, `restarts` restarts) from flight logs; returns the model."""
-    from autopilot.train import concat_tables
-
-    layout = quadrotor_layout()
-    X, A, Xn = transitions(concat_tables([load_table(p) for p in logs]), layout)
-    say(f"training the quadrotor GPs on {len(X)} transitions ...")
-    t0 = time.perf_counter()
-    model = train_dynamics(layout, X, A, Xn, FitcSettings(num_restarts=restarts, seed=seed))
-    save_model(model, out)
-    say(f"trained in {time.perf_counter() - t0:.1f} s; model {out}")
-    return model
-
-
 def run_pipeline(
     out_dir: Path,
     collect_s: float = 180.0,
@@ -76,8 +60,6 @@ def run_pipeline(
     say=print,
 ) -> dict:
     """Collect, train, fly; returns the flight summary, the metrics and where everything went."""
-    from logs.metrics import flight_metrics
-
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = FlightSettings()
     t0 = time.perf_counter()
@@ -95,8 +77,6 @@ def run_pipeline(
         say("[3/3] flying the rectangle with the learned-GP MPC")
         summary, fly_log = fly(url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say, rerun="none")
     t3 = time.perf_counter()
-    from logs.rerun_export import export_rerun
-
     export_rerun(fly_log, fly_log.with_suffix(".rrd"))
     metrics = flight_metrics(fly_log)
     return {

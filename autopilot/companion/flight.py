@@ -9,22 +9,24 @@ the flight without landing (the pilot has the vehicle).
 from __future__ import annotations
 
 import asyncio
-import math
 import signal
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
-
-from autopilot.companion import Companion, FlightSettings, FlightSummary
+from autopilot.companion.controllers import ExcitationPilot, HoldUntil, WaypointController
+from autopilot.companion.missions import Fence, Waypoint, check_mission, waypoints_from_items
+from autopilot.companion.service import Companion
+from autopilot.companion.settings import FlightSettings, FlightSummary
+from autopilot.companion.training import retrain
 from autopilot.control.presets import quadrotor_problem
 from autopilot.control.sqp import SqpPlanner
-from autopilot.controllers import ExcitationPilot, WaypointController
+from autopilot.geometry import heading_rotation
 from autopilot.learning.model_file import load_model
-from autopilot.mission import Fence, Waypoint, check_mission
-from autopilot.mission_protocol import download_mission, waypoints_from_items
 from autopilot.vehicle import Vehicle, VehicleError
+from autopilot.vehicle.mission import download_mission
+from autopilot.vocabulary import PITCH, PITCH_RATE, PITCH_TARGET, QUAD_STATES, ROLL, ROLL_RATE, ROLL_TARGET
+from logs.recorder import Recorder
 
 
 def default_log_path(kind: str) -> Path:
@@ -41,18 +43,17 @@ def planner_for(
 ):
     """The SQP planner on the learned model: the velocity box, angle, rate and action limits within
     the region the training data covered, and the fence as linear constraints in the heading frame."""
-    lo, hi = model.data_min, model.data_max
+    lo, hi = model.data_min, model.data_max  # over [states, actions]
     sym = lambda i: float(min(-lo[i], hi[i]))  # noqa: E731  (largest symmetric range the data covers)
-    tilt = min(0.35, sym(0), sym(1))
-    rate = min(3.0, sym(2), sym(3))
-    action = min(0.35, sym(8), sym(9))
+    act = len(QUAD_STATES)  # actions follow the states
+    tilt = min(0.35, sym(ROLL), sym(PITCH))
+    rate = min(3.0, sym(ROLL_RATE), sym(PITCH_RATE))
+    action = min(0.35, sym(act + ROLL_TARGET), sym(act + PITCH_TARGET))
     if min(tilt, rate, action) <= 0.02:
         raise ValueError("the model's training data barely moved the vehicle (angles, rates or targets near 0)")
     rows = None
     if fence is not None:
-        c, s = math.cos(heading_rad), math.sin(heading_rad)
-        R = np.array([[c, -s], [s, c]])  # [north, east] = R @ [x, y]
-        rows = (fence.A @ R, fence.b - fence_margin_m)
+        rows = (fence.A @ heading_rotation(heading_rad), fence.b - fence_margin_m)  # A @ [N, E] = A R @ [x, y]
     problem = quadrotor_problem(
         speed_limit_mps=speed_limit_mps,
         speed_margin_mps=speed_margin_mps,
@@ -76,8 +77,6 @@ async def fly_once(
     rerun: str = "file",
 ) -> tuple[FlightSummary, Path]:
     """Connect, prepare, fly `make_controller(companion)` until done, land; returns the summary."""
-    from logs.recorder import Recorder
-
     recorder = Recorder(log_path, sinks=rerun_sinks(rerun, log_path, say))
     loop = asyncio.get_running_loop()
     vehicle = None
@@ -239,52 +238,16 @@ def fly(
     return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight, run, rerun))
 
 
-def retrain(logs: list[str], out: str, seed: int) -> str:
-    """Train the quadrotor models on flight logs (in a worker process); returns the model file."""
-    from autopilot.pipeline import train_from_logs
-
-    train_from_logs([Path(p) for p in logs], Path(out), seed=seed, say=lambda m: None)
-    return out
-
-
-class HoldUntil:
-    """Runs a controller until a future is done (e.g. hovering while models are re-learned)."""
-
-    def __init__(self, controller, future) -> None:
-        self.controller, self.future = controller, future
-
-    @property
-    def done(self) -> bool:
-        return self.future.done()
-
-    @property
-    def altitude_m(self) -> float:
-        return self.controller.altitude_m
-
-    def step(self, state, cycle):
-        return self.controller.step(state, cycle)
-
-    def resume(self) -> None:
-        self.controller.resume()
-
-    def pop_events(self) -> list:
-        return self.controller.pop_events()
-
-
 async def vehicle_home(companion: Companion, items: list) -> tuple[float, float]:
     """Home (degE7) from HOME_POSITION (asked for, 3 s), else the mission's item 0 (ArduPilot's home)."""
     try:
         await companion.vehicle.set_message_interval("HOME_POSITION", 0.5)
         for _ in range(60):
-            if companion.home_e7 is not None:
-                return companion.home_e7
+            if companion.status.home_e7 is not None:
+                return companion.status.home_e7
             await asyncio.sleep(0.05)
     except VehicleError:
         pass
     if items and items[0].seq == 0 and (items[0].x or items[0].y):
         return (items[0].x, items[0].y)
     raise VehicleError("the vehicle reports no home position: cannot place its mission")
-
-
-def settings_from_args(args) -> FlightSettings:
-    return FlightSettings(altitude_m=args.altitude, heading_deg=args.heading, mode=args.mode)

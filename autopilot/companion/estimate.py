@@ -17,19 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.learning.presets import QUAD_STATES
-
-
-def to_heading_frame(north: float, east: float, heading_rad: float) -> tuple[float, float]:
-    """(forward, right) components of a north-east vector in the frame of `heading_rad`."""
-    c, s = math.cos(heading_rad), math.sin(heading_rad)
-    return c * north + s * east, -s * north + c * east
-
-
-def from_heading_frame(x: float, y: float, heading_rad: float) -> tuple[float, float]:
-    """(north, east) of a forward-right vector in the frame of `heading_rad`."""
-    c, s = math.cos(heading_rad), math.sin(heading_rad)
-    return c * x - s * y, s * x + c * y
+from autopilot.geometry import to_heading_frame
+from autopilot.vocabulary import QUAD_STATES
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from autopilot.cli import main
-from autopilot.demo import random_force_episodes
+from autopilot.experiments.cartpole import random_force_episodes
 from autopilot.learning.dataset import save_table
 from autopilot.learning.model_file import load_model
 from sim.cartpole import CartPoleEnv

@@ -5,20 +5,44 @@
 - `WaypointController` (for `autopilot fly`): the learned-GP MPC (Algorithm 1) flying waypoints
   in the heading frame; info is the planner cycle for the log.
 
-Both have `done`, `altitude_m` (the altitude the loop holds), `resume()` (after a link loss) and
-`pop_events()` (mission events for the log).
+- `HoldUntil`: another controller until a future is done (hovering while models are re-learned).
+
+Each is a `Controller` (the protocol below).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 
+from autopilot.companion.estimate import QuadState
+from autopilot.companion.missions import Waypoint
 from autopilot.control.presets import waypoint_objective
 from autopilot.control.sqp import SqpPlanner
-from autopilot.estimate import QuadState, to_heading_frame
-from autopilot.mission import Waypoint
+from autopilot.geometry import to_heading_frame
+from autopilot.vocabulary import POSITION, ROLL_TARGET, VELOCITY, VX, VY, X, Y
+
+
+class Controller(Protocol):
+    """What the companion's loop asks every control cycle."""
+
+    done: bool  # the loop ends when this turns true
+    result: str  # why it ended: complete | timeout (the flight summary's result)
+
+    @property
+    def altitude_m(self) -> float | None:
+        """The altitude above home the loop holds now (None: the flight altitude)."""
+
+    def step(self, state: QuadState, cycle: int) -> tuple[tuple[float, float], dict | None]:
+        """((roll_target_rad, pitch_target_rad), info for the log, or None when nothing planned)."""
+
+    def resume(self) -> None:
+        """Start over from the current state (after a link loss)."""
+
+    def pop_events(self) -> list[tuple[str, dict]]:
+        """Mission events since the last call, (name, fields), for the log."""
 
 
 class ExcitationPilot:
@@ -47,6 +71,7 @@ class ExcitationPilot:
         self.ou = np.zeros(2)
         self.t0: float | None = None
         self.done = False
+        self.result = "complete"
         self.samples = 0
 
     def resume(self) -> None:
@@ -63,9 +88,9 @@ class ExcitationPilot:
         dt = self.period_s
         self.ou += -self.ou * dt / self.tau_s + self.sigma * math.sqrt(dt) * self.rng.normal(size=2)
         x = state.values
-        v_des = np.clip(-self.pull_per_s * x[6:8], -self.max_speed_mps, self.max_speed_mps)
+        v_des = np.clip(-self.pull_per_s * x[POSITION], -self.max_speed_mps, self.max_speed_mps)
         # roll right accelerates +y, pitch up accelerates -x
-        pilot = np.array([0.25 * (v_des[1] - x[5]), -0.25 * (v_des[0] - x[4])])
+        pilot = np.array([0.25 * (v_des[1] - x[VY]), -0.25 * (v_des[0] - x[VX])])
         a = np.clip(pilot + self.ou, -self.max_tilt_rad, self.max_tilt_rad)
         self.samples += 1
         return (float(a[0]), float(a[1])), None
@@ -127,8 +152,8 @@ class WaypointController:
                     "waypoints": [[w.north_m, w.east_m, w.down_m] for w in self.waypoints],
                     "waypoint_index": 0,
                     "heading_rad": self.heading_rad,
-                    "speed_limit_mps": float(self.problem.state_upper[4]),
-                    "tilt_limit_rad": float(self.problem.action_upper[0]),
+                    "speed_limit_mps": float(self.problem.state_upper[VELOCITY][0]),
+                    "tilt_limit_rad": float(self.problem.action_upper[ROLL_TARGET]),
                     "north_m": self.waypoints[0].north_m,
                     "east_m": self.waypoints[0].east_m,
                 },
@@ -155,7 +180,7 @@ class WaypointController:
             self._events.append(("waypoint_timeout", {"waypoint_index": self.index}))
             self.result, self.done = "timeout", True  # never circle forever: land
         tx, ty = self.targets[self.index]
-        if not self.finished and math.hypot(x[6] - tx, x[7] - ty) < self.tolerance_m:
+        if not self.finished and math.hypot(x[X] - tx, x[Y] - ty) < self.tolerance_m:
             w = self.waypoints[self.index]
             self._events.append(
                 ("waypoint_reached", {"waypoint_index": self.index, "north_m": w.north_m, "east_m": w.east_m})
@@ -197,7 +222,7 @@ class WaypointController:
             "sqp_iterations": plan.sqp_iterations,
             "qp_iterations": plan.qp_iterations,
             "qp_solves": plan.qp_solves,
-            "cycle_ms": plan.total_s * 1e3,
+            "plan_ms": plan.total_s * 1e3,
             "qp_ms": plan.qp_s * 1e3,
             "linearize_ms": plan.linearize_s * 1e3,
             "deadline_hit": plan.deadline_hit,
@@ -206,3 +231,28 @@ class WaypointController:
             "std": std,
         }
         return (float(action[0]), float(action[1])), info
+
+
+class HoldUntil:
+    """Runs a controller until a future is done (e.g. hovering while models are re-learned)."""
+
+    def __init__(self, controller: Controller, future) -> None:
+        self.controller, self.future = controller, future
+        self.result = "complete"
+
+    @property
+    def done(self) -> bool:
+        return self.future.done()
+
+    @property
+    def altitude_m(self) -> float | None:
+        return self.controller.altitude_m
+
+    def step(self, state, cycle):
+        return self.controller.step(state, cycle)
+
+    def resume(self) -> None:
+        self.controller.resume()
+
+    def pop_events(self) -> list:
+        return self.controller.pop_events()

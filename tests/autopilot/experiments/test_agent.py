@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from autopilot.agent import AgentSettings, RlRcoAgent
-from autopilot.cartpole_run import run_cartpole
 from autopilot.control.presets import cartpole_objective, cartpole_problem, quadrotor_problem
+from autopilot.experiments.agent import AgentSettings, RlRcoAgent
+from autopilot.experiments.cartpole import run_cartpole
 from autopilot.learning.fitc import FitcSettings
 from autopilot.learning.presets import cartpole_layout
 from sim.cartpole import CartPoleEnv

@@ -15,107 +15,20 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import math
 import time
 
 from autopilot.link import Link, mavlink, open_link
+from autopilot.link.modes import COPTER_MODES
+from autopilot.vehicle.errors import CommandRefused, CommandTimeout, VehicleError
+from autopilot.vehicle.offboard import Offboard
+from autopilot.vehicle.telemetry import Telemetry
 
 M = mavlink
-COPTER_MODES = {
-    "STABILIZE": 0,
-    "ACRO": 1,
-    "ALT_HOLD": 2,
-    "AUTO": 3,
-    "GUIDED": 4,
-    "LOITER": 5,
-    "RTL": 6,
-    "LAND": 9,
-    "POSHOLD": 16,
-    "BRAKE": 17,
-    "GUIDED_NOGPS": 20,
-    "SMART_RTL": 21,
-}
-RESULT_NAMES = {v: k for k, v in vars(M).items() if k.startswith("MAV_RESULT_") and isinstance(v, int)}
-
-
-class VehicleError(Exception):
-    """Something the vehicle refused or never answered."""
-
-
-class CommandRefused(VehicleError):
-    def __init__(self, command: int, result: int) -> None:
-        super().__init__(f"command {command} refused: {RESULT_NAMES.get(result, result)}")
-        self.command, self.result = command, result
-
-
-class CommandTimeout(VehicleError):
-    def __init__(self, command: int, attempts: int) -> None:
-        super().__init__(f"command {command}: no COMMAND_ACK after {attempts} attempts")
-        self.command = command
-
-
-class Telemetry:
-    """Fan-out of incoming messages by type to any number of async iterators."""
-
-    def __init__(self) -> None:
-        self._subs: dict[str, list[asyncio.Queue]] = {}
-        self.latest: dict[str, object] = {}
-
-    def publish(self, msg) -> None:
-        kind = msg.get_type()
-        self.latest[kind] = msg
-        for q in self._subs.get(kind, ()):
-            if q.full():
-                q.get_nowait()  # a slow reader sees the newest messages, not a growing backlog
-            q.put_nowait(msg)
-
-    async def subscribe(self, kind: str, queue_size: int = 100):
-        q: asyncio.Queue = asyncio.Queue(maxsize=queue_size)
-        self._subs.setdefault(kind, []).append(q)
-        try:
-            while True:
-                yield await q.get()
-        finally:
-            self._subs[kind].remove(q)
-
-    async def next(self, kind: str, timeout_s: float = 3.0):
-        """The next message of a type (asyncio.TimeoutError after `timeout_s`)."""
-        gen = self.subscribe(kind)
-        try:
-            return await asyncio.wait_for(gen.__anext__(), timeout_s)
-        finally:
-            await gen.aclose()
-
-
-class Offboard:
-    """Attitude targets, sent as ArduCopter expects SET_ATTITUDE_TARGET in GUIDED / GUIDED_NOGPS."""
-
-    def __init__(self, vehicle: Vehicle) -> None:
-        self._v = vehicle
-
-    def set_attitude(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float = 0.5) -> None:
-        """Quaternion LOCAL_NED -> BODY_FRD, body rates ignored (type_mask 0x07); thrust 0.5 holds altitude.
-        Raises ValueError on a non-finite number: nothing broken is ever sent."""
-        values = (roll_rad, pitch_rad, yaw_rad, thrust)
-        if not all(math.isfinite(v) for v in values):
-            raise ValueError(f"refusing to send a non-finite attitude target {values}")
-        cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
-        cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
-        cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
-        q = [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ]
-        v = self._v
-        t_ms = int(v.time_s * 1000) & 0xFFFFFFFF
-        v.send(
-            v.mav.set_attitude_target_encode(t_ms, v.target_system, v.target_component, 0x07, q, 0, 0, 0, float(thrust))
-        )
 
 
 class Vehicle:
+    """One autopilot (system `target_system`, component 1) on a link; see the module docstring."""
+
     def __init__(self, link: Link, target_system: int, target_component: int = 1) -> None:
         self.link, self.mav = link, link.codec.mav
         self.target_system, self.target_component = target_system, target_component
@@ -227,6 +140,7 @@ class Vehicle:
         raise CommandTimeout(command, attempts)
 
     async def set_mode(self, mode: str | int) -> None:
+        """An ArduCopter mode by name ('GUIDED') or number (4)."""
         number = COPTER_MODES.get(mode) if isinstance(mode, str) else int(mode)
         if number is None:
             raise ValueError(f"unknown ArduCopter mode {mode!r}; known: {sorted(COPTER_MODES)}")

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.estimate import from_heading_frame, to_heading_frame
-from autopilot.mission import Fence, check_mission, load_plan, parse_fence, parse_waypoint
+from autopilot.companion.missions import Fence, check_mission, load_plan, parse_fence, parse_waypoint
+from autopilot.geometry import from_heading_frame, to_heading_frame
 
 
 def plan_file(tmp_path, items, fence=None):

@@ -5,8 +5,9 @@
   request resent up to 3 times.
 - `MissionReceiver`: a ground station uploads a mission to the companion itself (MISSION_COUNT
   addressed to its component 191 -> it asks for each item -> MISSION_ACK), as ArduPilot routes it.
-- `waypoints_from_items`: NAV_WAYPOINT items (frame 3 / 6, altitude relative to home) to
-  waypoints in metres from home. ArduPilot keeps home as item 0; it is skipped.
+
+The items stay MAVLink messages (MISSION_ITEM_INT, degE7); the companion turns them into
+waypoints (`autopilot.companion.missions.waypoints_from_items`).
 """
 
 from __future__ import annotations
@@ -14,27 +15,8 @@ from __future__ import annotations
 import asyncio
 
 from autopilot.link import mavlink
-from autopilot.mission import MAV_CMD_NAV_WAYPOINT, Waypoint, local_ne
 
 M = mavlink
-RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-
-
-def waypoints_from_items(items: list, home_e7: tuple[float, float]) -> list[Waypoint]:
-    """NAV_WAYPOINT items to waypoints; raises ValueError on an item it cannot fly."""
-    out = []
-    for it in items:
-        if it.seq == 0:
-            continue  # ArduPilot's convention: item 0 is home
-        if it.command != MAV_CMD_NAV_WAYPOINT:
-            continue  # takeoff, land, speed changes: the companion does those itself
-        if it.frame not in RELATIVE_FRAMES:
-            raise ValueError(f"mission item {it.seq}: frame {it.frame} (only altitude relative to home is supported)")
-        north, east = local_ne(it.x, it.y, home_e7)
-        out.append(Waypoint(north, east, -float(it.z) if it.z > 0.3 else None))
-    if not out:
-        raise ValueError("the mission has no NAV_WAYPOINT items")
-    return out
 
 
 async def download_mission(vehicle, timeout_s: float = 1.5, attempts: int = 3) -> list:

@@ -10,38 +10,40 @@ held-out episodes of random forces.
 from __future__ import annotations
 
 import json
-
-import numpy as np
-
-from autopilot.cartpole_run import run_cartpole
-from autopilot.learning.validation import format_rmse_table
-from sim.cartpole import CartPoleEnv
+from pathlib import Path
 
 
-def random_force_episodes(env: CartPoleEnv, episodes: int, seed: int) -> tuple[list, list]:
-    """Run `episodes` episodes with smooth random forces (two sinusoids plus noise, like a
-    bootstrap episode); returns per-episode states [L+1, 4] and actions [L+1, 1] (last unused)."""
-    rng = np.random.default_rng(seed)
-    states, actions = [], []
-    for e in range(episodes):
-        x, _ = env.reset(seed=seed * 1000 + e)
-        amp, w, phase = rng.uniform(2, 10, 2), rng.uniform(1, 8, 2), rng.uniform(0, 2 * np.pi, 2)
-        S, U = [x], []
-        for t in range(env.params.max_steps):
-            ts = t * env.params.dt_s
-            force = float(np.clip((amp * np.sin(w * ts + phase)).sum() + rng.normal(0, 1), -10, 10))
-            U.append([force])
-            x, _, terminated, truncated, _ = env.step([force])
-            S.append(x)
-            if terminated or truncated:
-                break
-        U.append([0.0])
-        states.append(np.array(S))
-        actions.append(np.array(U))
-    return states, actions
+def add_parser(sub) -> list[str]:
+    demo = sub.add_parser(
+        "demo",
+        help="the whole pipeline on the simulator: collect, train, fly the paper's rectangle (no hardware needed)",
+        description="Start the SITL quadrotor, fly an excitation pattern to collect data, train the GP dynamics "
+        "models, fly the paper's rectangle (+-2, +-3) m under the 1 m/s velocity box with the learned-GP MPC, "
+        "and print a summary and where the logs are. --cartpole runs the extended cart pole agent instead.",
+    )
+    demo.add_argument("--collect", type=float, default=150.0, help="seconds of excitation flight (default 150)")
+    demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
+    demo.add_argument("--cartpole", action="store_true", help="the extended cart pole agent instead of the quadrotor")
+    demo.add_argument("--episodes", type=int, default=5, help="cart pole: learning episodes (default 5)")
+    demo.add_argument("--selection", choices=("ard", "manual"), default="ard", help="GP input selection (default ard)")
+    demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    demo.add_argument("--json", action="store_true", help="also print the results as one JSON object")
+    return ["demo"]
+
+
+def run(args) -> int:
+    if not args.cartpole:
+        return run_quad_demo(args.out, args.collect, args.seed, args.json)
+    if args.episodes < 1:
+        raise ValueError("--episodes must be >= 1")
+    run_demo(episodes=args.episodes, seed=args.seed, selection=args.selection, as_json=args.json)
+    return 0
 
 
 def run_demo(episodes: int = 5, seed: int = 0, selection: str = "ard", as_json: bool = False) -> dict:
+    from autopilot.experiments.cartpole import run_cartpole
+    from autopilot.learning.validation import format_rmse_table
+
     print(f"RL-RCO on the extended cart pole ({selection} variable selection, seed {seed}):")
     print("start uniformly in |x| <= 1 m, |theta| <= 10 deg; goal x = 0; fail at |x| >= 2.4 m or |theta| >= 12 deg")
     print(
@@ -69,17 +71,14 @@ def run_demo(episodes: int = 5, seed: int = 0, selection: str = "ard", as_json: 
     return result
 
 
-def run_quad_demo(out_dir, collect_s: float = 150.0, seed: int = 0, as_json: bool = False) -> int:
+def run_quad_demo(out_dir: Path, collect_s: float = 150.0, seed: int = 0, as_json: bool = False) -> int:
     """Collect -> train -> fly the rectangle on the SITL; prints the summary. Returns the exit code."""
-    from pathlib import Path
-
-    from autopilot.pipeline import RECTANGLE, run_pipeline
-
-    out_dir = Path(out_dir)
-    r = run_pipeline(out_dir, collect_s=collect_s, seed=seed)
-    m, f = r["metrics"], r["flight"]
+    from autopilot.experiments.pipeline import RECTANGLE, run_pipeline
     from logs.figures import flight_series, plot_flight
     from logs.reader import read_log
+
+    r = run_pipeline(out_dir, collect_s=collect_s, seed=seed)
+    m, f = r["metrics"], r["flight"]
 
     records = list(read_log(r["logs"]["fly"]))
     figures = plot_flight(flight_series(records), out_dir, 1.0, [(w.north_m, w.east_m) for w in RECTANGLE])

@@ -1,0 +1,64 @@
+"""The `autopilot` command line: one module per command, each with `add_parser(sub)` and `run(args)`.
+
+Nothing imports this package; it imports everything (the top of the dependency rule).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+# The method is meant to run on one CPU core; threaded BLAS only slows its small matrices down.
+# Set before numpy is first imported (the commands import it lazily).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+COMMA_OPTIONS = ("--waypoint", "--fence", "--wind", "--noise", "--outage")
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+    """The parser with every command; returns it and {command: run function}."""
+    from autopilot.cli import demo, flight, logs, sim, train
+
+    parser = argparse.ArgumentParser(
+        prog="autopilot",
+        description="RL-RCO drone companion: learns vehicle dynamics as sparse GPs and plans "
+        "constrained trajectories in real time (Andersson et al., AAAI 2015).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    runs = {}
+    for module in (demo, train, sim, flight, logs):
+        for name in module.add_parser(sub):
+            runs[name] = module.run
+    return parser, runs
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = join_negative_values(sys.argv[1:] if argv is None else list(argv))
+    parser, runs = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    from autopilot.vehicle import VehicleError
+
+    args.parser, args.argv = parser, argv  # for --config (re-parsing with a file's defaults)
+    try:
+        return runs[args.command](args) or 0
+    except (ValueError, FileNotFoundError, VehicleError) as e:
+        print(f"autopilot {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"autopilot {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """`--waypoint -2,3` as `--waypoint=-2,3`: argparse would read '-2,3' as an option."""
+    out: list[str] = []
+    for a in argv:
+        if out and out[-1] in COMMA_OPTIONS and a.startswith("-") and a[1:2].isdigit():
+            out[-1] = f"{out[-1]}={a}"
+        else:
+            out.append(a)
+    return out

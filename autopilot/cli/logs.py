@@ -1,0 +1,59 @@
+"""`autopilot logs`: inspect, export and draw flight logs (MCAP)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def add_parser(sub) -> list[str]:
+    logs = sub.add_parser(
+        "logs",
+        help="inspect flight logs (MCAP)",
+        description="Tools for the companion's MCAP flight logs (truncated ones too): a summary, a .tlog "
+        "export, a Rerun recording, the paper's figures.",
+    )
+    logs_sub = logs.add_subparsers(dest="logs_command", metavar="TOOL")
+    inspect_p = logs_sub.add_parser("inspect", help="duration, topics, rates, planner timing, waypoints, drops")
+    inspect_p.add_argument("file", type=Path, help="an MCAP flight log (a truncated one works too)")
+    inspect_p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    tlog_p = logs_sub.add_parser("tlog", help="export the MAVLink traffic as a .tlog (MAVProxy, mavlogdump.py)")
+    tlog_p.add_argument("file", type=Path, help="an MCAP flight log")
+    tlog_p.add_argument("-o", "--out", type=Path, required=True, help="the .tlog to write")
+    rerun_p = logs_sub.add_parser("rerun", help="build a Rerun recording (.rrd) of a flight, or show it live")
+    rerun_p.add_argument("file", type=Path, help="an MCAP flight log")
+    rerun_p.add_argument("-o", "--out", type=Path, default=None, help="the .rrd to write (default: beside the log)")
+    rerun_p.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead of writing a file")
+    plot_p = logs_sub.add_parser("plot", help="the paper's Figure 4 and 5 style PNGs of a flight")
+    plot_p.add_argument("file", type=Path, help="an MCAP flight log")
+    plot_p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: beside the log)")
+    plot_p.add_argument("--speed-limit", type=float, default=1.0, help="the velocity box to draw, m/s (default 1)")
+    return ["logs"]
+
+
+def run(args) -> int:
+    if args.logs_command == "inspect":
+        from logs.inspect import format_summary, summarize
+
+        summary = summarize(args.file)
+        print(json.dumps(summary) if args.json else format_summary(summary))
+    elif args.logs_command == "tlog":
+        from logs.mavlink_log import export_tlog
+
+        print(f"wrote {export_tlog(args.file, args.out)} MAVLink frames to {args.out}")
+    elif args.logs_command == "rerun":
+        from logs.rerun_export import export_rerun
+
+        n = export_rerun(args.file, args.out, spawn=args.spawn)
+        print(f"converted {n} messages" + ("" if args.spawn else f" to {args.out or args.file.with_suffix('.rrd')}"))
+    elif args.logs_command == "plot":
+        from logs.figures import flight_series, plot_flight, waypoints_of
+        from logs.reader import read_log
+
+        records = list(read_log(args.file))
+        out = args.out or args.file.with_suffix("")
+        for p in plot_flight(flight_series(records), out, args.speed_limit, waypoints_of(records)):
+            print(f"wrote {p}")
+    else:
+        raise ValueError("choose a tool: autopilot logs inspect | tlog | rerun | plot (see --help)")
+    return 0

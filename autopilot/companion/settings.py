@@ -1,0 +1,81 @@
+"""How the companion flies (FlightSettings) and what one flight did (FlightSummary)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class FlightSettings:
+    """How the companion flies; every field can come from the CLI or a TOML file."""
+
+    altitude_m: float = 2.0  # flight altitude above home (a waypoint's D overrides it)
+    heading_deg: float | None = None  # held heading, deg from north; None: the vehicle's heading at start
+    control_rate_hz: float = 25.0  # control cycles per second of vehicle time (the paper's 0.04 s)
+    telemetry_rate_hz: float = 50.0  # ATTITUDE and LOCAL_POSITION_NED rates asked for
+    mode: str = "GUIDED"  # the guided mode to fly in: GUIDED or GUIDED_NOGPS
+    link_timeout_s: float = 1.0  # wall seconds without any message from the vehicle: link lost
+    link_lost_abort_s: float = 30.0  # wall seconds of link loss after which the flight is given up
+    arm_timeout_s: float = 120.0  # wall seconds of arming retries before giving up
+    position_timeout_s: float = 120.0  # wall seconds to wait for LOCAL_POSITION_NED (the EKF origin)
+    takeoff_timeout_s: float = 60.0  # wall seconds to reach the flight altitude
+    climb_gain_per_s: float = 1.0  # altitude loop: climb-rate request per metre of altitude error
+    max_climb_mps: float = 0.5  # altitude loop: largest climb or descent rate requested
+    request_truth: bool = True  # ask for SIM_STATE (ground truth; simulators only, a refusal is fine)
+
+    def __post_init__(self) -> None:
+        if not 0.3 <= self.altitude_m <= 100:
+            raise ValueError(f"altitude must be within 0.3..100 m, got {self.altitude_m}")
+        if self.mode not in ("GUIDED", "GUIDED_NOGPS"):
+            raise ValueError(f"mode must be GUIDED or GUIDED_NOGPS, got {self.mode!r}")
+        if not (1 <= self.control_rate_hz <= 100 and self.telemetry_rate_hz >= self.control_rate_hz):
+            raise ValueError("control rate must be 1..100 Hz and telemetry at least as fast")
+        if self.heading_deg is not None and not math.isfinite(self.heading_deg):
+            raise ValueError("heading must be a finite number of degrees")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+
+@dataclass
+class FlightSummary:
+    """What one `fly()` did."""
+
+    # complete | timeout (a waypoint not reached in time) | stopped (SIGINT) | pilot | disarmed | link_lost
+    result: str = "running"
+    cycles: int = 0
+    cycle_ms: list[float] = field(default_factory=list)  # compute time per cycle, wall ms
+    deadline_misses: int = 0  # cycles whose compute took longer than the period
+    late_cycles: int = 0  # cycles skipped because telemetry arrived late (vehicle time)
+    link_losses: int = 0
+    fallbacks: int = 0  # cycles flown on the level-hover fallback
+    relaxations: int = 0  # cycles whose plan relaxed constraints
+    waypoints_reached: list[tuple[int, float]] = field(default_factory=list)  # (index, vehicle time s)
+
+    def merge(self, other: FlightSummary) -> None:
+        """Add another flight phase's counts to these (the result is the latest phase's)."""
+        self.result = other.result
+        self.cycles += other.cycles
+        self.cycle_ms += other.cycle_ms
+        for name in ("deadline_misses", "late_cycles", "link_losses", "fallbacks", "relaxations"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        self.waypoints_reached += other.waypoints_reached
+
+    def as_dict(self) -> dict:
+        c = np.asarray(self.cycle_ms, dtype=float)
+        return {
+            "result": self.result,
+            "cycles": self.cycles,
+            "cycle_ms_median": float(np.median(c)) if len(c) else None,
+            "cycle_ms_p99": float(np.percentile(c, 99)) if len(c) else None,
+            "deadline_misses": self.deadline_misses,
+            "late_cycles": self.late_cycles,
+            "link_losses": self.link_losses,
+            "fallbacks": self.fallbacks,
+            "relaxations": self.relaxations,
+            "waypoints_reached": [i for i, _ in self.waypoints_reached],
+        }

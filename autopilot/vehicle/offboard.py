@@ -1,0 +1,31 @@
+"""Offboard control: attitude targets as ArduCopter expects SET_ATTITUDE_TARGET in GUIDED / GUIDED_NOGPS."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from autopilot.geometry import euler_to_quaternion
+
+if TYPE_CHECKING:
+    from autopilot.vehicle.system import Vehicle
+
+
+class Offboard:
+    """Attitude targets, sent as ArduCopter expects SET_ATTITUDE_TARGET in GUIDED / GUIDED_NOGPS."""
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self._v = vehicle
+
+    def set_attitude(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float = 0.5) -> None:
+        """Quaternion LOCAL_NED -> BODY_FRD, body rates ignored (type_mask 0x07); thrust 0.5 holds altitude.
+        Raises ValueError on a non-finite number: nothing broken is ever sent."""
+        values = (roll_rad, pitch_rad, yaw_rad, thrust)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"refusing to send a non-finite attitude target {values}")
+        q = [float(c) for c in euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)]
+        v = self._v
+        t_ms = int(v.time_s * 1000) & 0xFFFFFFFF
+        v.send(
+            v.mav.set_attitude_target_encode(t_ms, v.target_system, v.target_component, 0x07, q, 0, 0, 0, float(thrust))
+        )

@@ -1,0 +1,28 @@
+"""The paper's names: states, actions and time steps of its two systems, and named indices.
+
+No dependencies: every layer (learning, control, the companion, logs, sim) speaks these names.
+
+Quadrotor (the paper's 8 states, 2 actions), in the heading frame (x forward, y right):
+
+    [roll_rad, pitch_rad, roll_rate_radps, pitch_rate_radps, vx_mps, vy_mps, x_m, y_m]
+    [roll_target_rad, pitch_target_rad]
+"""
+
+from __future__ import annotations
+
+CARTPOLE_STATES = ("x_m", "xdot_mps", "theta_rad", "thetadot_radps")
+CARTPOLE_ACTIONS = ("force_n",)
+CARTPOLE_DT_S = 0.02  # the cart pole's step, s
+
+QUAD_STATES = ("roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m")
+QUAD_ACTIONS = ("roll_target_rad", "pitch_target_rad")
+QUAD_DT_S = 0.04  # the quadrotor's control period, s (25 Hz)
+
+# indices into a quadrotor state vector (QUAD_STATES order)
+ROLL, PITCH, ROLL_RATE, PITCH_RATE, VX, VY, X, Y = range(8)
+TILT = slice(ROLL, PITCH + 1)  # [roll, pitch]
+RATES = slice(ROLL_RATE, PITCH_RATE + 1)  # [roll rate, pitch rate]
+VELOCITY = slice(VX, VY + 1)  # [vx, vy]
+POSITION = slice(X, Y + 1)  # [x, y]
+# indices into a quadrotor action vector (QUAD_ACTIONS order)
+ROLL_TARGET, PITCH_TARGET = range(2)
