@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 from autopilot.geometry import euler_to_quaternion, from_heading_frame
+from autopilot.vocabulary import X, Y
 
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
 _QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
@@ -144,7 +145,7 @@ class FoxgloveDerivation:
         stamp, entities = _stamp(t), []
         ident = {"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}
         if states is not None and len(states):
-            pts = [_enu(s[6], s[7], self.heading_rad, self.altitude_m) for s in states]
+            pts = [_enu(s[X], s[Y], self.heading_rad, self.altitude_m) for s in states]
             entities.append(
                 {
                     "timestamp": stamp,

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.geometry import from_heading_frame
+from autopilot.vocabulary import X, Y
 from logs.foxglove import quaternion_enu
 from logs.reader import read_log
 from logs.topics import plan_ms
@@ -75,7 +76,7 @@ class RerunFlightLogger:
             rec.log("series/cycle/compute_ms", rr.Scalars(float(d.get("compute_ms", plan_ms(d)))))
             states = np.asarray(d.get("states", []), dtype=float)
             if states.ndim == 2 and states.shape[1] >= 8:
-                rec.log("world/plan", rr.LineStrips3D([np.array([self._enu(s[6], s[7]) for s in states])]))
+                rec.log("world/plan", rr.LineStrips3D([np.array([self._enu(s[X], s[Y]) for s in states])]))
         elif topic == "/mission":
             if d.get("event") == "mission" and d.get("waypoints"):
                 pts = [[w[1], w[0], self.altitude if len(w) < 3 or w[2] is None else -w[2]] for w in d["waypoints"]]

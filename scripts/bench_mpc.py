@@ -31,6 +31,7 @@ from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.fitc import FitcSettings  # noqa: E402
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa: E402
+from autopilot.vocabulary import POSITION, VX, VY, X, Y  # noqa: E402
 from sim.cartpole import CartPoleEnv  # noqa: E402
 from sim.reference_models import CartPoleModel, QuadLateralModel  # noqa: E402
 
@@ -98,8 +99,8 @@ def quad_excitation(truth: QuadLateralModel, n: int, seed: int):
     X, A, Xn = [], [], []
     for _ in range(n):
         ou += -ou * 0.04 / 1.0 + 0.12 * np.sqrt(0.04) * rng.normal(size=2)
-        v_des = np.clip(-0.4 * x[6:8], -0.9, 0.9)
-        pilot = np.array([0.25 * (v_des[1] - x[5]), -0.25 * (v_des[0] - x[4])])
+        v_des = np.clip(-0.4 * x[POSITION], -0.9, 0.9)
+        pilot = np.array([0.25 * (v_des[1] - x[VY]), -0.25 * (v_des[0] - x[VX])])
         a = np.clip(pilot + ou, -0.3, 0.3)
         x_next = truth.predict(x[None], a[None])[0]
         X.append(x)
@@ -116,7 +117,7 @@ def waypoint_follower(tolerance_m: float = 0.1):
     def objective_at(x, current):
         i = state["i"]
         wx, wy = WAYPOINTS[i % len(WAYPOINTS)]
-        if current is not None and np.hypot(x[6] - wx, x[7] - wy) < tolerance_m:
+        if current is not None and np.hypot(x[X] - wx, x[Y] - wy) < tolerance_m:
             state["reached"].append(i)
             state["i"] = i + 1
         return state["objs"][state["i"] % len(WAYPOINTS)]

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from logs.inspect import summarize
 from logs.reader import read_log
 
@@ -22,15 +24,18 @@ i = 0
 while True:
     rec.record("/log", {"t_vehicle_s": i * 0.001, "level": "info", "text": f"{i} {time.time()!r}"})
     i += 1
+    if i == 2500:  # about 3 s of messages: enough for "older than 1 s" to mean something
+        print("written", flush=True)
     time.sleep(0.001)
 """
 
 
+@pytest.mark.slow
 def test_sigkill_loses_at_most_the_last_second(tmp_path):
     path = tmp_path / "killed.mcap"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "ready"
-    time.sleep(3.0)
+    assert proc.stdout.readline().strip() == "written"
     t_kill = time.time()
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=10)

@@ -3,7 +3,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
@@ -54,6 +53,7 @@ def test_full_queue_drops_are_counted(tmp_path):
     assert rec.written == ok + 1  # + the closing counters
 
 
+@pytest.mark.slow
 def test_a_killed_recorder_leaves_a_readable_file(tmp_path):
     path = tmp_path / "crash.mcap"
     child = textwrap.dedent(f"""
@@ -64,14 +64,16 @@ def test_a_killed_recorder_leaves_a_readable_file(tmp_path):
         while True:
             rec.record("/log", {{"t_vehicle_s": k * 0.01, "level": "info", "text": str(k)}})
             k += 1
+            if k == 400:  # 2 s at 200 Hz
+                print("recorded", flush=True)
             time.sleep(0.005)
     """)
-    proc = subprocess.Popen([sys.executable, "-c", child], cwd=os.getcwd())
-    time.sleep(2.5)
+    proc = subprocess.Popen([sys.executable, "-c", child], cwd=os.getcwd(), stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "recorded"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     msgs = list(read_log(path, topics=["/log"]))
-    assert len(msgs) > 150  # about 2 s at 200 Hz, less what the last flush missed
+    assert len(msgs) > 300  # 400 recorded, less what the last 0.2 s flush missed (about 40)
     texts = [int(m.data["text"]) for m in msgs]
     assert texts == list(range(len(texts)))  # nothing garbled, nothing out of order
 

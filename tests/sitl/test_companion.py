@@ -5,7 +5,6 @@ train -> fly the rectangle. The other tests reuse its model.
 """
 
 import json
-import math
 import os
 import signal
 import subprocess
@@ -22,10 +21,13 @@ from autopilot.companion.flight import fly  # noqa: E402
 from autopilot.companion.missions import Waypoint  # noqa: E402
 from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.experiments.pipeline import run_pipeline, sitl_process  # noqa: E402
+from autopilot.geometry import offset_latlon  # noqa: E402
 from autopilot.learning.model_file import load_model  # noqa: E402
 from logs.inspect import summarize  # noqa: E402
 from logs.reader import read_log  # noqa: E402
 from tests.sitl.conftest import ROOT, free_udp_port  # noqa: E402
+
+pytestmark = pytest.mark.sitl
 
 
 @pytest.fixture(scope="module")
@@ -236,11 +238,7 @@ def test_training_samples_from_the_log_and_from_its_tlog_agree(pipeline, tmp_pat
 def _upload(gcs, points_ne, home, component=1):
     """A pymavlink ground station uploads home + NAV_WAYPOINTs (relative altitude 2 m) to the
     vehicle (component 1) or, routed through it, to the companion (component 191)."""
-    lat0, lon0 = home
-    items = [(lat0, lon0)] + [
-        (lat0 + math.degrees(n / 6378137.0), lon0 + math.degrees(e / (6378137.0 * math.cos(math.radians(lat0)))))
-        for n, e in points_ne
-    ]
+    items = [home] + [offset_latlon(n, e, home) for n, e in points_ne]
     gcs.mav.mission_count_send(1, component, len(items), 0)
     while True:
         msg = gcs.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=5)
@@ -263,8 +261,7 @@ def test_vehicle_mission_then_do_reposition_from_a_ground_station(pipeline, tmp_
     port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
     new_n, new_e = -1.0, 1.5
-    lat = home[0] + math.degrees(new_n / 6378137.0)
-    lon = home[1] + math.degrees(new_e / (6378137.0 * math.cos(math.radians(home[0]))))
+    lat, lon = offset_latlon(new_n, new_e, home)
 
     def reposition(controller, state, cycle):  # on the way to the vehicle mission's (3, 0)
         gcs.mav.command_int_send(1, 191, 6, 192, 0, 0, -1, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 2.0)

@@ -4,11 +4,14 @@ import asyncio
 import subprocess
 import sys
 
+import pytest
 from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from tests.sitl.conftest import ROOT, free_udp_port
+
+pytestmark = pytest.mark.sitl
 
 
 async def first(gen, timeout=10.0):

@@ -4,10 +4,14 @@ runs, loses nothing: every frame received is in the MCAP log."""
 import asyncio
 import time
 
+import pytest
+
 from autopilot.experiments.pipeline import sitl_process
 from autopilot.vehicle import Vehicle
 from logs.reader import read_log
 from logs.recorder import Recorder
+
+pytestmark = pytest.mark.sitl
 
 STREAMS_HZ = {  # everything the SITL sends, at ArduPilot's highest usual rates
     "ATTITUDE": 50,

@@ -14,7 +14,8 @@ def test_help_lists_commands(capsys):
     except SystemExit as e:
         assert e.code == 0
     out = capsys.readouterr().out
-    assert "demo" in out and "train" in out
+    listed = {line.split()[0] for line in out.splitlines() if line.startswith("    ") and line[4] != " "}
+    assert listed == {"demo", "train", "sim", "collect", "fly", "logs"}
 
 
 def test_train_from_csv_writes_a_model_that_predicts(tmp_path, capsys):

@@ -24,6 +24,7 @@ def wp(lat, lon, alt=3.0, command=16):
 
 
 def test_plan_waypoints_and_fence_in_metres_from_home(tmp_path):
+    # an independent reference for the loader: the equirectangular formula written out
     dlat = math.degrees(2.0 / 6378137.0)  # 2 m north
     dlon = math.degrees(3.0 / (6378137.0 * math.cos(math.radians(47.0))))  # 3 m east
     fence = [

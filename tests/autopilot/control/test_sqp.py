@@ -200,7 +200,9 @@ def test_deadline_and_fallback_plans_satisfy_dynamics_and_bounds():
     # a real budget: the new objective's initial solve stops at the deadline and reports it
     planner.reset()
     timed = planner.plan(x0, Objective(np.zeros(4), [1.0, 0, 0, 0]), deadline_s=0.004)
-    assert timed.total_s < 0.05 and timed.status in ("optimal", "relaxed", "fallback")
+    assert timed.total_s < 0.05
+    assert timed.status != "fallback" or timed.deadline_hit  # a fallback here can only be the deadline
+    assert np.all(np.abs(timed.actions) <= 10.0 + 1e-9)
 
 
 def test_a_cycle_that_raised_does_not_leave_its_objective_behind():
