@@ -26,3 +26,20 @@ VELOCITY = slice(VX, VY + 1)  # [vx, vy]
 POSITION = slice(X, Y + 1)  # [x, y]
 # indices into a quadrotor action vector (QUAD_ACTIONS order)
 ROLL_TARGET, PITCH_TARGET = range(2)
+
+
+class StateActionNames:
+    """Sizes of anything with `state_names` and `action_names` (a dynamics layout, a planning problem)."""
+
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+
+    @property
+    def p(self) -> int:
+        """Number of states."""
+        return len(self.state_names)
+
+    @property
+    def q(self) -> int:
+        """Number of actions."""
+        return len(self.action_names)

@@ -9,6 +9,8 @@ import argparse
 import os
 import sys
 
+from autopilot.argv import join_negative_values
+
 # The method is meant to run on one CPU core; threaded BLAS only slows its small matrices down.
 # Set before numpy is first imported (the commands import it lazily).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -34,7 +36,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = join_negative_values(sys.argv[1:] if argv is None else list(argv))
+    argv = join_negative_values(sys.argv[1:] if argv is None else list(argv), COMMA_OPTIONS)
     parser, runs = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -51,14 +53,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"autopilot {args.command}: interrupted", file=sys.stderr)
         return 130
-
-
-def join_negative_values(argv: list[str]) -> list[str]:
-    """`--waypoint -2,3` as `--waypoint=-2,3`: argparse would read '-2,3' as an option."""
-    out: list[str] = []
-    for a in argv:
-        if out and out[-1] in COMMA_OPTIONS and a.startswith("-") and a[1:2].isdigit():
-            out[-1] = f"{out[-1]}={a}"
-        else:
-            out.append(a)
-    return out

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.vocabulary import StateActionNames
+
 
 def _vec(values, n: int, name: str, fill: float | None = None) -> NDArray:
     if values is None:
@@ -33,7 +35,7 @@ def _vec(values, n: int, name: str, fill: float | None = None) -> NDArray:
 
 
 @dataclass(frozen=True)
-class PlannerProblem:
+class PlannerProblem(StateActionNames):
     """Layout, horizon and hard constraints; fixed when a planner is built (its QP pattern)."""
 
     state_names: tuple[str, ...]
@@ -83,14 +85,6 @@ class PlannerProblem:
             set_(f"{name}_x", Mx)
             set_(f"{name}_a", Mu)
             set_(name.lower(), vv)
-
-    @property
-    def p(self) -> int:
-        return len(self.state_names)
-
-    @property
-    def q(self) -> int:
-        return len(self.action_names)
 
     def bounds_at(self, t: int) -> tuple[NDArray, NDArray]:
         """(lower [p], upper [p]) on x_t, tightened by the stage margin and, at t = T, the terminal one."""

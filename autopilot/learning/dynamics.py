@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.learning.fitc import FitcPredictor, FitcSettings, fit_fitc
+from autopilot.vocabulary import StateActionNames
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ class LearnedRate:
 
 
 @dataclass(frozen=True)
-class DynamicsLayout:
+class DynamicsLayout(StateActionNames):
     """Names, time step and composition of a dynamics model. Names carry units (`x_m`, `force_n`)."""
 
     state_names: tuple[str, ...]
@@ -66,14 +67,6 @@ class DynamicsLayout:
             for name in r.inputs:
                 if name not in names:
                     raise ValueError(f"unknown input name {name!r} for the GP of {r.state!r}; known: {names}")
-
-    @property
-    def p(self) -> int:
-        return len(self.state_names)
-
-    @property
-    def q(self) -> int:
-        return len(self.action_names)
 
     def index(self, name: str) -> int:
         """Column of a name in the joint [state, action] vector."""

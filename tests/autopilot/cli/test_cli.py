@@ -84,10 +84,11 @@ def test_sim_options_parse_into_settings_and_bad_ones_are_refused():
 
 
 def test_negative_comma_values_are_values_not_options():
-    from autopilot.cli import join_negative_values
+    from autopilot.argv import join_negative_values
+    from autopilot.cli import COMMA_OPTIONS
 
     argv = ["fly", "--waypoint", "-2,3", "--waypoint", "2,-3", "--fence", "-3,3,-4,4", "--heading", "-5"]
-    assert join_negative_values(argv) == [
+    assert join_negative_values(argv, COMMA_OPTIONS) == [
         "fly",
         "--waypoint=-2,3",
         "--waypoint",
