@@ -1,8 +1,8 @@
 """Benchmark the SITL vehicle; prints one JSON object.
 
-The vehicle runs as `autopilot sim` in its own process, as fast as it can (`--speedup 1000`),
-while this process is its ground station over loopback UDP (the companion's vehicle facade), streaming ATTITUDE,
-LOCAL_POSITION_NED and SIM_STATE at 50 Hz each in vehicle time:
+The vehicle runs as `python -m sim` (what `autopilot sim` runs) in its own process, as fast as it
+can (`--speedup 1000`), while this process is its ground station over loopback UDP (the companion's
+vehicle facade), streaming ATTITUDE, LOCAL_POSITION_NED and SIM_STATE at 50 Hz each in vehicle time:
 - realtime_factor: vehicle seconds per wall second while hovering in GUIDED (median, min of runs);
 - hover_drift_m_per_min: position hold at 5 m in GUIDED, no wind, no noise: distance between the
   SIM_STATE (truth) positions one vehicle minute apart; hover_max_excursion_m the largest offset;
@@ -15,17 +15,14 @@ import argparse
 import asyncio
 import json
 import socket
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 from autopilot.geometry import local_ne_e7
 from autopilot.vehicle import Vehicle
+from sim.process import sitl_process
 
-ROOT = Path(__file__).resolve().parents[1]
 STREAMS = ("ATTITUDE", "LOCAL_POSITION_NED", "SIM_STATE")
 
 
@@ -38,26 +35,13 @@ async def one_run(seconds: float, controller_hz: float) -> dict:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "autopilot.cli",
-            "sim",
-            "--link",
-            f"udpout:127.0.0.1:{port}",
-            "--speedup",
-            "1000",
-            "--position-delay",
-            "0",
-            "--controller-hz",
-            str(controller_hz),
-        ],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    vehicle = await Vehicle.connect(f"udpin:127.0.0.1:{port}", source=(255, 190), timeout_s=20)
+    args = ["--position-delay", "0", "--controller-hz", str(controller_hz)]
+    with sitl_process(args, speedup=1000.0, lockstep=False, link=f"udpout:127.0.0.1:{port}") as sitl:
+        return await measure(sitl.url, seconds)
+
+
+async def measure(url: str, seconds: float) -> dict:
+    vehicle = await Vehicle.connect(url, source=(255, 190), timeout_s=20)
     try:
         for name in STREAMS:
             await vehicle.set_message_interval(name, 50)
@@ -104,8 +88,6 @@ async def one_run(seconds: float, controller_hz: float) -> dict:
         }
     finally:
         await vehicle.close()
-        proc.terminate()
-        proc.wait(timeout=10)
 
 
 def main() -> None:

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.vocabulary import CARTPOLE_DT_S
+
 
 @dataclass(frozen=True)
 class CartPoleParams:
@@ -25,7 +27,7 @@ class CartPoleParams:
     pole_mass_kg: float = 0.1
     pole_half_length_m: float = 0.5  # distance from the pivot to the pole's centre of mass
     force_max_n: float = 10.0  # the action is clipped to +-force_max_n
-    dt_s: float = 0.02  # Euler step
+    dt_s: float = CARTPOLE_DT_S  # Euler step
     x_limit_m: float = 2.4  # |x| >= this ends the episode as a failure
     theta_limit_rad: float = float(np.deg2rad(12.0))  # |theta| >= this ends the episode as a failure
     start_x_m: float = 1.0  # start x is uniform in [-start_x_m, start_x_m]

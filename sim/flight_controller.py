@@ -3,7 +3,7 @@
 Cascade (as AC_PosControl / AC_AttitudeControl): position -> velocity -> acceleration -> lean
 angles; angle -> body rate -> angular acceleration -> torques; a climb-rate controller for
 the collective; a mixer from collective and torques to the four motor thrusts (ArduCopter X).
-Modes (ArduCopter numbers): STABILIZE 0, ALT_HOLD 2, GUIDED 4, LAND 9, BRAKE 17, GUIDED_NOGPS 20.
+Modes: STABILIZE, ALT_HOLD, GUIDED, LAND, BRAKE, GUIDED_NOGPS (numbers from `autopilot.link.modes`).
 It reaches the airframe only through motor commands. Units SI; frames local NED and body FRD.
 """
 
@@ -15,13 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.geometry import wrap_pi
+from autopilot.link.modes import COPTER_MODES, GUIDED_MODES, mode_name
 from sim.quadrotor_fdm import MOTOR_YAW_SIGN, QuadrotorParams, VehicleTruth
 
 GRAVITY_MPS2 = 9.80665
-MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LAND": 9, "BRAKE": 17, "GUIDED_NOGPS": 20}
-MODE_NAMES = {v: k for k, v in MODES.items()}
-ARMABLE_MODES = {0, 2, 4, 17, 20}
-GUIDED_MODES = {4, 20}
+STABILIZE, ALT_HOLD, GUIDED, LAND, BRAKE, GUIDED_NOGPS = (
+    COPTER_MODES[name] for name in ("STABILIZE", "ALT_HOLD", "GUIDED", "LAND", "BRAKE", "GUIDED_NOGPS")
+)
+SUPPORTED_MODES = frozenset({STABILIZE, ALT_HOLD, GUIDED, LAND, BRAKE, GUIDED_NOGPS})  # the modes this controller flies
+ARMABLE_MODES = frozenset({STABILIZE, ALT_HOLD, GUIDED, BRAKE, GUIDED_NOGPS})
+POSITION_MODES = frozenset({GUIDED, LAND, BRAKE})  # they need a position estimate
 # body (x forward, y right) positions of motors 1..4: front-right, rear-left, front-left, rear-right
 ARM_M = 0.225 / math.sqrt(2)
 MOTOR_XY_M = np.array([[ARM_M, ARM_M], [-ARM_M, -ARM_M], [ARM_M, -ARM_M], [-ARM_M, ARM_M]])
@@ -46,38 +50,11 @@ def default_params() -> dict[str, float]:
     }
 
 
-def quaternion_to_euler(q: NDArray) -> NDArray:
-    """[w, x, y, z] (LOCAL_NED -> BODY_FRD) to roll, pitch, yaw (rad)."""
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
-
-
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> NDArray:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ]
-    )
-
-
 def clip(x, lo, hi):
     """np.clip without its overhead (10x faster on the small arrays and floats of a control loop)."""
     if isinstance(x, float | int):
         return min(max(x, lo), hi)
     return np.minimum(np.maximum(x, lo), hi)
-
-
-def wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass
@@ -97,7 +74,7 @@ class FlightController:
         self.airframe = airframe
         self.params = default_params()
         self.position_estimate_delay_s = position_estimate_delay_s
-        self.mode = MODES["STABILIZE"]
+        self.mode = STABILIZE
         self.armed = False
         self.landed = True
         self.time_s = 0.0
@@ -116,13 +93,18 @@ class FlightController:
     def position_ok(self) -> bool:
         return self.time_s >= self.position_estimate_delay_s
 
+    @property
+    def position_control_active(self) -> bool:
+        """A position-controlled mode without an attitude target (HEARTBEAT's guided flag)."""
+        return self.mode in POSITION_MODES and self._attitude_target is None
+
     def say(self, text: str, severity: int = 6) -> None:
         self.status_texts.append((severity, text))
 
     def set_mode(self, mode: int, truth: VehicleTruth) -> bool:
-        if mode not in MODE_NAMES:
+        if mode not in SUPPORTED_MODES:
             return False
-        if mode in (4, 9, 17) and not self.position_ok:
+        if mode in POSITION_MODES and not self.position_ok:
             self.say("Mode change failed: requires position", 4)
             return False
         self.mode = mode
@@ -137,7 +119,7 @@ class FlightController:
                 self.say("PreArm: Need Position Estimate", 2)
                 return False, "PreArm: Need Position Estimate"
             if self.mode not in ARMABLE_MODES:
-                self.say(f"Arm: Mode not armable ({MODE_NAMES.get(self.mode, self.mode)})", 2)
+                self.say(f"Arm: Mode not armable ({mode_name(self.mode)})", 2)
                 return False, "mode not armable"
         self.armed = True
         self.landed = truth.on_ground
@@ -154,7 +136,7 @@ class FlightController:
         return True
 
     def takeoff(self, altitude_m: float, truth: VehicleTruth) -> bool:
-        if not self.armed or not self.landed or self.mode not in (4,) or altitude_m <= -truth.position_ned_m[2]:
+        if not self.armed or not self.landed or self.mode != GUIDED or altitude_m <= -truth.position_ned_m[2]:
             return False
         self._pos_target = np.array([truth.position_ned_m[0], truth.position_ned_m[1], -altitude_m])
         self._vel_target = np.zeros(3)
@@ -163,7 +145,7 @@ class FlightController:
         return True
 
     def set_position_target(self, pos_ned: NDArray | None, vel_ned: NDArray | None, yaw: float | None) -> bool:
-        if self.mode != 4:
+        if self.mode != GUIDED:
             return False
         self._attitude_target = None
         if pos_ned is not None:
@@ -209,14 +191,14 @@ class FlightController:
         raw_collective: float | None = None
         euler_cmd: NDArray | None = None
         accel_xy = np.zeros(2)
-        if self.mode == 20 or (self.mode == 4 and self._attitude_target is not None):
+        if self.mode == GUIDED_NOGPS or (self.mode == GUIDED and self._attitude_target is not None):
             euler_cmd, rate_ff, climb_mps, raw_collective = self._guided_attitude()
-        elif self.mode in (4, 17):
+        elif self.mode in (GUIDED, BRAKE):
             accel_xy, climb_mps = self._position_control(truth, dt)
-        elif self.mode == 9:
+        elif self.mode == LAND:
             accel_xy, _ = self._position_control(truth, dt, hold_xy_only=True)
             climb_mps = -(p["LAND_SPEED"] if -truth.position_ned_m[2] < 10 else p["WPNAV_SPEED_DN"]) / 100
-        elif self.mode == 2:
+        elif self.mode == ALT_HOLD:
             euler_cmd = np.array([0.0, 0.0, self._yaw_target])
         else:  # STABILIZE with centred sticks and zero throttle: level, motors at idle
             euler_cmd, raw_collective = np.array([0.0, 0.0, self._yaw_target]), 0.0
@@ -231,7 +213,7 @@ class FlightController:
         else:
             if climb_mps is None:
                 climb_mps = float(clip(truth.position_ned_m[2] - self._pos_target[2], -1.0, 1.0))
-            elif self.mode not in (4, 17) or self._attitude_target is not None:
+            elif self.mode not in (GUIDED, BRAKE) or self._attitude_target is not None:
                 self._pos_target[2] = truth.position_ned_m[2]  # a climb-rate request: hold here once it stops
             collective_n = self._climb_control(truth, climb_mps, dt)
         if self.landed and not self._takeoff and climb_mps is not None and climb_mps <= 0.0:
@@ -266,7 +248,7 @@ class FlightController:
             h = np.linalg.norm(vel_cmd[:2])
             if h > vmax:
                 vel_cmd[:2] *= vmax / h
-        if self.mode == 17:
+        if self.mode == BRAKE:
             vel_cmd[:2] = 1.0 * (self._pos_target[:2] - pos[:2])
         err = vel_cmd[:2] - vel[:2]
         self._vel_i = clip(self._vel_i + err * dt, -2, 2)
@@ -340,7 +322,7 @@ class FlightController:
             if self.time_s - self._landed_since > 1.0 and not self.landed:
                 self.landed = True
                 self._idle_since = self.time_s
-                if self.mode == 9:
+                if self.mode == LAND:
                     self.disarm(force=True)
                     self.say("Land complete", 6)
         else:

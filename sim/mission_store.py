@@ -16,6 +16,15 @@ from autopilot.link import mavlink as mav_dialect
 M = mav_dialect
 RETRY_S = 1.0
 MAX_RETRIES = 5
+MESSAGES = (  # the messages `MissionStore.handle` answers
+    "MISSION_COUNT",
+    "MISSION_ITEM_INT",
+    "MISSION_ITEM",
+    "MISSION_REQUEST_LIST",
+    "MISSION_REQUEST_INT",
+    "MISSION_REQUEST",
+    "MISSION_CLEAR_ALL",
+)
 
 
 @dataclass

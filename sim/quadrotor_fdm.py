@@ -23,11 +23,12 @@ import jsbsim
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.geometry import EARTH_RADIUS_M, wrap_pi
+
 JSBSIM_ROOT = Path(__file__).parent / "jsbsim"
 N_TO_LBF = 1.0 / 4.4482216152605
 YAW_COUPLE_ARM_M = 0.1  # the yaw couple's forces act 0.1 m ahead of and behind the CG (see the XML)
 FT = 0.3048
-EARTH_RADIUS_M = 6378137.0
 # ArduCopter X: motors 1 and 2 spin CCW (reaction torque yaws the body right, +z down), 3 and 4 CW
 MOTOR_YAW_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
 
@@ -85,10 +86,6 @@ def _quiet_stdout():
     finally:
         os.dup2(saved, 1)
         os.close(saved)
-
-
-def _wrap_pi(a: float) -> float:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 class QuadrotorFdm:
@@ -192,7 +189,7 @@ class QuadrotorFdm:
             time_s=self.time_s,
             position_ned_m=np.array([north, east, down]),
             velocity_ned_mps=vel,
-            euler_rad=np.array([fdm["attitude/phi-rad"], fdm["attitude/theta-rad"], _wrap_pi(fdm["attitude/psi-rad"])]),
+            euler_rad=np.array([fdm["attitude/phi-rad"], fdm["attitude/theta-rad"], wrap_pi(fdm["attitude/psi-rad"])]),
             body_rates_radps=np.array(
                 [fdm["velocities/p-rad_sec"], fdm["velocities/q-rad_sec"], fdm["velocities/r-rad_sec"]]
             ),

@@ -12,19 +12,37 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.vocabulary import (
+    CARTPOLE_ACTIONS,
+    CARTPOLE_STATES,
+    PITCH,
+    PITCH_RATE,
+    PITCH_TARGET,
+    QUAD_ACTIONS,
+    QUAD_DT_S,
+    QUAD_STATES,
+    ROLL,
+    ROLL_RATE,
+    ROLL_TARGET,
+    VX,
+    VY,
+)
 from sim.cartpole import CartPoleParams, cartpole_derivatives
 
 GRAVITY_MPS2 = 9.81
 
 
 class AnalyticModel:
-    """Base: subclasses define `derivatives(X, A)` -> dX/dt [T, p]; Euler steps of `dt_s`."""
+    """Base: subclasses name their `params_type` (a dataclass with `dt_s`) and define `derivatives(X, A)`
+    -> dX/dt [T, p]; Euler steps of `dt_s`."""
 
     state_names: tuple[str, ...] = ()
     action_names: tuple[str, ...] = ()
+    params_type: type
 
-    def __init__(self, dt_s: float, substeps: int = 1) -> None:
-        self.dt_s, self.substeps = dt_s, substeps
+    def __init__(self, params=None, substeps: int = 1) -> None:
+        self.params = self.params_type() if params is None else params
+        self.dt_s, self.substeps = self.params.dt_s, substeps
 
     def derivatives(self, X, A):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -66,12 +84,9 @@ class AnalyticModel:
 class CartPoleModel(AnalyticModel):
     """The cart pole's classic equations (as `sim.cartpole`), state [x, xdot, theta, thetadot]."""
 
-    state_names = ("x_m", "xdot_mps", "theta_rad", "thetadot_radps")
-    action_names = ("force_n",)
-
-    def __init__(self, params: CartPoleParams = CartPoleParams(), substeps: int = 1) -> None:
-        super().__init__(params.dt_s, substeps)
-        self.params = params
+    state_names = CARTPOLE_STATES
+    action_names = CARTPOLE_ACTIONS
+    params_type = CartPoleParams
 
     def derivatives(self, X, A):
         x_acc, theta_acc = cartpole_derivatives(X[:, 2], X[:, 3], A[:, 0], self.params)
@@ -85,7 +100,7 @@ class QuadParams:
     attitude_wn_radps: float = 12.0  # natural frequency of the attitude response
     attitude_zeta: float = 0.8  # damping ratio of the attitude response
     drag_per_s: float = 0.3  # linear drag on the lateral velocities
-    dt_s: float = 0.04  # control step
+    dt_s: float = QUAD_DT_S  # control step
 
 
 class QuadLateralModel(AnalyticModel):
@@ -95,19 +110,16 @@ class QuadLateralModel(AnalyticModel):
     vy' = g tan(roll) / cos(pitch) - c vy (x forward, y right, pitch up positive).
     """
 
-    state_names = ("roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m")
-    action_names = ("roll_target_rad", "pitch_target_rad")
-
-    def __init__(self, params: QuadParams = QuadParams(), substeps: int = 1) -> None:
-        super().__init__(params.dt_s, substeps)
-        self.params = params
+    state_names = QUAD_STATES
+    action_names = QUAD_ACTIONS
+    params_type = QuadParams
 
     def derivatives(self, X, A):
         p = self.params
         wn2, c2 = p.attitude_wn_radps**2, 2.0 * p.attitude_zeta * p.attitude_wn_radps
-        roll, pitch, roll_rate, pitch_rate, vx, vy = (X[:, i] for i in range(6))
-        roll_acc = wn2 * (A[:, 0] - roll) - c2 * roll_rate
-        pitch_acc = wn2 * (A[:, 1] - pitch) - c2 * pitch_rate
+        roll, pitch, roll_rate, pitch_rate, vx, vy = (X[:, i] for i in (ROLL, PITCH, ROLL_RATE, PITCH_RATE, VX, VY))
+        roll_acc = wn2 * (A[:, ROLL_TARGET] - roll) - c2 * roll_rate
+        pitch_acc = wn2 * (A[:, PITCH_TARGET] - pitch) - c2 * pitch_rate
         ax = -GRAVITY_MPS2 * np.tan(pitch) - p.drag_per_s * vx
         ay = GRAVITY_MPS2 * np.tan(roll) / np.cos(pitch) - p.drag_per_s * vy
         return np.stack([roll_rate, pitch_rate, roll_acc, pitch_acc, ax, ay, vx, vy], axis=1)

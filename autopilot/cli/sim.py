@@ -1,16 +1,17 @@
-"""`autopilot sim`: the SITL quadrotor (its options and its run live in `sim.command`)."""
+"""`autopilot sim`: the SITL quadrotor as a subcommand (its options and its run live in
+`sim.command`, which `python -m sim` runs too)."""
 
 from __future__ import annotations
 
 
 def add_parser(sub) -> list[str]:
-    from autopilot.sim_command import add_sim_parser
+    from sim import command
 
-    add_sim_parser(sub)
+    command.add_arguments(sub.add_parser("sim", help=command.HELP, description=command.DESCRIPTION))
     return ["sim"]
 
 
 def run(args) -> int:
-    from autopilot.sim_command import run_sim
+    from sim import command
 
-    return run_sim(args)
+    return command.run(args)

@@ -1,18 +1,15 @@
 """Collect -> train -> fly on the SITL: the whole RL-RCO pipeline, for `autopilot demo`,
 `scripts/quad_rectangle.py` and the flight tests.
 
-Starts `autopilot sim` as a separate process (lockstep: the simulator advances 0.04 s per attitude
-target, so the flight is the same however fast this machine is; free-running at `speedup`
-otherwise), connects over TCP on loopback, flies the excitation pattern, trains the quadrotor
-models from that flight's log, flies the paper's rectangle (+-2, +-3) m with the learned-GP MPC
-and computes the metrics from the log (ground truth from SIM_STATE).
+Starts the SITL (`python -m sim`, what `autopilot sim` runs) as a separate process (lockstep: the
+simulator advances 0.04 s per attitude target, so the flight is the same however fast this
+machine is; free-running at `speedup` otherwise), connects over TCP on loopback, flies the
+excitation pattern, trains the quadrotor models from that flight's log, flies the paper's
+rectangle (+-2, +-3) m with the learned-GP MPC and computes the metrics from the log (ground truth from SIM_STATE).
 """
 
 from __future__ import annotations
 
-import contextlib
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -22,32 +19,9 @@ from autopilot.companion.settings import FlightSettings
 from autopilot.companion.training import train_from_logs
 from logs.metrics import flight_metrics
 from logs.rerun_export import export_rerun
+from sim.process import sitl_process
 
 RECTANGLE = [Waypoint(2.0, 3.0), Waypoint(-2.0, 3.0), Waypoint(-2.0, -3.0), Waypoint(2.0, -3.0)]
-
-
-@contextlib.contextmanager
-def sitl_process(extra_args=(), speedup: float = 5.0, lockstep: bool = True, log_path: Path | None = None):
-    """`autopilot sim` in a child process serving TCP on a free loopback port; yields the URL."""
-    cmd = [sys.executable, "-m", "autopilot.cli", "sim", "--link", "tcpin:127.0.0.1:0", "--speedup", str(speedup)]
-    cmd += ["--lockstep"] if lockstep else []
-    cmd += list(extra_args)
-    out = open(log_path, "w") if log_path is not None else subprocess.DEVNULL
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=out, text=True)
-    try:
-        line = proc.stdout.readline()
-        if "serving" not in line:
-            raise RuntimeError(f"the SITL did not start: {line!r}")
-        served = line.strip().split("serving ")[1].split(",")[0]
-        yield served.replace("tcpin:", "tcp:")
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        if out is not subprocess.DEVNULL:
-            out.close()
 
 
 def run_pipeline(
@@ -63,7 +37,8 @@ def run_pipeline(
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = FlightSettings()
     t0 = time.perf_counter()
-    with sitl_process(sim_args, log_path=out_dir / "sitl.log") as url:
+    with sitl_process(sim_args, log_path=out_dir / "sitl.log") as sitl:
+        url = sitl.url
         say(f"[1/3] collecting {collect_s:.0f} s of excitation flight on the SITL ({url})")
         # the Rerun recordings are built from the MCAP logs afterwards (the flights run in
         # lockstep, several times faster than real time: a live viewer would only slow them)

@@ -1,7 +1,9 @@
 import numpy as np
 import pytest
 
-from sim.flight_controller import MODES, AttitudeTarget, FlightController, euler_to_quaternion, quaternion_to_euler
+from autopilot.geometry import euler_to_quaternion, quaternion_to_euler
+from autopilot.link.modes import COPTER_MODES
+from sim.flight_controller import AttitudeTarget, FlightController
 from sim.quadrotor_fdm import QuadrotorFdm
 
 
@@ -19,7 +21,7 @@ class Vehicle:
 
     def takeoff(self, alt=5.0):
         tr = self.fdm.truth()
-        assert self.fc.set_mode(MODES["GUIDED"], tr) and self.fc.arm(tr)[0]
+        assert self.fc.set_mode(COPTER_MODES["GUIDED"], tr) and self.fc.arm(tr)[0]
         assert self.fc.takeoff(alt, self.fdm.truth())
         return self.run(9.0)
 
@@ -53,7 +55,7 @@ def test_attitude_target_tilts_and_accelerates_the_right_way_then_times_out():
     v = Vehicle()
     v.takeoff()
     fc = v.fc
-    assert fc.set_mode(MODES["GUIDED_NOGPS"], v.fdm.truth())
+    assert fc.set_mode(COPTER_MODES["GUIDED_NOGPS"], v.fdm.truth())
     q = euler_to_quaternion(0.0, np.radians(-10.0), 0.0)  # nose down
     assert np.allclose(quaternion_to_euler(q), [0.0, np.radians(-10.0), 0.0])
     alt0 = -v.fdm.truth().position_ned_m[2]
@@ -68,7 +70,7 @@ def test_attitude_target_tilts_and_accelerates_the_right_way_then_times_out():
 
 
 def test_land_lands_and_disarms(hovering):
-    assert hovering.fc.set_mode(MODES["LAND"], hovering.fdm.truth())
+    assert hovering.fc.set_mode(COPTER_MODES["LAND"], hovering.fdm.truth())
     tr = hovering.run(14.0)
     assert tr.on_ground and not hovering.fc.armed
 
@@ -78,7 +80,7 @@ def test_raw_thrust_option_takes_off_and_holds_altitude_after_the_timeout():
     fc = v.fc
     fc.params["GUID_OPTIONS"] = 8.0  # SET_ATTITUDE_TARGET thrust is raw collective
     tr = v.fdm.truth()
-    assert fc.set_mode(MODES["GUIDED_NOGPS"], tr) and fc.arm(tr)[0]
+    assert fc.set_mode(COPTER_MODES["GUIDED_NOGPS"], tr) and fc.arm(tr)[0]
     fc.set_attitude_target(AttitudeTarget(np.zeros(3), None, 0.6, tr.time_s))
     tr = v.run(2.5)
     assert not fc.landed and -tr.position_ned_m[2] > 1.0

@@ -20,11 +20,12 @@ from pymavlink import mavutil  # noqa: E402
 from autopilot.companion.flight import fly  # noqa: E402
 from autopilot.companion.missions import Waypoint  # noqa: E402
 from autopilot.companion.settings import FlightSettings  # noqa: E402
-from autopilot.experiments.pipeline import run_pipeline, sitl_process  # noqa: E402
+from autopilot.experiments.pipeline import run_pipeline  # noqa: E402
 from autopilot.geometry import offset_latlon  # noqa: E402
 from autopilot.learning.model_file import load_model  # noqa: E402
 from logs.inspect import summarize  # noqa: E402
 from logs.reader import read_log  # noqa: E402
+from sim.process import sitl_process  # noqa: E402
 from tests.sitl.conftest import ROOT, free_udp_port  # noqa: E402
 
 pytestmark = pytest.mark.sitl
@@ -79,7 +80,8 @@ def test_waypoint_changed_mid_leg_is_taken_in_the_next_cycle(pipeline, tmp_path)
     # mid-leg towards (3, 0)
     ready, changed = once_past(0.8, lambda controller, state, cycle: controller.set_waypoints([Waypoint(0.0, 1.5)]))
 
-    with sitl_process() as url:
+    with sitl_process() as sitl:
+        url = sitl.url
         summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "change.mcap", ready)
     assert summary.result == "complete"
     cycles = {m.data["cycle"]: m.data for m in read_log(log, topics=["/planner/cycle"])}
@@ -96,7 +98,8 @@ def test_link_outage_stops_commanding_then_resumes(pipeline, tmp_path):
     model = load_model(r["model"])
     # free-running at real time: the outage (vehicle time) lasts 2 wall seconds
     sim = ["--position-delay", "2", "--outage", "8,2"]
-    with sitl_process(sim, speedup=1.0, lockstep=False) as url:
+    with sitl_process(sim, speedup=1.0, lockstep=False) as sitl:
+        url = sitl.url
         summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "outage.mcap")
     assert summary.result == "complete" and summary.link_losses == 1
     events = [m.data["event"] for m in read_log(log, topics=["/mission"])]
@@ -118,7 +121,8 @@ def test_mode_change_to_alt_hold_stops_commanding(pipeline, tmp_path):
     )
 
     try:
-        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
+        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as sitl:
+            url = sitl.url
             assert gcs.wait_heartbeat(timeout=10) is not None  # the GCS learns where the vehicle is
             summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "pilot.mcap", ready)
     finally:
@@ -134,7 +138,8 @@ def test_mode_change_to_alt_hold_stops_commanding(pipeline, tmp_path):
 def test_sigint_to_autopilot_fly_lands_and_leaves_readable_logs(pipeline, tmp_path):
     r, _ = pipeline
     log = tmp_path / "sigint.mcap"
-    with sitl_process() as url:
+    with sitl_process() as sitl:
+        url = sitl.url
         proc = subprocess.Popen(
             [
                 sys.executable,
@@ -269,7 +274,8 @@ def test_vehicle_mission_then_do_reposition_from_a_ground_station(pipeline, tmp_
     ready, _ = once_past(1.0, reposition)
 
     try:
-        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
+        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as sitl:
+            url = sitl.url
             assert gcs.wait_heartbeat(timeout=10) is not None
             _upload(gcs, [(3.0, 0.0)], home)
             summary, log = _fly(url, model, None, tmp_path / "gcs.mcap", ready)
@@ -306,7 +312,8 @@ def test_mission_uploaded_to_the_companion_replaces_the_mission(pipeline, tmp_pa
     ready, upload = once_past(1.0, start_upload)
 
     try:
-        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as url:
+        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as sitl:
+            url = sitl.url
             assert gcs.wait_heartbeat(timeout=10) is not None
             summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "upload.mcap", ready)
         upload["result"].join(timeout=10)

@@ -1,15 +1,15 @@
 """Interoperability with a real third-party client: MAVSDK (the 4.x binding, no server binary)."""
 
 import asyncio
-import subprocess
-import sys
+import time
 
 import pytest
 from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk
-from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-from tests.sitl.conftest import ROOT, free_udp_port
+from sim.process import sitl_process
+from tests.sitl.conftest import free_udp_port
 
 pytestmark = pytest.mark.sitl
 
@@ -24,13 +24,6 @@ async def first(gen, timeout=10.0):
 
 def test_mavsdk_discovers_ardupilot_gets_telemetry_arms_and_takes_off():
     port = free_udp_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "autopilot.cli", "sim", "--link", f"udpout:127.0.0.1:{port}", "--position-delay", "1"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
 
     async def fly():
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -45,21 +38,26 @@ def test_mavsdk_discovers_ardupilot_gets_telemetry_arms_and_takes_off():
             assert abs(pos.latitude_deg - 47.397742) < 1e-4 and abs(pos.relative_altitude_m) < 0.2
             att = await first(telemetry.subscribe_attitude_euler())
             assert abs(att.roll_deg) < 1 and abs(att.pitch_deg) < 1
-            await asyncio.sleep(1.5)  # the position estimate
-            await action.arm()
+            deadline = time.monotonic() + 10
+            while True:  # refused until the position estimate (1 s after boot here)
+                try:
+                    await action.arm()
+                    break
+                except ActionError:
+                    if time.monotonic() > deadline:
+                        raise
+                    await asyncio.sleep(0.2)
             await action.set_takeoff_altitude(3.0)
             await action.takeoff()
-            for _ in range(80):
-                pos = await first(telemetry.subscribe_position())
-                if pos.relative_altitude_m > 2.7:
-                    break
-                await asyncio.sleep(0.1)
-            assert pos.relative_altitude_m > 2.7
+
+            async def climbed():
+                async for pos in telemetry.subscribe_position():
+                    if pos.relative_altitude_m > 2.7:
+                        return pos
+
+            await asyncio.wait_for(climbed(), 20)
             assert await first(telemetry.subscribe_in_air())
 
-    try:
-        assert "serving" in proc.stdout.readline()
+    link = f"udpout:127.0.0.1:{port}"
+    with sitl_process(["--position-delay", "1"], speedup=1.0, lockstep=False, link=link):
         asyncio.run(asyncio.wait_for(fly(), 60))
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)

@@ -6,10 +6,10 @@ import time
 
 import pytest
 
-from autopilot.experiments.pipeline import sitl_process
 from autopilot.vehicle import Vehicle
 from logs.reader import read_log
 from logs.recorder import Recorder
+from sim.process import sitl_process
 
 pytestmark = pytest.mark.sitl
 
@@ -53,7 +53,8 @@ def test_ten_simulated_minutes_of_the_full_stream_with_zero_drops(tmp_path):
         rec.close()
         return rec, received["n"], vehicle.time_s - t_start, time.monotonic() - wall
 
-    with sitl_process(speedup=40.0, lockstep=False) as url:
+    with sitl_process(speedup=40.0, lockstep=False) as sitl:
+        url = sitl.url
         rec, received, sim_s, wall_s = asyncio.run(record(url))
     assert sim_s >= 600.0
     assert rec.dropped == 0 and rec.error is None

@@ -44,10 +44,11 @@ def test_train_reports_bad_input_in_one_line(tmp_path, capsys):
 def test_sim_options_parse_into_settings_and_bad_ones_are_refused():
     import argparse
 
-    from autopilot.sim_command import add_sim_parser, settings_from_args
+    from autopilot.cli import sim
+    from sim.command import settings_from_args
 
     parser = argparse.ArgumentParser()
-    add_sim_parser(parser.add_subparsers(dest="command"))
+    sim.add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(
         [
             "sim",

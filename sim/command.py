@@ -1,21 +1,33 @@
-"""`autopilot sim`: run the SITL vehicle from the command line."""
+"""The SITL's command line: `python -m sim [options]`, and the options of `autopilot sim`.
+
+The first stdout line says where the vehicle serves: a sentence (`--announce text`, the default) or one
+JSON object (`--announce json`: {"serving": [address, ...], "pid": N}, the only stdout line) for programs
+that start it (sim/process.py). Ctrl-C or SIGTERM stops it.
+"""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import json
+import os
 import signal
+import sys
+
+from autopilot.argv import join_negative_values
+
+HELP = "run the SITL vehicle (JSBSim quadrotor, ArduCopter-like flight controller, MAVLink)"
+DESCRIPTION = (
+    "Run the simulated vehicle. It speaks MAVLink 2 as ArduCopter does (sysid 1, compid 1) "
+    "on every --link; with none, it serves TCP on 127.0.0.1:5760 like ArduPilot's SITL. It prints the "
+    "addresses it serves; Ctrl-C or SIGTERM stops it."
+)
+DEFAULT_LINK = "tcpin:127.0.0.1:5760"
+COMMA_OPTIONS = ("--wind", "--noise", "--outage")  # their values may start with '-'
 
 
-def add_sim_parser(sub) -> argparse.ArgumentParser:
-    p = sub.add_parser(
-        "sim",
-        help="run the SITL vehicle (JSBSim quadrotor, ArduCopter-like flight controller, MAVLink)",
-        description="Run the simulated vehicle. It speaks MAVLink 2 as ArduCopter does (sysid 1, compid 1) "
-        "on every --link; with none, it serves TCP on 127.0.0.1:5760 like ArduPilot's SITL. It prints the "
-        "addresses it serves; Ctrl-C or SIGTERM stops it.",
-    )
-    add = p.add_argument
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    add = parser.add_argument
     add(
         "--link",
         action="append",
@@ -58,7 +70,13 @@ def add_sim_parser(sub) -> argparse.ArgumentParser:
         default=100.0,
         help="flight-controller loop rate; JSBSim steps at 400 Hz beneath it (default 100)",
     )
-    return p
+    add(
+        "--announce",
+        choices=("text", "json"),
+        default="text",
+        help='the first stdout line: a sentence, or one JSON object {"serving": [...], "pid": N} (default text)',
+    )
+    return parser
 
 
 def _numbers(text: str, n: int, option: str) -> tuple[float, ...]:
@@ -72,6 +90,7 @@ def _numbers(text: str, n: int, option: str) -> tuple[float, ...]:
 
 
 def settings_from_args(args):
+    """The SitlSettings of parsed options; raises ValueError naming a malformed option."""
     from autopilot.link.codec import signing_key
     from sim.quadrotor_fdm import WindSettings
     from sim.sitl import LinkFaults, SensorNoise, SitlSettings
@@ -79,7 +98,7 @@ def settings_from_args(args):
     north, east = _numbers(args.wind, 2, "--wind")
     outage = (None, 0.0) if args.outage is None else _numbers(args.outage, 2, "--outage")
     faults = LinkFaults(loss=args.loss, latency_s=args.latency, outage_start_s=outage[0], outage_s=outage[1])
-    links = tuple(args.link) or ("tcpin:127.0.0.1:5760",)
+    links = tuple(args.link) or (DEFAULT_LINK,)
     return SitlSettings(
         links=links,
         link_faults=(faults,) * len(links),
@@ -94,13 +113,22 @@ def settings_from_args(args):
     )
 
 
-def run_sim(args) -> int:
+def announcement(served: list[str], style: str = "text") -> str:
+    """The readiness line: where the vehicle serves (listeners with their real ports)."""
+    if style == "json":
+        return json.dumps({"serving": served, "pid": os.getpid()})
+    return "SITL vehicle (sysid 1) serving " + ", ".join(served)
+
+
+def run(args) -> int:
+    """Run the SITL until SIGINT or SIGTERM; raises ValueError for bad options or a link that cannot open."""
     from sim.sitl import run_sitl
 
     settings = settings_from_args(args)
+    style = args.announce
 
     def ready(served, vehicle):
-        print("SITL vehicle (sysid 1) serving " + ", ".join(served), flush=True)
+        print(announcement(served, style), flush=True)
 
     async def main():
         task = asyncio.create_task(run_sitl(settings, ready))
@@ -111,10 +139,25 @@ def run_sim(args) -> int:
             await task
         except asyncio.CancelledError:
             pass
-        print("SITL vehicle stopped", flush=True)
+        if style == "text":  # JSON: the announcement stays the only stdout line
+            print("SITL vehicle stopped", flush=True)
 
     try:
         asyncio.run(main())
     except OSError as e:
         raise ValueError(f"cannot open a link: {e}") from None
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m sim`: 0 when stopped, 2 for bad options (the message on stderr)."""
+    parser = add_arguments(argparse.ArgumentParser(prog="python -m sim", description=DESCRIPTION))
+    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else list(argv), COMMA_OPTIONS))
+    try:
+        return run(args)
+    except ValueError as e:
+        print(f"sim: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sim: interrupted", file=sys.stderr)
+        return 130

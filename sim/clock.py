@@ -1,0 +1,98 @@
+"""The clock: vehicle time runs free at the speedup, or in lockstep with the companion's attitude targets.
+
+Free-running, the simulation catches up with the wall clock (times the speedup) in whole flight-controller
+periods, reading the links between them; when it cannot keep up it rebases instead of spiralling.
+Lockstep (when enabled): while a guided mode is active, the vehicle is armed and attitude targets have
+started, time advances in frames of `frame_s`, each released by the next accepted SET_ATTITUDE_TARGET
+(or after `timeout_s` of wall time).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+from autopilot.vocabulary import QUAD_DT_S
+
+MAX_BURST = 100  # periods run in one wake-up before the clock rebases
+POLL_EVERY = 10  # periods between reads of the links within a burst
+LOCKSTEP_POLL_S = 0.0002  # wall time between reads of the links while a frame waits for its target
+
+
+class Simulation(Protocol):
+    time_s: float  # vehicle time
+    period_s: float  # one flight-controller period
+
+    def step(self) -> None:
+        """One flight-controller period, then the messages due."""
+
+    def poll(self) -> None:
+        """Handle the messages that arrived."""
+
+    def lockstep_engaged(self) -> bool: ...
+
+
+@dataclass
+class Lockstep:
+    """The lockstep state: attitude targets release frames of vehicle time."""
+
+    enabled: bool = False
+    frame_s: float = QUAD_DT_S  # vehicle time per frame (the companion's control period)
+    timeout_s: float = 1.0  # wall-clock bound: a frame runs anyway after this long
+    targets: int = 0  # attitude targets accepted since the last mode change
+    released: bool = False  # the next frame may run
+
+    def engaged(self, guided_and_armed: bool) -> bool:
+        return self.enabled and guided_and_armed and self.targets > 0
+
+    def mode_changed(self) -> None:
+        self.targets = 0  # wait for the new mode's first target
+
+    def target_accepted(self) -> None:
+        self.targets += 1
+        self.released = True
+
+
+@dataclass
+class Clock:
+    speedup: float  # vehicle seconds per wall second
+    tick_s: float  # vehicle time between wake-ups
+    lockstep: Lockstep
+
+    async def run(self, sim: Simulation, stopped: asyncio.Event) -> None:
+        """Advance `sim` until `stopped` is set."""
+        wall0_s, sim0_s = time.perf_counter(), sim.time_s
+        while not stopped.is_set():
+            sim.poll()
+            if sim.lockstep_engaged():
+                await self._lockstep_frame(sim, stopped)
+                wall0_s, sim0_s = time.perf_counter(), sim.time_s  # free-running resumes from here
+                continue
+            if not self._catch_up(sim, sim0_s + (time.perf_counter() - wall0_s) * self.speedup):
+                wall0_s, sim0_s = time.perf_counter(), sim.time_s
+            await asyncio.sleep(max(0.0, self.tick_s / self.speedup - 0.001))
+
+    @staticmethod
+    def _catch_up(sim: Simulation, target_s: float) -> bool:
+        """Whole periods up to vehicle time `target_s`, at most MAX_BURST; False when those were not enough."""
+        periods = 0
+        while sim.time_s + sim.period_s <= target_s + 1e-9 and periods < MAX_BURST:
+            sim.step()  # every period, so rates hold at any speedup
+            periods += 1
+            if periods % POLL_EVERY == 0:
+                sim.poll()
+        return periods < MAX_BURST
+
+    async def _lockstep_frame(self, sim: Simulation, stopped: asyncio.Event) -> None:
+        """One frame, once the next attitude target arrives (or the wall-clock bound passes)."""
+        ls = self.lockstep
+        deadline_s = time.perf_counter() + ls.timeout_s
+        while not ls.released and time.perf_counter() < deadline_s and not stopped.is_set():
+            await asyncio.sleep(LOCKSTEP_POLL_S)
+            sim.poll()
+        ls.released = False
+        end_s = sim.time_s + ls.frame_s - 1e-9
+        while sim.time_s < end_s:
+            sim.step()

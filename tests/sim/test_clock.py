@@ -1,0 +1,75 @@
+"""The clock: catching up in whole periods, rebasing, lockstep frames (a fake simulation, no JSBSim)."""
+
+import asyncio
+
+from sim.clock import MAX_BURST, POLL_EVERY, Clock, Lockstep
+
+
+class FakeSim:
+    period_s = 0.01
+
+    def __init__(self, engaged=False):
+        self.time_s, self.steps, self.polls, self.engaged = 0.0, 0, 0, engaged
+
+    def step(self):
+        self.steps += 1
+        self.time_s = self.steps * self.period_s
+
+    def poll(self):
+        self.polls += 1
+
+    def lockstep_engaged(self):
+        return self.engaged
+
+
+def test_catch_up_runs_whole_periods_up_to_the_target():
+    sim = FakeSim()
+    assert Clock._catch_up(sim, 0.055)
+    assert sim.steps == 5 and sim.polls == 0
+
+
+def test_catch_up_stops_after_a_burst_and_reads_the_links_within_it():
+    sim = FakeSim()
+    assert not Clock._catch_up(sim, 100.0)  # cannot keep up: the caller rebases
+    assert sim.steps == MAX_BURST and sim.polls == MAX_BURST // POLL_EVERY
+
+
+def test_lockstep_engages_with_the_first_target_and_waits_again_after_a_mode_change():
+    lockstep = Lockstep(enabled=True)
+    assert not lockstep.engaged(guided_and_armed=True)
+    lockstep.target_accepted()
+    assert lockstep.engaged(True) and lockstep.released and not lockstep.engaged(False)
+    lockstep.mode_changed()
+    assert not lockstep.engaged(True)
+    assert not Lockstep(enabled=False, targets=3).engaged(True)
+
+
+def test_a_released_frame_runs_one_frame_of_vehicle_time():
+    sim, lockstep = FakeSim(), Lockstep(enabled=True, frame_s=0.04)
+    lockstep.target_accepted()
+    asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
+    assert sim.steps == 4 and not lockstep.released
+
+
+def test_a_frame_runs_anyway_after_the_wall_clock_bound():
+    sim, lockstep = FakeSim(), Lockstep(enabled=True, frame_s=0.04, timeout_s=0.01)
+    asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
+    assert sim.steps == 4 and sim.polls >= 1
+
+
+def test_run_advances_until_stopped():
+    async def main():
+        sim, stopped = FakeSim(), asyncio.Event()
+        step = sim.step
+
+        def step_then_stop():
+            step()
+            if sim.time_s >= 0.5:
+                stopped.set()
+
+        sim.step = step_then_stop
+        await asyncio.wait_for(Clock(50.0, 0.01, Lockstep()).run(sim, stopped), 10)
+        return sim
+
+    sim = asyncio.run(main())
+    assert 0.5 <= sim.time_s < 0.5 + MAX_BURST * sim.period_s and sim.polls >= 1
