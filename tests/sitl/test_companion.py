@@ -135,6 +135,14 @@ def test_mode_change_to_alt_hold_stops_commanding(pipeline, tmp_path):
     assert all(m.data["fields"]["custom_mode"] == 2 for m in beats if m.vehicle_ns / 1e9 > t_alt_hold)  # never fought
 
 
+def _count(log, topic) -> int:
+    """Messages of a topic in a log being written (0 before the recorder's first flush)."""
+    try:
+        return sum(1 for _ in read_log(log, topics=[topic]))
+    except (ValueError, OSError):
+        return 0
+
+
 def test_sigint_to_autopilot_fly_lands_and_leaves_readable_logs(pipeline, tmp_path):
     r, _ = pipeline
     log = tmp_path / "sigint.mcap"
@@ -167,7 +175,8 @@ def test_sigint_to_autopilot_fly_lands_and_leaves_readable_logs(pipeline, tmp_pa
             lines.append(line)
             if "holding heading" in line:
                 break
-        time.sleep(1.0)
+        while time.time() < deadline and _count(log, "/state") <= 5:  # mid-flight: the loop is recording
+            time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=120)
     text = "".join(lines) + out
