@@ -40,6 +40,9 @@ class DynamicsLayout(StateActionNames):
     dt_s: float
     learned: tuple[LearnedRate, ...]
     kinematics: tuple[tuple[str, str], ...] = ()  # (state, rate_state): x' = x + dt_s * rate
+    # (learned state, action, +1 or -1): the physically expected sign of d(rate of state)/d(action),
+    # which the model check holds the trained GPs to (e.g. a roll target rolls the vehicle right)
+    effects: tuple[tuple[str, str, int], ...] = ()
 
     def __post_init__(self) -> None:
         names = self.state_names + self.action_names
@@ -61,6 +64,10 @@ class DynamicsLayout(StateActionNames):
         for _, rate in self.kinematics:
             if rate not in self.state_names:
                 raise ValueError(f"unknown rate state {rate!r} in kinematics; states are {self.state_names}")
+        learned_inputs = {r.state: r.inputs for r in self.learned}
+        for state, action, sign in self.effects:
+            if action not in learned_inputs.get(state, ()) or sign not in (-1, 1):
+                raise ValueError(f"effect ({state!r}, {action!r}, {sign}): needs a learned state, its input, +-1")
         for r in self.learned:
             if not r.inputs:
                 raise ValueError(f"the GP for {r.state!r} has no inputs")
@@ -79,6 +86,7 @@ class DynamicsLayout(StateActionNames):
             "dt_s": self.dt_s,
             "learned": [{"state": r.state, "inputs": list(r.inputs)} for r in self.learned],
             "kinematics": [list(k) for k in self.kinematics],
+            "effects": [list(e) for e in self.effects],
         }
 
     @staticmethod
@@ -89,6 +97,7 @@ class DynamicsLayout(StateActionNames):
             dt_s=float(d["dt_s"]),
             learned=tuple(LearnedRate(r["state"], tuple(r["inputs"])) for r in d["learned"]),
             kinematics=tuple((k[0], k[1]) for k in d["kinematics"]),
+            effects=tuple((e[0], e[1], int(e[2])) for e in d.get("effects", ())),
         )
 
 
@@ -100,6 +109,7 @@ class DynamicsModel:
     gps: tuple[FitcPredictor, ...]  # one per layout.learned, same order
     data_min: NDArray  # [p + q] smallest value of each state and action in the training data
     data_max: NDArray  # [p + q] largest value
+    check: dict | None = field(default=None, compare=False)  # the model check's report (see `autopilot train`)
     _cols: tuple[NDArray, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -167,7 +177,18 @@ class DynamicsModel:
             scale = gp.x_std * gp.kernel.lengthscales
             U = gp.inducing_std / gp.kernel.lengthscales
             consts.append(
-                (idx(r.state), c, gp.x_mean, scale, U, gp.kernel.sigma_f2 * gp.mean_weights, gp.y_mean, gp.y_std)
+                (
+                    idx(r.state),
+                    c,
+                    gp.x_mean,
+                    gp.x_std,
+                    scale,
+                    U,
+                    gp.kernel.sigma_f2 * gp.mean_weights,
+                    gp.linear,
+                    gp.y_mean,
+                    gp.y_std,
+                )
             )
         kin_i = np.array([idx(s) for s, _ in self.layout.kinematics], dtype=int)
         kin_j = np.array([idx(r) for _, r in self.layout.kinematics], dtype=int)
@@ -176,9 +197,9 @@ class DynamicsModel:
         for t in range(len(A)):
             z = np.concatenate([X[t], A[t]])
             nxt = X[t].copy()
-            for i, c, xm, scale, U, w, ym, ys in consts:
+            for i, c, xm, xs, scale, U, w, beta, ym, ys in consts:
                 u = (z[c] - xm) / scale
-                nxt[i] += dt * (ym + ys * (w @ np.exp(-0.5 * ((U - u) ** 2).sum(1))))
+                nxt[i] += dt * (ym + ys * (w @ np.exp(-0.5 * ((U - u) ** 2).sum(1)) + ((z[c] - xm) / xs) @ beta))
             nxt[kin_i] += dt * z[kin_j]
             X[t + 1] = nxt
         return X

@@ -33,6 +33,8 @@ from threadpoolctl import threadpool_limits
 from autopilot.learning.kernel import ArdSquaredExponential
 
 LOG_2PI = float(np.log(2.0 * np.pi))
+OBJECTIVES = ("fitc", "vfe")
+PRIOR_MEANS = ("zero", "linear")
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,14 @@ class FitcSettings:
     min_lengthscale: float = 1e-2
     seed: int = 0  # seeds the inducing subset and the restarts
     inducing: str = "random"  # how the m inducing inputs are picked from the data: "random" or "spread"
+    # the hyperparameters' objective: "fitc", the paper's likelihood (6), or "vfe", Titsias' bound
+    # (see fitc_nlml_and_grad); the posterior follows it (Lambda = diag(K_ff - Q_ff) + sigma_n^2 or sigma_n^2)
+    objective: str = "fitc"
+    # the GP's prior mean: "zero" (the paper) or "linear", a least-squares plane in the inputs that
+    # the GP then corrects (explicit basis functions, Rasmussen and Williams 2006, sec. 2.7): far
+    # from the data the prediction follows the plane instead of reverting to a constant, so a
+    # learned acceleration keeps its restoring terms where the planner extrapolates
+    prior_mean: str = "zero"
 
     def __post_init__(self) -> None:
         if self.num_inducing is not None and self.num_inducing < 1:
@@ -65,6 +75,10 @@ class FitcSettings:
             raise ValueError(f"polish_top must be >= 1, got {self.polish_top}")
         if not 0.0 < self.jitter < 1.0:
             raise ValueError(f"jitter must be in (0, 1), got {self.jitter}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if self.prior_mean not in PRIOR_MEANS:
+            raise ValueError(f"prior_mean must be one of {PRIOR_MEANS}, got {self.prior_mean!r}")
         if self.inducing not in ("spread", "random"):
             raise ValueError(f"inducing must be 'spread' or 'random', got {self.inducing!r}")
 
@@ -100,8 +114,18 @@ def cholesky_with_jitter(K: NDArray, jitter: float, scale: float) -> tuple[NDArr
     raise np.linalg.LinAlgError("K_uu is not positive definite even with jitter 1e-2")
 
 
-def fitc_nlml_and_grad(theta: NDArray, X: NDArray, y: NDArray, Xu: NDArray, jitter: float) -> tuple[float, NDArray]:
+def fitc_nlml_and_grad(
+    theta: NDArray, X: NDArray, y: NDArray, Xu: NDArray, jitter: float, objective: str = "fitc"
+) -> tuple[float, NDArray]:
     """Negative FITC log marginal likelihood -(6) and its analytic gradient with respect to theta.
+
+    `objective` "vfe": instead, minus Titsias' (2009) variational lower bound,
+    -log N(y | 0, Q_ff + sigma_n^2 I) + tr(K_ff - Q_ff) / (2 sigma_n^2). Its trace term charges the
+    model for every training point the inducing inputs cannot explain, where FITC's likelihood
+    turns it into input-dependent noise; FITC is known to under-fit the noise and collapse its
+    length-scales on such data (Bauer, van der Wilk and Rasmussen 2016), VFE is not. Same
+    gradient machinery with Lambda = sigma_n^2 I: A = R (W - I / sigma_n^2) and the trace term's
+    own sigma_f and sigma_n derivatives.
 
     X [n, d], y [n], Xu [m, d]. The jitter (relative to sigma_f^2) is held fixed, so the gradient
     is exact for the objective actually computed. With W = C^-1 - alpha alpha', alpha = C^-1 y
@@ -120,7 +144,9 @@ def fitc_nlml_and_grad(theta: NDArray, X: NDArray, y: NDArray, Xu: NDArray, jitt
     Kuf = kern(Xu, X)
     Lu = cholesky(Kuu, lower=True, check_finite=False)
     V = solve_triangular(Lu, Kuf, lower=True, check_finite=False)  # [m, n]
-    lam = sf2 - np.einsum("ij,ij->j", V, V) + sn2  # [n], Lambda's diagonal
+    vfe = objective == "vfe"
+    q_diag = np.einsum("ij,ij->j", V, V)
+    lam = np.full(n, sn2) if vfe else sf2 - q_diag + sn2  # [n], Lambda's diagonal
     if np.any(lam <= 0.0):
         raise np.linalg.LinAlgError("FITC Lambda is not positive")
     Vl = V / lam
@@ -128,6 +154,8 @@ def fitc_nlml_and_grad(theta: NDArray, X: NDArray, y: NDArray, Xu: NDArray, jitt
     gamma = solve_triangular(LB, Vl @ y, lower=True, check_finite=False)
     nlml = 0.5 * (y @ (y / lam) - gamma @ gamma) + np.log(np.diag(LB)).sum()
     nlml += 0.5 * np.log(lam).sum() + 0.5 * n * LOG_2PI
+    trace = 0.5 * np.maximum(sf2 - q_diag, 0.0).sum() / sn2 if vfe else 0.0
+    nlml += trace
 
     # alpha = C^-1 y and diag(C^-1) by Woodbury through B.
     LBinvVl = solve_triangular(LB, Vl, lower=True, check_finite=False)  # [m, n]
@@ -136,14 +164,15 @@ def fitc_nlml_and_grad(theta: NDArray, X: NDArray, y: NDArray, Xu: NDArray, jitt
     # R C^-1 = L_u^-T B^-1 Vl (since R Vl' = L_u^-T (B - I)), so with R = L_u^-T V:
     # A = R (W - diag w) = L_u^-T [B^-1 Vl - (V alpha) alpha' - V diag(w)].
     LBinvT = solve_triangular(LB.T, eye, lower=False, check_finite=False)
-    bracket = LBinvT @ LBinvVl - np.outer(V @ alpha, alpha) - V * w
+    bracket = LBinvT @ LBinvVl - np.outer(V @ alpha, alpha) - (V / sn2 if vfe else V * w)
     A = solve_triangular(Lu.T, bracket, lower=False, check_finite=False)  # [m, n]
     # M = A R' = L_u^-T (bracket V') L_u^-1
     M = solve_triangular(Lu.T, solve_triangular(Lu.T, bracket @ V.T, lower=False).T, lower=False)
 
     grad = np.empty(d + 2)
     KA = Kuf * A
-    grad[0] = 2.0 * KA.sum() - 0.5 * np.sum(2.0 * Kuu * M) + w.sum() * sf2
+    # FITC: d diag(K_ff) inside Lambda; VFE: the trace term's n sigma_f^2 / (2 sigma_n^2)
+    grad[0] = 2.0 * KA.sum() - 0.5 * np.sum(2.0 * Kuu * M) + (n * sf2 / sn2 if vfe else w.sum() * sf2)
     # sum(K_uf * A * (u_i - x_i)^2) expanded so that no [m, n, d] array is formed.
     KA_rows, KA_cols = KA.sum(1), KA.sum(0)
     cross = KA @ X  # [m, d]
@@ -152,7 +181,7 @@ def fitc_nlml_and_grad(theta: NDArray, X: NDArray, y: NDArray, Xu: NDArray, jitt
     KM = Kuu0 * M
     s_uu = (Xu**2).T @ KM.sum(1) - 2.0 * np.einsum("jd,jd->d", Xu, KM @ Xu) + KM.sum(0) @ Xu**2
     grad[1 : 1 + d] = (s_uf - 0.5 * s_uu) / ell**2
-    grad[1 + d] = w.sum() * sn2
+    grad[1 + d] = w.sum() * sn2 - 2.0 * trace
     if not (np.isfinite(nlml) and np.all(np.isfinite(grad))):
         raise FloatingPointError("FITC likelihood is not finite")
     return float(nlml), grad
@@ -176,6 +205,14 @@ class FitcPredictor:
     Lu_inv: NDArray  # [m, m] L_u^-1 with K_uu = L_u L_u'
     LB_inv_Lu_inv: NDArray  # [m, m] L_B^-1 L_u^-1, so K_*u Sigma K_u* = |LB_inv_Lu_inv k|^2
     info: FitInfo | None = field(default=None, compare=False)
+    # [d] the linear prior mean, standardized units: mean = y_mean + y_std (z . linear_weights + GP(z));
+    # None: the zero prior mean
+    linear_weights: NDArray | None = None
+
+    @property
+    def linear(self) -> NDArray:
+        """The prior mean's weights [d] in standardized units (zeros for the zero prior mean)."""
+        return np.zeros(self.input_dim) if self.linear_weights is None else self.linear_weights
 
     @property
     def input_dim(self) -> int:
@@ -205,16 +242,17 @@ class FitcPredictor:
     def mean(self, X: NDArray) -> NDArray:
         """Predictive mean (4) at X [N, d] -> [N]."""
         Z = (self._check(X) - self.x_mean) / self.x_std
-        return self.y_mean + self.y_std * (self.kernel(Z, self.inducing_std) @ self.mean_weights)
+        return self.y_mean + self.y_std * (self.kernel(Z, self.inducing_std) @ self.mean_weights + Z @ self.linear)
 
     def mean_and_jacobian(self, X: NDArray) -> tuple[NDArray, NDArray]:
         """Predictive mean [N] and its Jacobian with respect to the input [N, d], in one pass."""
         Z = (self._check(X) - self.x_mean) / self.x_std
         kern = self.kernel
         Kw = kern(Z, self.inducing_std) * self.mean_weights  # [N, m]
-        mean = self.y_mean + self.y_std * Kw.sum(1)
-        # d/dz sum_j w_j k(z, u_j) = -sum_j w_j k(z, u_j) (z - u_j) / l^2
-        jac_z = -(Kw.sum(1)[:, None] * Z - Kw @ self.inducing_std) / kern.lengthscales**2
+        beta = self.linear
+        mean = self.y_mean + self.y_std * (Kw.sum(1) + Z @ beta)
+        # d/dz sum_j w_j k(z, u_j) = -sum_j w_j k(z, u_j) (z - u_j) / l^2, plus the prior mean's beta
+        jac_z = -(Kw.sum(1)[:, None] * Z - Kw @ self.inducing_std) / kern.lengthscales**2 + beta
         return mean, jac_z * (self.y_std / self.x_std)
 
     def variance(self, X: NDArray, include_noise: bool = False) -> NDArray:
@@ -241,8 +279,13 @@ def fitc_posterior(
     jitter: float = 1e-8,
     standardize: bool = True,
     info: FitInfo | None = None,
+    objective: str = "fitc",
+    linear_weights: NDArray | None = None,
 ) -> FitcPredictor:
-    """The FITC posterior for fixed hyperparameters theta (standardized units if `standardize`).
+    """The FITC posterior for fixed hyperparameters theta (standardized units if `standardize`);
+    `objective` "vfe": Titsias' posterior (Lambda = sigma_n^2 I; same predictive equations).
+    `linear_weights` [d] (standardized units): the GP is conditioned on the residuals of that
+    linear prior mean.
 
     X [n, d], y [n], Xu [m, d] in original units. Raises ValueError on bad input.
     """
@@ -252,13 +295,16 @@ def fitc_posterior(
         raise ValueError(f"inducing inputs must be [m, {X.shape[1]}], got {Xu.shape}")
     x_mean, x_std, y_mean, y_std = standardization(X, y) if standardize else _identity(X)
     Z, Zu, t = (X - x_mean) / x_std, (Xu - x_mean) / x_std, (y - y_mean) / y_std
+    if linear_weights is not None:
+        linear_weights = np.asarray(linear_weights, dtype=float).copy()
+        t = t - Z @ linear_weights
     d, m = X.shape[1], Zu.shape[0]
     log_sf, log_l, log_sn = unpack_theta(np.asarray(theta, dtype=float), d)
     kern = ArdSquaredExponential(log_sf, log_l)
     sf2, sn2 = kern.sigma_f2, float(np.exp(2.0 * log_sn))
     Lu, _ = cholesky_with_jitter(kern(Zu, Zu), jitter, sf2)
     V = solve_triangular(Lu, kern(Zu, Z), lower=True)
-    lam = np.maximum(sf2 - np.einsum("ij,ij->j", V, V), 0.0) + sn2
+    lam = np.maximum(sf2 - np.einsum("ij,ij->j", V, V), 0.0) + sn2 if objective == "fitc" else np.full(len(t), sn2)
     Vl = V / lam
     LB = cholesky(np.eye(m) + Vl @ V.T, lower=True)
     # mean weights = Sigma K_uf Lambda^-1 y = L_u^-T B^-1 V Lambda^-1 t
@@ -276,6 +322,7 @@ def fitc_posterior(
         Lu_inv=Lu_inv,
         LB_inv_Lu_inv=solve_triangular(LB, Lu_inv, lower=True),
         info=info,
+        linear_weights=linear_weights,
     )
 
 
@@ -348,6 +395,10 @@ def _fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings) -> FitcPredictor:
     rng = np.random.default_rng(settings.seed)
     x_mean, x_std, y_mean, y_std = standardization(X, y)
     Z, t = (X - x_mean) / x_std, (y - y_mean) / y_std
+    beta = None
+    if settings.prior_mean == "linear":  # least squares on standardized data (both centred: no intercept)
+        beta = np.linalg.lstsq(Z, t, rcond=None)[0]
+        t = t - Z @ beta
     inducing_idx = spread_subset(Z, m, rng) if settings.inducing == "spread" else rng.choice(n, size=m, replace=False)
     Zu = Z[inducing_idx]
 
@@ -382,7 +433,7 @@ def _fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings) -> FitcPredictor:
             res = minimize(
                 fitc_nlml_and_grad,
                 theta0,
-                args=(Zs, ts, Zu, jitter),
+                args=(Zs, ts, Zu, jitter, settings.objective),
                 jac=True,
                 method="L-BFGS-B",
                 bounds=bounds,
@@ -419,4 +470,6 @@ def _fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings) -> FitcPredictor:
         polish_s=time.perf_counter() - t1,
     )
     # the posterior uses the jitter the likelihood was maximised with (raised for an ill-conditioned K_uu)
-    return fitc_posterior(X, y, X[inducing_idx], best[1], jitter=best[2], info=info)
+    return fitc_posterior(
+        X, y, X[inducing_idx], best[1], jitter=best[2], info=info, objective=settings.objective, linear_weights=beta
+    )

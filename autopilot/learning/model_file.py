@@ -3,7 +3,8 @@
 Layout of the file: a `header` entry holding UTF-8 JSON (format name, version, the dynamics
 layout with state/action names, dt and composition, each GP's theta), plus, for GP number k,
 arrays `gp{k}/x_mean`, `x_std`, `inducing_std`, `theta`, `mean_weights`, `Lu_inv`,
-`LB_inv_Lu_inv` and the scalars in the header; `data_min` / `data_max` bound the training data.
+`LB_inv_Lu_inv` (and `linear_weights` for a linear prior mean) and the scalars in the header,
+and the model check's report (`check`); `data_min` / `data_max` bound the training data.
 Everything prediction needs is stored, so the file predicts on its own.
 """
 
@@ -36,6 +37,7 @@ def save_model(model: DynamicsModel, path: str | Path) -> Path:
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
         "layout": model.layout.to_dict(),
+        "check": model.check,
         "gps": [
             {"y_mean": gp.y_mean, "y_std": gp.y_std, "nlml_per_point": gp.info.nlml_per_point if gp.info else None}
             for gp in model.gps
@@ -46,6 +48,8 @@ def save_model(model: DynamicsModel, path: str | Path) -> Path:
     for k, gp in enumerate(model.gps):
         for name in GP_ARRAYS:
             arrays[f"gp{k}/{name}"] = getattr(gp, name)
+        if gp.linear_weights is not None:
+            arrays[f"gp{k}/linear_weights"] = gp.linear_weights
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as f:
         np.savez(f, **arrays)
@@ -79,13 +83,20 @@ def load_model(path: str | Path) -> DynamicsModel:
         gps = []
         for k, meta in enumerate(header["gps"]):
             arrs = {name: np.asarray(data[f"gp{k}/{name}"], dtype=float) for name in GP_ARRAYS}
+            if f"gp{k}/linear_weights" in data:
+                arrs["linear_weights"] = np.asarray(data[f"gp{k}/linear_weights"], dtype=float)
             gps.append(FitcPredictor(y_mean=float(meta["y_mean"]), y_std=float(meta["y_std"]), **arrs))
-        model = DynamicsModel(layout, tuple(gps), data["data_min"], data["data_max"])
+        check = header.get("check")
+        if check is not None and not isinstance(check, dict):
+            raise TypeError("the model check must be a JSON object")
+        model = DynamicsModel(layout, tuple(gps), data["data_min"], data["data_max"], check)
     except (KeyError, TypeError, ValueError) as e:
         raise ModelFileError(f"{path}: malformed model file: {type(e).__name__}: {e}") from None
     for k, gp in enumerate(model.gps):
         m, d = gp.inducing_std.shape
         shapes_ok = gp.x_mean.shape == (d,) and gp.mean_weights.shape == (m,) and gp.Lu_inv.shape == (m, m)
-        if not shapes_ok or not all(np.all(np.isfinite(getattr(gp, n))) for n in GP_ARRAYS):
+        shapes_ok = shapes_ok and (gp.linear_weights is None or gp.linear_weights.shape == (d,))
+        arrays_ok = all(np.all(np.isfinite(getattr(gp, n))) for n in GP_ARRAYS) and np.all(np.isfinite(gp.linear))
+        if not shapes_ok or not arrays_ok:
             raise ModelFileError(f"{path}: GP {k} has inconsistent or non-finite arrays")
     return model

@@ -24,6 +24,7 @@ def cartpole_layout(selection: str = "ard") -> DynamicsLayout:
         dt_s=CARTPOLE_DT_S,
         learned=(LearnedRate("xdot_mps", inputs), LearnedRate("thetadot_radps", inputs)),
         kinematics=(("x_m", "xdot_mps"), ("theta_rad", "thetadot_radps")),
+        effects=(("xdot_mps", "force_n", 1),),
     )
 
 
@@ -49,6 +50,7 @@ def quadrotor_layout() -> DynamicsLayout:
             ("x_m", "vx_mps"),
             ("y_m", "vy_mps"),
         ),
+        effects=(("roll_rate_radps", "roll_target_rad", 1), ("pitch_rate_radps", "pitch_target_rad", 1)),
     )
 
 

@@ -18,19 +18,20 @@ def exact_gp(X, y, Xs, sf, ell, sn):
     return mean, var
 
 
-def test_likelihood_gradient_matches_finite_differences():
+@pytest.mark.parametrize("objective", ["fitc", "vfe"])
+def test_likelihood_gradient_matches_finite_differences(objective):
     rng = np.random.default_rng(0)
     X = rng.normal(size=(150, 3))
     y = np.sin(2 * X[:, 0]) + 0.1 * rng.normal(size=150)
     Xu = X[rng.choice(150, 12, replace=False)]
     theta = np.array([0.1, -0.2, 0.4, 0.7, np.log(0.15)])
-    _, grad = fitc_nlml_and_grad(theta, X, y, Xu, 1e-6)
+    _, grad = fitc_nlml_and_grad(theta, X, y, Xu, 1e-6, objective)
     eps = 1e-6
     fd = np.array(
         [
             (
-                fitc_nlml_and_grad(theta + eps * e, X, y, Xu, 1e-6)[0]
-                - fitc_nlml_and_grad(theta - eps * e, X, y, Xu, 1e-6)[0]
+                fitc_nlml_and_grad(theta + eps * e, X, y, Xu, 1e-6, objective)[0]
+                - fitc_nlml_and_grad(theta - eps * e, X, y, Xu, 1e-6, objective)[0]
             )
             / (2 * eps)
             for e in np.eye(len(theta))
@@ -51,6 +52,37 @@ def test_fitc_with_all_points_inducing_equals_exact_gp():
     assert np.max(np.abs(post.mean(Xs) - mean_ref) / np.abs(mean_ref)) < 1e-6
     assert np.max(np.abs(post.variance(Xs) - var_ref) / var_ref) < 1e-6
     assert np.allclose(post.variance(Xs, include_noise=True), var_ref + sn**2, rtol=1e-6)
+
+
+def exact_nlml(X, y, sf, ell, sn):
+    """-log N(y | 0, K + sn^2 I), computed directly (the exact GP's evidence)."""
+    d = (X[:, None, :] - X[None, :, :]) / ell
+    C = sf**2 * np.exp(-0.5 * (d**2).sum(-1)) + sn**2 * np.eye(len(X))
+    _, logdet = np.linalg.slogdet(C)
+    return 0.5 * (y @ np.linalg.solve(C, y) + logdet + len(X) * np.log(2 * np.pi))
+
+
+@pytest.mark.parametrize("objective", ["fitc", "vfe"])
+def test_objective_with_all_points_inducing_equals_exact_evidence(objective):
+    """With X_u = X both FITC's likelihood and the VFE bound are the exact GP's evidence."""
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(50, 2))
+    y = np.sin(X[:, 0]) + 0.1 * rng.normal(size=50)
+    sf, ell, sn = 1.2, np.array([0.9, 1.7]), 0.2
+    theta = np.concatenate([[np.log(sf)], np.log(ell), [np.log(sn)]])
+    nlml, _ = fitc_nlml_and_grad(theta, X, y, X, 1e-12, objective)
+    assert nlml == pytest.approx(exact_nlml(X, y, sf, ell, sn), rel=1e-7)
+
+
+def test_vfe_bound_lies_below_the_exact_evidence_with_few_inducing_points():
+    """Titsias' bound: -VFE >= -exact, i.e. the minimized objective is never below the evidence."""
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(80, 2))
+    y = np.sin(2 * X[:, 0]) + 0.1 * rng.normal(size=80)
+    sf, ell, sn = 1.0, np.array([0.7, 1.3]), 0.15
+    theta = np.concatenate([[np.log(sf)], np.log(ell), [np.log(sn)]])
+    vfe, _ = fitc_nlml_and_grad(theta, X, y, X[:10], 1e-8, "vfe")
+    assert vfe > exact_nlml(X, y, sf, ell, sn) + 1.0
 
 
 def test_ard_finds_irrelevant_input_and_predicts_nonlinear_function():

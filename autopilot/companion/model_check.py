@@ -1,0 +1,120 @@
+"""The model check before flight: can this learned quadrotor model be trusted to fly a mission?
+
+`check_model` runs the data checks of `autopilot.learning.check` (control effectiveness, length-
+scales, held-out k-step error) and a closed-loop flight of the planner against the model itself:
+the paper's rectangle (+-2, +-3) m inside the fence (-3, 3, -4, 4) m, no vehicle, no deadline
+(deterministic). A planner that cannot keep its own model inside the velocity box and the fence
+will not keep a real vehicle there. `autopilot train` stores the report in the model file;
+`autopilot fly` refuses a model whose report failed or is missing (`--force` overrides).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.companion.missions import Fence
+from autopilot.companion.planning import planner_for
+from autopilot.control.presets import waypoint_objective
+from autopilot.learning.check import CheckLimits, effectiveness, heldout_error, lengthscales
+from autopilot.learning.dynamics import DynamicsModel
+from autopilot.vocabulary import POSITION, QUAD_STATES, VELOCITY
+
+CHECK_WAYPOINTS_M = ((2.0, 3.0), (-2.0, 3.0), (-2.0, -3.0), (2.0, -3.0))  # north, east from the start
+CHECK_FENCE_M = (-3.0, 3.0, -4.0, 4.0)  # north min, max, east min, max
+SPEED_TOLERANCE_MPS = 0.05  # above the 1 m/s box, as the flight tests allow
+
+
+def closed_loop(
+    model: DynamicsModel,
+    waypoints_m=CHECK_WAYPOINTS_M,
+    fence_m=CHECK_FENCE_M,
+    speed_limit_mps: float = 1.0,
+    max_cycles: int = 2000,
+    tolerance_m: float = 0.1,
+) -> tuple[dict, list[str]]:
+    """Fly the planner against the model (heading north, from rest at the origin)."""
+    fence = Fence.box(*fence_m)
+    planner = planner_for(model, 0.0, fence, speed_limit_mps=speed_limit_mps)
+    objectives = [waypoint_objective(n, e, 1.5, 5.0) for n, e in waypoints_m]  # as WaypointController
+    x = np.zeros(len(QUAD_STATES))
+    reached, max_speed, outside, relaxed, fallbacks, cycles = 0, 0.0, 0.0, 0, 0, 0
+    for cycles in range(1, max_cycles + 1):  # noqa: B007  (the count is reported)
+        n, e = waypoints_m[reached]
+        if math.hypot(x[POSITION][0] - n, x[POSITION][1] - e) < tolerance_m:
+            reached += 1
+            if reached == len(waypoints_m):
+                break
+        plan = planner.plan(x, objectives[reached], deadline_s=None)
+        relaxed += plan.status == "relaxed"
+        fallbacks += plan.status == "fallback"
+        a = np.clip(plan.action, planner.problem.action_lower, planner.problem.action_upper)
+        x = model.step(x, a)
+        if not np.all(np.isfinite(x)):
+            break
+        max_speed = max(max_speed, float(np.max(np.abs(x[VELOCITY]))))
+        outside = max(outside, fence_distance_m(fence, x[POSITION]))
+    report = {
+        "waypoints_reached": reached,
+        "waypoints_total": len(waypoints_m),
+        "cycles": cycles,
+        "max_speed_mps": max_speed,
+        "fence_breach_m": outside,
+        "relaxed_cycles": relaxed,
+        "fallback_cycles": fallbacks,
+    }
+    reasons = []
+    if reached < len(waypoints_m):
+        reasons.append(f"flown against itself, the planner reached {reached} of {len(waypoints_m)} waypoints")
+    if max_speed > speed_limit_mps + SPEED_TOLERANCE_MPS:
+        reasons.append(f"flown against itself, the planner reached {max_speed:.2f} m/s (box {speed_limit_mps} m/s)")
+    if outside > 0.0:
+        reasons.append(f"flown against itself, the planner left the fence by {outside:.2f} m")
+    return report, reasons
+
+
+def fence_distance_m(fence: Fence, ne_m: NDArray) -> float:
+    """How far a point is outside a convex fence (0 inside): the largest violated half-plane."""
+    norms = np.linalg.norm(fence.A, axis=1)
+    return float(max(0.0, np.max((fence.A @ ne_m - fence.b) / norms)))
+
+
+def check_model(
+    model: DynamicsModel,
+    X: NDArray,
+    A: NDArray,
+    held_states: list[NDArray] | None = None,
+    held_actions: list[NDArray] | None = None,
+    limits: CheckLimits = CheckLimits(),
+    fly: bool = True,
+) -> dict:
+    """The whole check as one JSON-able report: {"passed", "reasons", "effectiveness", ...}."""
+    report: dict = {}
+    reasons: list[str] = []
+    report["effectiveness"], r = effectiveness(model, X, A, limits)
+    reasons += r
+    report["lengthscales"], r = lengthscales(model, limits)
+    reasons += r
+    if held_states:
+        report["heldout"], r = heldout_error(model, held_states, held_actions, limits)
+        reasons += r
+    if fly and model.layout.state_names == QUAD_STATES:
+        report["closed_loop"], r = closed_loop(model)
+        reasons += r
+    fractions = [e["sign_ok_fraction"] for e in report["effectiveness"].values()]
+    report["effectiveness_sign_ok_fraction"] = min(fractions) if fractions else None
+    report["passed"] = not reasons
+    report["reasons"] = reasons
+    return report
+
+
+def refusal(model: DynamicsModel) -> str | None:
+    """Why `fly` should not fly this model (None: it passed its check)."""
+    check = model.check
+    if check is None:
+        return "the model file has no model check (trained by an older version): train it again with autopilot train"
+    if not check.get("passed", False):
+        return "the model failed its check: " + "; ".join(check.get("reasons", ["(no reason recorded)"]))
+    return None

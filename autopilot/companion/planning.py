@@ -1,0 +1,42 @@
+"""The SQP planner for a learned quadrotor model: limits from the model's training data, the fence
+as linear constraints. Used by `fly` and by the model check."""
+
+from __future__ import annotations
+
+from autopilot.companion.missions import Fence
+from autopilot.control.presets import quadrotor_problem
+from autopilot.control.sqp import SqpPlanner
+from autopilot.geometry import heading_rotation
+from autopilot.vocabulary import PITCH, PITCH_RATE, PITCH_TARGET, QUAD_STATES, ROLL, ROLL_RATE, ROLL_TARGET
+
+
+def planner_for(
+    model,
+    heading_rad: float,
+    fence: Fence | None,
+    speed_limit_mps: float = 1.0,
+    speed_margin_mps: float = 0.08,
+    fence_margin_m: float = 0.1,
+):
+    """The SQP planner on the learned model: the velocity box, angle, rate and action limits within
+    the region the training data covered, and the fence as linear constraints in the heading frame."""
+    lo, hi = model.data_min, model.data_max  # over [states, actions]
+    sym = lambda i: float(min(-lo[i], hi[i]))  # noqa: E731  (largest symmetric range the data covers)
+    act = len(QUAD_STATES)  # actions follow the states
+    tilt = min(0.35, sym(ROLL), sym(PITCH))
+    rate = min(3.0, sym(ROLL_RATE), sym(PITCH_RATE))
+    action = min(0.35, sym(act + ROLL_TARGET), sym(act + PITCH_TARGET))
+    if min(tilt, rate, action) <= 0.02:
+        raise ValueError("the model's training data barely moved the vehicle (angles, rates or targets near 0)")
+    rows = None
+    if fence is not None:
+        rows = (fence.A @ heading_rotation(heading_rad), fence.b - fence_margin_m)  # A @ [N, E] = A R @ [x, y]
+    problem = quadrotor_problem(
+        speed_limit_mps=speed_limit_mps,
+        speed_margin_mps=speed_margin_mps,
+        tilt_limit_rad=tilt,
+        rate_limit_radps=rate,
+        action_limit_rad=action,
+        position_rows=rows,
+    )
+    return SqpPlanner(problem, model)
