@@ -80,6 +80,11 @@ def add_parser(sub) -> list[str]:
         "--train-log", action="append", default=[], type=Path, help="earlier logs to learn from (repeatable)"
     )
     f.add_argument("--at-end", choices=("land", "hover"), default="land", help="after the last waypoint (default land)")
+    f.add_argument(
+        "--force",
+        action="store_true",
+        help="fly a model that failed (or never had) the model check of `autopilot train` (with a warning)",
+    )
     _SUBPARSERS.update(collect=c, fly=f)
     return ["collect", "fly"]
 
@@ -142,9 +147,15 @@ def run(args) -> int:
             check_mission(waypoints, fence)  # before anything connects or arms
         if args.model is None:
             raise ValueError("--model is required (train one with `autopilot train LOG --preset quadrotor`)")
+        from autopilot.companion.model_check import refusal
         from autopilot.learning.model_file import load_model
 
         model = load_model(args.model)
+        reason = refusal(model)
+        if reason is not None and not args.force:
+            raise ValueError(f"{args.model}: {reason}. Not flying it (--force flies it anyway)")
+        if reason is not None:
+            print(f"warning: {args.model}: {reason}; flying it anyway (--force)")
         summary, path = fly(
             args.connect,
             settings,

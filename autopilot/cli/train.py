@@ -15,7 +15,9 @@ def add_parser(sub) -> list[str]:
         "(.npz of 1-D arrays or .csv with a header), one row per time step, an optional 'episode' column, "
         "or from flight logs (.mcap of the companion, .tlog). "
         "Column names are the layout's state and action names. Writes a portable .npz model and prints "
-        "a validation report (multi-step prediction error on the held-out last part of the data).",
+        "a validation report (multi-step prediction error on the held-out last part of the data) and the "
+        "model check that `autopilot fly` requires (control effectiveness, length-scales, held-out error, "
+        "and for the quadrotor a closed-loop flight of the planner against the model), stored in the model file.",
     )
     train.add_argument("data", nargs="+", type=Path, help="data files (.npz, .csv, .mcap or .tlog)")
     train.add_argument("--out", type=Path, required=True, help="model file to write (.npz)")
@@ -27,9 +29,26 @@ def add_parser(sub) -> list[str]:
     train.add_argument("--inducing", type=int, default=None, help="inducing inputs m (default min(40, n))")
     train.add_argument("--restarts", type=int, default=10, help="random restarts (default 10)")
     train.add_argument(
-        "--holdout", type=float, default=0.2, help="fraction of rows held out for validation (default 0.2)"
+        "--holdout",
+        type=float,
+        default=0.2,
+        help="fraction of rows (the last ones) held out for validation and the check (default 0.2)",
     )
     train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    train.add_argument(
+        "--objective",
+        choices=("fitc", "vfe"),
+        default=None,
+        help="hyperparameter objective: fitc (the paper's likelihood) or vfe (Titsias' bound) "
+        "(default: the preset's, vfe for quadrotor, fitc for cartpole)",
+    )
+    train.add_argument(
+        "--prior-mean",
+        choices=("zero", "linear"),
+        default=None,
+        help="the GPs' prior mean: zero (the paper) or linear in the inputs (default: the preset's, "
+        "linear for quadrotor, zero for cartpole)",
+    )
     return ["train"]
 
 
@@ -49,35 +68,55 @@ def load_layout_arg(args):
 
 
 def run(args) -> int:
-    from autopilot.companion.training import load_training_table
+    from autopilot.companion.training import check_summary, load_training_table, settings_for, train_and_check
     from autopilot.experiments.progress import Progress
-    from autopilot.learning.dataset import EPISODE_COLUMN, concat_tables, transitions
-    from autopilot.learning.dynamics import train_dynamics
-    from autopilot.learning.fitc import FitcSettings
+    from autopilot.learning.dataset import EPISODE_COLUMN, concat_tables
     from autopilot.learning.model_file import save_model
-    from autopilot.learning.validation import format_rmse_table, multistep_rmse, split_episodes
+    from autopilot.learning.validation import format_rmse_table, multistep_rmse
 
     layout = load_layout_arg(args)
     if not 0.0 <= args.holdout < 1.0:
         raise ValueError(f"--holdout must be in [0, 1), got {args.holdout}")
     table = concat_tables([load_training_table(p) for p in args.data])
     n_rows = len(table[EPISODE_COLUMN])
-    cut = int(round(n_rows * (1.0 - args.holdout)))
-    train_part = {k: v[:cut] for k, v in table.items()}
-    held_part = {k: v[cut:] for k, v in table.items()}
-    X, A, Xn = transitions(train_part, layout)
-    settings = FitcSettings(num_inducing=args.inducing, num_restarts=args.restarts, seed=args.seed)
-    print(f"training on {len(X)} transitions from {len(args.data)} file(s); {n_rows - cut} rows held out")
+    preset = None if args.layout is not None else args.preset
+    settings = settings_for(
+        preset,
+        num_inducing=args.inducing,
+        num_restarts=args.restarts,
+        seed=args.seed,
+        objective=args.objective,
+        prior_mean=args.prior_mean,
+    )
+    held_rows = n_rows - int(round(n_rows * (1.0 - args.holdout)))
+    print(
+        f"training on {n_rows - held_rows} rows from {len(args.data)} file(s) ({settings.objective}, "
+        f"{settings.prior_mean} prior mean); {held_rows} rows held out"
+    )
     t0 = time.perf_counter()
     with Progress(len(layout.learned), "training GP for") as bar:
-        model = train_dynamics(layout, X, A, Xn, settings, progress=lambda i, n, s: bar.update(s))
+        model, held = train_and_check(table, layout, settings, args.holdout, progress=lambda i, n, s: bar.update(s))
     path = save_model(model, args.out)
-    print(f"trained in {time.perf_counter() - t0:.1f} s; wrote {path}")
+    print(f"trained and checked in {time.perf_counter() - t0:.1f} s; wrote {path}")
     for r, gp in zip(layout.learned, model.gps):
         failed = gp.info.restarts_failed if gp.info else 0
-        print(f"  d({r.state})/dt: {len(r.inputs)} inputs, noise std {gp.noise_std:.3g}, {failed} failed restarts")
-    if n_rows - cut >= 2:
-        S, U = split_episodes(held_part, layout.state_names, layout.action_names)
+        ls = ", ".join(f"{n} {v:.3g}" for n, v in zip(r.inputs, gp.kernel.lengthscales))
+        print(
+            f"  d({r.state})/dt: noise std {gp.noise_std:.3g}, length-scales (data stds) {ls}; {failed} failed restarts"
+        )
+    if held["states"]:
         print("held-out open-loop RMSE after k steps:")
-        print(format_rmse_table(multistep_rmse(model, S, U)))
+        print(format_rmse_table(multistep_rmse(model, held["states"], held["actions"])))
+    check = model.check
+    for name, e in check["effectiveness"].items():
+        print(
+            f"  {name}: expected sign at {e['sign_ok_fraction']:.1%} of the training points, median {e['median']:.3g}"
+        )
+    if "closed_loop" in check:
+        c = check["closed_loop"]
+        print(
+            f"  planner against the model: {c['waypoints_reached']}/{c['waypoints_total']} waypoints, "
+            f"max speed {c['max_speed_mps']:.3f} m/s, outside the fence by {c['fence_breach_m']:.2f} m"
+        )
+    print(check_summary(check))
     return 0

@@ -3,14 +3,17 @@ flight logs: what `autopilot train`, `fly --episodes` and the pipeline share."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
-from autopilot.learning.dataset import check_table, concat_tables, load_table, transitions
-from autopilot.learning.dynamics import DynamicsModel, train_dynamics
+from autopilot.companion.model_check import check_model
+from autopilot.learning.dataset import EPISODE_COLUMN, check_table, concat_tables, load_table, transitions
+from autopilot.learning.dynamics import DynamicsLayout, DynamicsModel, train_dynamics
 from autopilot.learning.fitc import FitcSettings
 from autopilot.learning.model_file import save_model
-from autopilot.learning.presets import quadrotor_layout
+from autopilot.learning.presets import TRAINING_DEFAULTS, quadrotor_layout
+from autopilot.learning.validation import split_episodes
 from logs.training_source import samples_from_log
 
 FLIGHT_LOGS = (".mcap", ".tlog")
@@ -32,16 +35,51 @@ def load_training_table(path: str | Path) -> dict:
     return table
 
 
+def settings_for(preset: str | None, **overrides) -> FitcSettings:
+    """FitcSettings with the preset's training defaults (objective, prior mean) and any overrides
+    that are not None."""
+    fields = dict(TRAINING_DEFAULTS.get(preset or "", {}))
+    fields.update({k: v for k, v in overrides.items() if v is not None})
+    return FitcSettings(**fields)
+
+
+def train_and_check(
+    table: dict, layout: DynamicsLayout, settings: FitcSettings, holdout: float = 0.2, progress=None
+) -> tuple[DynamicsModel, dict]:
+    """Train on the first 1 - `holdout` of the rows, run the model check (held-out error on the
+    rest) and return the model carrying its check report, and the held-out (states, actions)."""
+    if not 0.0 <= holdout < 1.0:
+        raise ValueError(f"the held-out fraction must be in [0, 1), got {holdout}")
+    n_rows = len(table[EPISODE_COLUMN])
+    cut = int(round(n_rows * (1.0 - holdout)))
+    train_part = {k: v[:cut] for k, v in table.items()}
+    held_part = {k: v[cut:] for k, v in table.items()}
+    X, A, Xn = transitions(train_part, layout)
+    model = train_dynamics(layout, X, A, Xn, settings, progress=progress)
+    held = split_episodes(held_part, layout.state_names, layout.action_names) if n_rows - cut >= 2 else ([], [])
+    report = check_model(model, X, A, *held)
+    report["training"] = {"objective": settings.objective, "prior_mean": settings.prior_mean, "transitions": len(X)}
+    return dataclasses.replace(model, check=report), {"states": held[0], "actions": held[1]}
+
+
 def train_from_logs(logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, say=print) -> DynamicsModel:
-    """The quadrotor models (m = 40, ARD, `restarts` restarts) from flight logs, saved to `out`."""
+    """The quadrotor models (m = 40, ARD, `restarts` restarts, the preset's defaults) from flight
+    logs, checked and saved to `out`."""
     layout = quadrotor_layout()
-    X, A, Xn = transitions(concat_tables([load_training_table(p) for p in logs]), layout)
-    say(f"training the quadrotor GPs on {len(X)} transitions ...")
+    table = concat_tables([load_training_table(p) for p in logs])
+    say(f"training the quadrotor GPs on {len(table[EPISODE_COLUMN])} samples (20 % held out for the check) ...")
     t0 = time.perf_counter()
-    model = train_dynamics(layout, X, A, Xn, FitcSettings(num_restarts=restarts, seed=seed))
+    model, _ = train_and_check(table, layout, settings_for("quadrotor", num_restarts=restarts, seed=seed))
     save_model(model, out)
-    say(f"trained in {time.perf_counter() - t0:.1f} s; model {out}")
+    say(f"trained in {time.perf_counter() - t0:.1f} s; model {out}; {check_summary(model.check)}")
     return model
+
+
+def check_summary(check: dict) -> str:
+    """One line: passed, or the reasons it failed."""
+    if check["passed"]:
+        return "model check passed"
+    return "model check FAILED: " + "; ".join(check["reasons"])
 
 
 def retrain(logs: list[str], out: str, seed: int) -> str:

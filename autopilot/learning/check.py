@@ -5,7 +5,9 @@
   with the physically expected sign must be at least `min_sign_fraction`;
 - length-scales relative to the data spread (the GPs standardize their inputs, so a length-scale
   of 1 is one standard deviation of that input): none shorter than `min_lengthscale`, where FITC
-  overfits by explaining the data with wiggles and no noise (the collapse seen on ArduCopter data);
+  overfits by explaining the data with wiggles and no noise (the collapse seen on ArduCopter data).
+  A GP whose signal std is below `min_signal_to_noise` of its noise std adds nothing above the
+  noise (with a linear prior mean the GP often switches itself off); its length-scales are moot;
 - held-out k-step error: the open-loop RMSE after the longest horizon, per state, at most
   `max_rmse_fraction` of that state's spread (standard deviation) in the held-out data.
 
@@ -27,6 +29,7 @@ from autopilot.learning.validation import multistep_rmse
 class CheckLimits:
     min_sign_fraction: float = 0.99  # of the training points with the expected effectiveness sign
     min_lengthscale: float = 0.25  # standardized units (data standard deviations)
+    min_signal_to_noise: float = 0.25  # sigma_f / sigma_n below which a GP's length-scales are not judged
     max_rmse_fraction: float = 0.5  # k-step RMSE / held-out standard deviation, per state
     max_points: int = 4000  # effectiveness is evaluated on at most this many training points
 
@@ -60,11 +63,14 @@ def effectiveness(model: DynamicsModel, X: NDArray, A: NDArray, limits: CheckLim
 
 
 def lengthscales(model: DynamicsModel, limits: CheckLimits = CheckLimits()):
-    """({state: {input: standardized length-scale}}, reasons)."""
+    """({state: {input: standardized length-scale, "signal_to_noise": sigma_f / sigma_n}}, reasons)."""
     report, reasons = {}, []
     for r, gp in zip(model.layout.learned, model.gps):
         ls = gp.kernel.lengthscales
-        report[r.state] = {n: float(v) for n, v in zip(r.inputs, ls)}
+        snr = float(np.sqrt(gp.kernel.sigma_f2) / np.exp(gp.theta[-1]))
+        report[r.state] = {**{n: float(v) for n, v in zip(r.inputs, ls)}, "signal_to_noise": snr}
+        if snr < limits.min_signal_to_noise:
+            continue
         short = [f"{n} {v:.2f}" for n, v in zip(r.inputs, ls) if v < limits.min_lengthscale]
         if short:
             reasons.append(

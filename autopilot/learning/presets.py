@@ -54,6 +54,16 @@ def quadrotor_layout() -> DynamicsLayout:
     )
 
 
+# how each preset is trained by default (FitcSettings fields). The cart pole keeps the paper's FITC
+# with a zero prior mean. The quadrotor uses Titsias' VFE objective and a linear prior mean: on
+# ArduCopter data FITC collapsed length-scales and the zero mean ran away off the data (the
+# measurements are in docs/quadrotor.md)
+TRAINING_DEFAULTS = {
+    "cartpole": {"objective": "fitc", "prior_mean": "zero"},
+    "cartpole-manual": {"objective": "fitc", "prior_mean": "zero"},
+    "quadrotor": {"objective": "vfe", "prior_mean": "linear"},
+}
+
 PRESETS = {
     "cartpole": lambda: cartpole_layout("ard"),
     "cartpole-manual": lambda: cartpole_layout("manual"),
