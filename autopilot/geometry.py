@@ -82,3 +82,20 @@ def offset_latlon(north_m: float, east_m: float, home_deg: tuple[float, float]) 
     lat = home_deg[0] + math.degrees(north_m / EARTH_RADIUS_M)
     lon = home_deg[1] + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(home_deg[0]))))
     return lat, lon
+
+
+def distance_outside_polygon(vertices_ne, points_ne) -> np.ndarray:
+    """How far each point [n, 2] lies outside a convex polygon (vertices [k, 2], either order); 0 inside.
+
+    Outside, the distance is to the nearest edge segment (exact at the corners, unlike the largest
+    half-plane violation)."""
+    V = np.asarray(vertices_ne, dtype=float)
+    P = np.atleast_2d(np.asarray(points_ne, dtype=float))
+    E = np.roll(V, -1, axis=0) - V  # edges
+    cross = E[:, 0] * (P[:, None, 1] - V[:, 1]) - E[:, 1] * (P[:, None, 0] - V[:, 0])  # [n, k]
+    orientation = np.sign(np.sum(E[:, 0] * np.roll(E, -1, axis=0)[:, 1] - E[:, 1] * np.roll(E, -1, axis=0)[:, 0]))
+    inside = np.all(orientation * cross >= 0.0, axis=1)
+    s = np.clip(np.einsum("nkd,kd->nk", P[:, None, :] - V, E) / np.einsum("kd,kd->k", E, E), 0.0, 1.0)
+    nearest = V + s[..., None] * E  # [n, k, 2]
+    dist = np.linalg.norm(P[:, None, :] - nearest, axis=2).min(axis=1)
+    return np.where(inside, 0.0, dist)

@@ -11,7 +11,10 @@ metrics fall back to the estimated state (/state) and say so (`truth_source`).
   where the mission started), the largest (p - w_i) . u after w_i was reached, until the next
   waypoint is reached (or the data ends);
 - leg time: from reaching the previous waypoint (or the mission start) to reaching this one; its
-  minimum is distance / v_max + v_max / (g tan(tilt_max)) (accelerate, cruise, brake).
+  minimum is distance / v_max + v_max / (g tan(tilt_max)) (accelerate, cruise, brake);
+- fence_breach_m / fence_breach_s: the largest distance outside the companion's fence (the /mission
+  "fence" event) and the time spent outside it, from the fence's announcement to the end of the
+  log (0 when inside throughout; None without a fence).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.geometry import local_ne_e7
+from autopilot.geometry import distance_outside_polygon, local_ne_e7
 from logs.reader import read_log
 from logs.topics import plan_ms
 
@@ -35,6 +38,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     truth_t, truth_ne, truth_v = [], [], []
     est_t, est_xy, est_v = [], [], []
     mission, mission_t0, mission_t1, reached = None, None, None, []
+    fence, fence_t0 = None, None
     compute_ms, statuses = [], {}
     for m in records:
         d = m.data
@@ -62,6 +66,8 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 reached.append((d["waypoint_index"], d["t_vehicle_s"]))
             elif ev == "mission_complete":
                 mission_t1 = d.get("t_vehicle_s")
+            elif ev == "fence" and d.get("vertices_ne") is not None:
+                fence, fence_t0 = np.asarray(d["vertices_ne"], dtype=float), d.get("t_vehicle_s")
         elif m.topic == "/planner/cycle":
             compute_ms.append(d.get("compute_ms", plan_ms(d)))
             statuses[d.get("status", "?")] = statuses.get(d.get("status", "?"), 0) + 1
@@ -89,6 +95,13 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     else:
         out["truth_source"] = None
         return out
+    if fence is not None and truth_t:
+        t_f = fence_t0 if fence_t0 is not None else t[0]
+        outside = distance_outside_polygon(fence, ne[t >= t_f]) if np.any(t >= t_f) else np.zeros(0)
+        out["fence_breach_m"] = float(outside.max(initial=0.0))
+        out["fence_breach_s"] = float(np.sum(outside > 0.0) * np.median(np.diff(t))) if len(t) > 1 else 0.0
+    elif fence is not None:
+        out["fence_breach_m"] = out["fence_breach_s"] = None  # the estimate alone cannot judge the fence
     if mission is None:
         out["max_speed_mps"] = float(np.abs(vxy).max())
         return out

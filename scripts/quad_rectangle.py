@@ -40,6 +40,10 @@ def main() -> int:
     ap.add_argument("--wind", default=None, metavar="N,E", help="steady wind, m/s (default none)")
     ap.add_argument("--gust", type=float, default=0.0, help="gust standard deviation, m/s (default 0)")
     ap.add_argument("--out", type=Path, default=Path("runs/quad_rectangle"), help="output folder")
+    ap.add_argument("--objective", choices=("fitc", "vfe"), default=None, help="GP objective (default: the preset's)")
+    ap.add_argument(
+        "--prior-mean", choices=("zero", "linear"), default=None, help="GP prior mean (default: the preset's)"
+    )
     args = ap.parse_args()
     sim_args = ["--seed", str(args.seed)]
     if args.wind:
@@ -47,7 +51,8 @@ def main() -> int:
     if args.gust:
         sim_args += ["--gust", str(args.gust)]
     say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
-    r = run_pipeline(args.out, args.collect, args.restarts, args.seed, sim_args, say=say)
+    training = {k: v for k, v in (("objective", args.objective), ("prior_mean", args.prior_mean)) if v is not None}
+    r = run_pipeline(args.out, args.collect, args.restarts, args.seed, sim_args, say=say, training=training)
     m = r["metrics"]
     wps = [(w.north_m, w.east_m) for w in RECTANGLE]
     figures = plot_flight(flight_series(read_log(r["logs"]["fly"])), args.out, 1.0, wps)
@@ -80,6 +85,7 @@ def main() -> int:
         wall_s=r["wall_s"],
         logs=r["logs"],
         model=r["model"],
+        model_check=r["model_check"],
         figures=[str(p) for p in figures],
     )
     (args.out / "results.json").write_text(json.dumps(out, indent=1))

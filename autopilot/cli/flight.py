@@ -167,6 +167,8 @@ def run(args) -> int:
             episodes=args.episodes,
             training_logs=tuple(args.train_log),
             rerun=args.rerun,
+            force=args.force,
+            model_name=str(args.model),
         )
     print(json.dumps(summary.as_dict()))
     return 0 if summary.result in ("complete", "stopped", "pilot") else 1

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from autopilot.companion.controllers import ExcitationPilot, HoldUntil, WaypointController
 from autopilot.companion.missions import Fence, Waypoint, check_mission, waypoints_from_items
+from autopilot.companion.model_check import refusal
 from autopilot.companion.planning import planner_for
 from autopilot.companion.service import Companion
 from autopilot.companion.settings import FlightSettings, FlightSummary
@@ -126,14 +127,24 @@ def fly(
     episodes: int = 1,
     training_logs: tuple = (),
     rerun: str = "file",
+    force: bool = False,
+    model_name: str = "the model",
 ):
     """Fly a waypoint mission with the learned-GP MPC; returns (summary, log path).
     `waypoints` None: fly the mission stored on the vehicle (downloaded before arming).
     `episodes` > 1: the paper's learning loop. After each pass over the mission the models are
     re-learned from `training_logs` plus this flight's log, in a separate process, while the
-    vehicle holds the last waypoint with the current model; then the mission is flown again."""
+    vehicle holds the last waypoint with the current model; then the mission is flown again; a
+    re-learned model that fails its check is not flown (the current one stays).
+    A model that failed its check (`model_check.refusal`) is refused before connecting (ValueError)
+    unless `force`."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    reason = refusal(model)
+    if reason is not None and not force:
+        raise ValueError(f"{model_name}: {reason}. Not flying it (--force flies it anyway)")
+    if reason is not None:
+        say(f"warning: {model_name}: {reason}; flying it anyway (--force)")
     preflight = None
     if waypoints is None:
 
@@ -194,9 +205,14 @@ def fly(
                 if hold.result != "complete":
                     break
                 new_model = load_model(future.result())
+            if (why := refusal(new_model)) is not None:
+                companion.log(f"the re-learned model {out} is not flown ({why}); keeping the current one", "warning")
+                companion.event("model_rejected", model=str(out), reason=why)
+                continue
             controller.planner.set_model(new_model)
             controller.model = new_model
             companion.log(f"flying with the re-learned model {out}")
+            companion.event("model_changed", model=str(out), episode=episode + 1)
         return total
 
     run = learning_loop if episodes > 1 else None

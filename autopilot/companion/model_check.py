@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from autopilot.companion.missions import Fence
 from autopilot.companion.planning import planner_for
 from autopilot.control.presets import waypoint_objective
+from autopilot.geometry import distance_outside_polygon
 from autopilot.learning.check import CheckLimits, effectiveness, heldout_error, lengthscales
 from autopilot.learning.dynamics import DynamicsModel
 from autopilot.vocabulary import POSITION, QUAD_STATES, VELOCITY
@@ -35,7 +36,7 @@ def closed_loop(
     max_cycles: int = 2000,
     tolerance_m: float = 0.1,
 ) -> tuple[dict, list[str]]:
-    """Fly the planner against the model (heading north, from rest at the origin)."""
+    """Fly the planner against the model (heading north, from rest at the origin: x, y = north, east)."""
     fence = Fence.box(*fence_m)
     planner = planner_for(model, 0.0, fence, speed_limit_mps=speed_limit_mps)
     objectives = [waypoint_objective(n, e, 1.5, 5.0) for n, e in waypoints_m]  # as WaypointController
@@ -55,7 +56,7 @@ def closed_loop(
         if not np.all(np.isfinite(x)):
             break
         max_speed = max(max_speed, float(np.max(np.abs(x[VELOCITY]))))
-        outside = max(outside, fence_distance_m(fence, x[POSITION]))
+        outside = max(outside, float(distance_outside_polygon(fence.vertices, x[POSITION])[0]))
     report = {
         "waypoints_reached": reached,
         "waypoints_total": len(waypoints_m),
@@ -73,12 +74,6 @@ def closed_loop(
     if outside > 0.0:
         reasons.append(f"flown against itself, the planner left the fence by {outside:.2f} m")
     return report, reasons
-
-
-def fence_distance_m(fence: Fence, ne_m: NDArray) -> float:
-    """How far a point is outside a convex fence (0 inside): the largest violated half-plane."""
-    norms = np.linalg.norm(fence.A, axis=1)
-    return float(max(0.0, np.max((fence.A @ ne_m - fence.b) / norms)))
 
 
 def check_model(

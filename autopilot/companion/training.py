@@ -62,14 +62,16 @@ def train_and_check(
     return dataclasses.replace(model, check=report), {"states": held[0], "actions": held[1]}
 
 
-def train_from_logs(logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, say=print) -> DynamicsModel:
-    """The quadrotor models (m = 40, ARD, `restarts` restarts, the preset's defaults) from flight
-    logs, checked and saved to `out`."""
+def train_from_logs(
+    logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, say=print, **overrides
+) -> DynamicsModel:
+    """The quadrotor models (m = 40, ARD, `restarts` restarts, the preset's defaults unless
+    `overrides` (FitcSettings fields) say otherwise) from flight logs, checked and saved to `out`."""
     layout = quadrotor_layout()
     table = concat_tables([load_training_table(p) for p in logs])
     say(f"training the quadrotor GPs on {len(table[EPISODE_COLUMN])} samples (20 % held out for the check) ...")
     t0 = time.perf_counter()
-    model, _ = train_and_check(table, layout, settings_for("quadrotor", num_restarts=restarts, seed=seed))
+    model, _ = train_and_check(table, layout, settings_for("quadrotor", num_restarts=restarts, seed=seed, **overrides))
     save_model(model, out)
     say(f"trained in {time.perf_counter() - t0:.1f} s; model {out}; {check_summary(model.check)}")
     return model

@@ -32,8 +32,10 @@ def run_pipeline(
     sim_args=(),
     waypoints=RECTANGLE,
     say=print,
+    training: dict | None = None,
 ) -> dict:
-    """Collect, train, fly; returns the flight summary, the metrics and where everything went."""
+    """Collect, train, fly; returns the flight summary, the metrics and where everything went.
+    `training`: FitcSettings fields that override the quadrotor preset's (e.g. objective="fitc")."""
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = FlightSettings()
     t0 = time.perf_counter()
@@ -47,10 +49,13 @@ def run_pipeline(
             raise RuntimeError(f"the collection flight ended early: {collect_summary.result}")
         t1 = time.perf_counter()
         say("[2/3] training")
-        model = train_from_logs([collect_log], out_dir / "quadrotor_model.npz", restarts, seed, say)
+        model = train_from_logs([collect_log], out_dir / "quadrotor_model.npz", restarts, seed, say, **(training or {}))
         t2 = time.perf_counter()
         say("[3/3] flying the rectangle with the learned-GP MPC")
-        summary, fly_log = fly(url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say, rerun="none")
+        # judged by what the vehicle does; the model check's verdict is in the model file and the log
+        summary, fly_log = fly(
+            url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say, rerun="none", force=True
+        )
     t3 = time.perf_counter()
     export_rerun(fly_log, fly_log.with_suffix(".rrd"))
     metrics = flight_metrics(fly_log)
@@ -62,4 +67,5 @@ def run_pipeline(
         "wall_s": {"collect": t1 - t0, "train": t2 - t1, "fly": t3 - t2, "total": t3 - t0},
         "logs": {"collect": str(collect_log), "fly": str(fly_log), "rerun": str(fly_log.with_suffix(".rrd"))},
         "model": str(out_dir / "quadrotor_model.npz"),
+        "model_check": {k: model.check.get(k) for k in ("passed", "reasons", "effectiveness_sign_ok_fraction")},
     }

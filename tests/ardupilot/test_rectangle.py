@@ -1,0 +1,60 @@
+"""The rectangle on the real ArduCopter firmware, judged by its SIM_STATE ground truth."""
+
+from pathlib import Path
+
+import pytest
+
+from autopilot.companion.flight import collect, fly
+from autopilot.companion.missions import Fence
+from autopilot.companion.settings import FlightSettings
+from autopilot.companion.training import settings_for, train_and_check, train_from_logs
+from autopilot.experiments.ardupilot import FENCE_BOX_M
+from autopilot.experiments.pipeline import RECTANGLE
+from autopilot.learning.dataset import load_table
+from autopilot.learning.presets import quadrotor_layout
+from logs.metrics import flight_metrics
+from sim.ardupilot import arducopter_process
+
+pytestmark = pytest.mark.ardupilot
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "arducopter_excitation.npz"
+
+
+def test_learned_mpc_flies_the_rectangle_inside_the_box_and_fence(arducopter_binary, tmp_path):
+    """A model trained on 200 s of ArduCopter excitation data (the default VFE, linear prior mean)
+    flies the rectangle at real time: every waypoint, true speed within the box, never outside the fence."""
+    model, _ = train_and_check(load_table(DATA), quadrotor_layout(), settings_for("quadrotor", num_restarts=3))
+    assert model.check["passed"], model.check["reasons"]
+    with arducopter_process(instance=11, speedup=1.0, log_path=tmp_path / "arducopter.log") as ac:
+        summary, log = fly(
+            ac.url,
+            FlightSettings(),
+            model,
+            list(RECTANGLE),
+            tmp_path / "fly.mcap",
+            Fence.box(*FENCE_BOX_M),
+            say=print,
+            rerun="none",
+        )
+    m = flight_metrics(log)
+    print(m)  # shown when an assertion fails
+    assert summary.result == "complete"
+    assert m["truth_source"] == "SIM_STATE"
+    assert m["waypoints_reached"] == m["waypoints_total"] == 4
+    assert m["max_speed_mps"] <= 1.05
+    assert m["fence_breach_m"] == 0.0
+    assert m["fallbacks"] <= 0.01 * m["cycles"]
+    assert m["leg_time_ratio_max"] <= 1.8
+
+
+def test_short_collection_on_arducopter_trains_a_model_that_passes_its_check(arducopter_binary, tmp_path):
+    """Collect 90 s of excitation flight at speedup 2, train: the check (effectiveness sign,
+    length-scales, held-out error, the planner against the model) passes."""
+    with arducopter_process(instance=12, speedup=2.0, log_path=tmp_path / "arducopter.log") as ac:
+        summary, log = collect(
+            ac.url, FlightSettings(), 90.0, tmp_path / "collect.mcap", seed=3, say=print, rerun="none"
+        )
+    assert summary.result == "complete"
+    model = train_from_logs([log], tmp_path / "model.npz", restarts=3, say=print)
+    assert model.check["passed"], model.check["reasons"]
+    assert model.check["effectiveness_sign_ok_fraction"] >= 0.99
