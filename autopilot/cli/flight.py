@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tomllib
 from pathlib import Path
 
@@ -171,4 +172,21 @@ def run(args) -> int:
             model_name=str(args.model),
         )
     print(json.dumps(summary.as_dict()))
-    return 0 if summary.result in ("complete", "stopped", "pilot") else 1
+    if summary.result == "complete":
+        return 0
+    print(
+        f"autopilot {args.command}: the flight ended early: {RESULTS.get(summary.result, summary.result)}",
+        file=sys.stderr,
+    )
+    return 1
+
+
+RESULTS = {  # a flight summary's result, in the user's words
+    "stopped": "stopped by Ctrl-C or SIGTERM (landed)",
+    "pilot": "the pilot changed the mode (the pilot has the vehicle; not landed by the companion)",
+    "timeout": "a waypoint was not reached in time (landed)",
+    "safety": "the safety monitor tripped twice (landed)",
+    "link_lost": "the link to the vehicle was lost (the vehicle's failsafe has it)",
+    "disarmed": "the vehicle disarmed",
+    "not flown": "the flight did not start",
+}

@@ -17,6 +17,7 @@ from pathlib import Path
 from autopilot.companion.controllers import ExcitationPilot, HoldUntil, WaypointController
 from autopilot.companion.missions import Fence, Waypoint, check_mission, waypoints_from_items
 from autopilot.companion.model_check import refusal
+from autopilot.companion.monitor import MonitorLimits, SafetyMonitor
 from autopilot.companion.planning import planner_for
 from autopilot.companion.service import Companion
 from autopilot.companion.settings import FlightSettings, FlightSummary
@@ -24,6 +25,7 @@ from autopilot.companion.training import retrain
 from autopilot.learning.model_file import load_model
 from autopilot.vehicle import Vehicle, VehicleError
 from autopilot.vehicle.mission import download_mission
+from autopilot.vocabulary import VX
 from logs.recorder import Recorder
 
 
@@ -63,7 +65,7 @@ async def fly_once(
         if companion_ready is not None:
             companion_ready(companion, controller)
         summary = await (companion.fly(controller) if run is None else run(companion, controller))
-        if summary.result in ("complete", "stopped", "timeout"):
+        if summary.result in ("complete", "stopped", "timeout", "safety"):
             await companion.land_and_disarm()
         elif summary.result == "pilot":
             say("the pilot has the vehicle: not landing")
@@ -175,6 +177,9 @@ def fly(
             return None
 
         companion.mission_listener = change_mission
+        # the runtime monitor: judges the measured state, not the model (autopilot.companion.monitor)
+        limits = MonitorLimits(speed_limit_mps=float(planner.problem.state_upper[VX]))
+        companion.monitor = SafetyMonitor(heading, fence, model.data_min, model.data_max, limits)
         if fence is not None and fence.vertices is not None:
             companion.event("fence", vertices_ne=fence.vertices.tolist())
         return controller

@@ -25,6 +25,7 @@ from autopilot.companion.altitude import climb_thrust
 from autopilot.companion.controllers import Controller
 from autopilot.companion.estimate import QuadState, StateEstimator
 from autopilot.companion.ground_station import GroundStationServer
+from autopilot.companion.monitor import SafetyMonitor, Verdict
 from autopilot.companion.preflight import prepare, wait_until
 from autopilot.companion.settings import FlightSettings, FlightSummary
 from autopilot.companion.status import VehicleStatus
@@ -44,6 +45,9 @@ class Companion:
         self.stop_requested = asyncio.Event()  # set by SIGINT / SIGTERM handlers: land and finish
         self._new_position = asyncio.Event()
         self.cycle = 0  # control cycles since start, all flights
+        self.monitor: SafetyMonitor | None = None  # set by `fly` (the mission's box and fence)
+        self._last_status: str | None = None  # the planner's status in the previous cycle
+        self._safety_land = False
         vehicle.observers.append(self._observe)
 
     # -- what the vehicle says ---------------------------------------------------------------
@@ -131,6 +135,9 @@ class Companion:
             if controller.done:
                 summary.result = controller.result
                 break
+            if self._safety_land:
+                summary.result = "safety"
+                break
             try:
                 await asyncio.wait_for(self._new_position.wait(), timeout=0.25)
             except TimeoutError:
@@ -177,9 +184,58 @@ class Companion:
             self._cycle(controller, state, summary)
         return summary
 
+    def _safety(self, controller: Controller, state: QuadState, summary: FlightSummary) -> Verdict:
+        """The monitor's verdict on this cycle, with its alarms (log, event, STATUSTEXT)."""
+        if self.monitor is None:
+            return Verdict("fly")
+        verdict = self.monitor.observe(state.t_s, state.values, self._last_status)
+        if verdict.tripped:
+            summary.safety_trips += 1
+            what = "landing" if verdict.action == "land" else "holding position (the autopilot flies it)"
+            self.log(f"SAFETY: {verdict.reason}: {what}", "error")
+            self.event("safety_trip", reason=verdict.reason, action=verdict.action, hold_ne_m=verdict.hold_ne_m)
+            self.vehicle.status_text(f"companion: {what[:12]}: {verdict.reason}"[:50])
+        if verdict.cleared:
+            self.log(f"safety: {verdict.reason}", "warning")
+            self.event("safety_clear", reason=verdict.reason)
+            controller.resume()
+        return verdict
+
+    def _hold(self, state: QuadState, verdict: Verdict, cycle: int) -> None:
+        """The autopilot holds the monitor's point (GUIDED position target); level in GUIDED_NOGPS."""
+        if verdict.action == "land":
+            self._safety_land = True
+            return
+        n, e = verdict.hold_ne_m if verdict.hold_ne_m is not None else (0.0, 0.0)
+        altitude = self.settings.altitude_m
+        if self.settings.mode == "GUIDED":
+            self.vehicle.offboard.hold_position(n, e, -altitude, self.estimator.heading_rad)
+        else:
+            self.send_target(0.0, 0.0, climb_thrust(altitude - state.altitude_m, self.settings), cycle)
+        if self.recorder is not None:
+            self.recorder.record(
+                "/command",
+                {
+                    "t_vehicle_s": self.vehicle.time_s,
+                    "cycle": cycle,
+                    "kind": "hold_position",
+                    "fields": {"north_m": n, "east_m": e, "down_m": -altitude, "reason": verdict.reason},
+                },
+                self.vehicle.time_s or None,
+            )
+
     def _cycle(self, controller: Controller, state: QuadState, summary: FlightSummary) -> None:
         wall0 = time.perf_counter()
         cycle = self.cycle
+        verdict = self._safety(controller, state, summary)
+        if verdict.action != "fly":
+            self._hold(state, verdict, cycle)
+            self._last_status = None
+            summary.cycles += 1
+            summary.hold_cycles += 1
+            self._record_cycle(state, cycle, (time.perf_counter() - wall0) * 1e3, None)
+            self.cycle += 1
+            return
         (roll, pitch), info = controller.step(state, cycle)
         if not (math.isfinite(roll) and math.isfinite(pitch)):
             roll, pitch = 0.0, 0.0
@@ -191,6 +247,7 @@ class Companion:
         summary.cycle_ms.append(compute_ms)
         if compute_ms > self.settings.period_s * 1e3:
             summary.deadline_misses += 1
+        self._last_status = None if info is None else info.get("status")
         if info is not None:
             summary.fallbacks += info.get("status") == "fallback"
             summary.relaxations += info.get("status") == "relaxed"

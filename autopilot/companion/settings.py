@@ -54,6 +54,8 @@ class FlightSummary:
     link_losses: int = 0
     fallbacks: int = 0  # cycles flown on the level-hover fallback
     relaxations: int = 0  # cycles whose plan relaxed constraints
+    safety_trips: int = 0  # times the safety monitor took the vehicle (hold or land)
+    hold_cycles: int = 0  # cycles the autopilot held position for the monitor
     waypoints_reached: list[tuple[int, float]] = field(default_factory=list)  # (index, vehicle time s)
 
     def merge(self, other: FlightSummary) -> None:
@@ -61,7 +63,15 @@ class FlightSummary:
         self.result = other.result
         self.cycles += other.cycles
         self.cycle_ms += other.cycle_ms
-        for name in ("deadline_misses", "late_cycles", "link_losses", "fallbacks", "relaxations"):
+        for name in (
+            "deadline_misses",
+            "late_cycles",
+            "link_losses",
+            "fallbacks",
+            "relaxations",
+            "safety_trips",
+            "hold_cycles",
+        ):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         self.waypoints_reached += other.waypoints_reached
 
@@ -77,5 +87,7 @@ class FlightSummary:
             "link_losses": self.link_losses,
             "fallbacks": self.fallbacks,
             "relaxations": self.relaxations,
+            "safety_trips": self.safety_trips,
+            "hold_cycles": self.hold_cycles,
             "waypoints_reached": [i for i, _ in self.waypoints_reached],
         }

@@ -29,3 +29,32 @@ class Offboard:
         v.send(
             v.mav.set_attitude_target_encode(t_ms, v.target_system, v.target_component, 0x07, q, 0, 0, 0, float(thrust))
         )
+
+    def hold_position(self, north_m: float, east_m: float, down_m: float, yaw_rad: float) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED: the autopilot's position controller holds this point (GUIDED),
+        zero velocity; positions only plus yaw (type_mask 0x9F8). ValueError on a non-finite number."""
+        values = (north_m, east_m, down_m, yaw_rad)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"refusing to send a non-finite position target {values}")
+        v = self._v
+        t_ms = int(v.time_s * 1000) & 0xFFFFFFFF
+        v.send(
+            v.mav.set_position_target_local_ned_encode(
+                t_ms,
+                v.target_system,
+                v.target_component,
+                1,
+                0x9F8,
+                north_m,
+                east_m,
+                down_m,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                yaw_rad,
+                0,
+            )
+        )

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import time
 
 from autopilot.link import Link, mavlink, open_link
@@ -38,6 +39,8 @@ class Vehicle:
         self.last_heartbeat_wall_s = time.monotonic()
         self.ignored = 0  # messages from other systems
         self.last_message_wall_s = time.monotonic()  # any message from the autopilot
+        self.observer_errors = 0  # exceptions raised by observers (caught; see _notify)
+        self.last_observer_error = ""
         self.observers: list = []  # callables(direction "in" | "out", msg): e.g. the flight recorder
         self._acks: dict[int, asyncio.Future] = {}
         self._tasks: list[asyncio.Task] = []
@@ -85,8 +88,21 @@ class Vehicle:
     def send(self, msg) -> None:
         """Send one message to the vehicle (and show it to the observers)."""
         self.link.send(msg)
+        self._notify("out", msg)
+
+    def status_text(self, text: str, severity: int = 4) -> None:
+        """STATUSTEXT from the companion (severity 4: warning), for the ground stations on the link."""
+        self.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+
+    def _notify(self, direction: str, msg) -> None:
+        """Show a message to every observer; one observer's exception is caught, counted and kept
+        (`observer_errors`, `last_observer_error`): nothing a vehicle sends stops the receive loop."""
         for observe in self.observers:
-            observe("out", msg)
+            try:
+                observe(direction, msg)
+            except Exception as e:  # noqa: BLE001  (an observer's bug or a hostile message: never fatal)
+                self.observer_errors += 1
+                self.last_observer_error = f"{getattr(observe, '__qualname__', observe)} on {msg.get_type()}: {e!r}"
 
     @property
     def message_age_s(self) -> float:
@@ -94,8 +110,7 @@ class Vehicle:
         return time.monotonic() - self.last_message_wall_s
 
     def _dispatch(self, msg) -> None:
-        for observe in self.observers:
-            observe("in", msg)
+        self._notify("in", msg)
         if msg.get_srcSystem() != self.target_system:
             self.ignored += 1
             return
@@ -108,9 +123,13 @@ class Vehicle:
             if fut is not None and not fut.done():
                 fut.set_result(msg.result)
         t_ms = getattr(msg, "time_boot_ms", None)
-        if t_ms is not None:
+        if isinstance(t_ms, int | float) and math.isfinite(t_ms):
             self.time_s = t_ms / 1000.0
-        self.telemetry.publish(msg)
+        try:
+            self.telemetry.publish(msg)
+        except Exception as e:  # noqa: BLE001  (a subscriber's bug: counted, never fatal)
+            self.observer_errors += 1
+            self.last_observer_error = f"telemetry on {kind}: {e!r}"
 
     async def _heartbeat(self) -> None:
         while True:

@@ -1,0 +1,166 @@
+"""The runtime safety monitor: judges the vehicle by what it measures, never by what the model predicts.
+
+Every control cycle `SafetyMonitor.observe(state, info)` looks at the measured state (the estimate
+from ATTITUDE and LOCAL_POSITION_NED) and the planner's status, and trips on any of:
+
+- overspeed: |vx| or |vy| (heading frame) above the velocity box by more than `speed_margin_mps`
+  for `speed_cycles` cycles in a row, or above the box by `trend_margin_mps` while the measured
+  tilt accelerates it further out by more than `trend_accel_mps2` (thrust tilted by theta
+  accelerates g tan(theta): pitch up -x, roll right +y; physics, not the model);
+- fence: the point where the vehicle would stop, braking from its measured velocity after a
+  reaction time (p + v t_react + v |v| / (2 a_brake)), outside the companion's fence: physics,
+  not the model, so it trips before the fence, in time for the autopilot to brake;
+- planner: `fallback_cycles` fallbacks in a row (the planner has lost the plot);
+- outside the data: tilt, rates or velocity outside the range the model was trained on (widened by
+  `data_margin` of its span) for `data_cycles` cycles: the model's predictions there are guesses.
+
+A trip asks for a *hold*: the autopilot's own position controller holds a point (GUIDED position
+target with zero velocity, independent of the learned model and of the companion's planner; the
+mode stays GUIDED, so a pilot's mode change still wins). The point is where the vehicle is,
+pulled `hold_inset_m` inside the fence. The mission resumes when no condition has held for
+`clear_s` of vehicle time; a second trip within `second_trip_s` of the first lands the vehicle.
+
+Why a GUIDED position target rather than BRAKE: BRAKE is a mode change (the companion would read it
+as the pilot taking over), it holds wherever the vehicle stops (outside the fence, possibly) and
+needs a mode change back. In GUIDED_NOGPS there is no position: the hold is a level attitude target.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.companion.missions import Fence
+from autopilot.geometry import from_heading_frame
+from autopilot.vocabulary import PITCH, POSITION, RATES, ROLL, TILT, VELOCITY, VX, VY, X, Y
+
+GRAVITY_MPS2 = 9.80665
+
+
+@dataclass(frozen=True)
+class MonitorLimits:
+    speed_limit_mps: float = 1.0  # the velocity box
+    speed_margin_mps: float = 0.15  # tolerated above the box (measurement noise, a gust)
+    speed_cycles: int = 2  # consecutive cycles above it that trip
+    trend_margin_mps: float = 0.05  # above the box by this much and still accelerating outwards: trip
+    trend_accel_mps2: float = 1.0
+    reaction_s: float = 0.3  # the autopilot's reaction to the hold (ArduCopter responds ~0.16 s late)
+    brake_mps2: float = 2.5  # deceleration the autopilot's position controller achieves
+    fallback_cycles: int = 10  # consecutive planner fallbacks that trip
+    data_margin: float = 0.2  # widening of the training data's range, fraction of its span
+    data_cycles: int = 5  # consecutive cycles outside the data that trip
+    clear_s: float = 2.0  # vehicle time without any condition before the mission resumes
+    second_trip_s: float = 60.0  # a second trip within this long after the first lands
+    hold_inset_m: float = 0.5  # the hold point is at least this far inside the fence
+
+
+@dataclass
+class Verdict:
+    """What the loop does this cycle: fly the controller, hold, or land; and why."""
+
+    action: str  # "fly" | "hold" | "land"
+    reason: str = ""
+    tripped: bool = False  # this cycle started a hold (or the landing)
+    cleared: bool = False  # this cycle ended a hold
+    hold_ne_m: tuple[float, float] | None = None
+
+
+@dataclass
+class SafetyMonitor:
+    heading_rad: float
+    fence: Fence | None = None
+    data_min: NDArray | None = None  # [8 + 2] the model's training range over [states, actions]
+    data_max: NDArray | None = None
+    limits: MonitorLimits = MonitorLimits()
+    trips: list[tuple[float, str]] = field(default_factory=list)  # (vehicle time, reason)
+    _streaks: dict = field(default_factory=lambda: {"speed": 0, "fallback": 0, "data": 0})
+    _holding: bool = False
+    _hold_ne: tuple[float, float] | None = None
+    _clear_since_s: float | None = None
+    _landing: bool = False
+
+    @property
+    def holding(self) -> bool:
+        return self._holding
+
+    def observe(self, t_s: float, x: NDArray, planner_status: str | None) -> Verdict:
+        """One cycle: the measured state x [8] (QUAD_STATES) at vehicle time t_s and the planner's
+        status of the previous cycle (None when nothing planned)."""
+        if self._landing:
+            return Verdict("land", "landing after a second safety trip")
+        reasons = self._conditions(x, planner_status)
+        if not self._holding:
+            if not reasons:
+                return Verdict("fly")
+            reason = "; ".join(reasons)
+            previous_s = self.trips[-1][0] if self.trips else None
+            self.trips.append((t_s, reason))
+            if previous_s is not None and t_s - previous_s <= self.limits.second_trip_s:
+                self._landing = True
+                return Verdict("land", f"second safety trip within {self.limits.second_trip_s:.0f} s: {reason}", True)
+            self._holding, self._clear_since_s = True, None
+            self._hold_ne = self._hold_point(x)
+            return Verdict("hold", reason, True, hold_ne_m=self._hold_ne)
+        if reasons:
+            self._clear_since_s = None
+            return Verdict("hold", "; ".join(reasons), hold_ne_m=self._hold_ne)
+        if self._clear_since_s is None:
+            self._clear_since_s = t_s
+        if t_s - self._clear_since_s >= self.limits.clear_s:
+            self._holding = False
+            for k in self._streaks:
+                self._streaks[k] = 0
+            return Verdict("fly", f"clear for {self.limits.clear_s:.1f} s: resuming the mission", cleared=True)
+        return Verdict("hold", "waiting for the conditions to stay clear", hold_ne_m=self._hold_ne)
+
+    def _conditions(self, x: NDArray, planner_status: str | None) -> list[str]:
+        lim, s = self.limits, self._streaks
+        reasons = []
+        speed = max(abs(x[VX]), abs(x[VY]))
+        s["speed"] = s["speed"] + 1 if speed > lim.speed_limit_mps + lim.speed_margin_mps else 0
+        accel = GRAVITY_MPS2 * np.array([-math.tan(x[PITCH]), math.tan(x[ROLL])])  # heading frame, from the tilt
+        outwards = max(a * math.copysign(1.0, v) for a, v in zip(accel, x[VELOCITY]) if abs(v) == speed)
+        trend = speed > lim.speed_limit_mps + lim.trend_margin_mps and outwards > lim.trend_accel_mps2
+        if s["speed"] >= lim.speed_cycles or trend:
+            reasons.append(f"speed {speed:.2f} m/s above the {lim.speed_limit_mps:g} m/s box")
+        if self.fence is not None:
+            n, e = from_heading_frame(x[X], x[Y], self.heading_rad)
+            vn, ve = from_heading_frame(x[VX], x[VY], self.heading_rad)
+            v = math.hypot(vn, ve)
+            reach = lim.reaction_s + v / (2.0 * lim.brake_mps2)  # stopping distance / speed
+            stop_n, stop_e = n + vn * reach, e + ve * reach
+            inside = self.fence.margin_m(stop_n, stop_e)
+            if inside < 0.0:
+                where = "is outside" if self.fence.margin_m(n, e) < 0 else "would stop outside"
+                reasons.append(f"the vehicle {where} the fence ({-inside:.2f} m beyond at its stopping point)")
+        s["fallback"] = s["fallback"] + 1 if planner_status == "fallback" else 0
+        if s["fallback"] >= lim.fallback_cycles:
+            reasons.append(f"{s['fallback']} planner fallbacks in a row")
+        if self.data_min is not None and self.data_max is not None:
+            lo, hi = self.data_min[: len(x)], self.data_max[: len(x)]
+            span = hi - lo
+            judged = np.zeros(len(x), dtype=bool)
+            for sl in (TILT, RATES, VELOCITY):
+                judged[sl] = True
+            out = judged & ((x < lo - lim.data_margin * span) | (x > hi + lim.data_margin * span))
+            s["data"] = s["data"] + 1 if out.any() else 0
+            if s["data"] >= lim.data_cycles:
+                reasons.append("the state is outside the range the model was trained on")
+        return reasons
+
+    def _hold_point(self, x: NDArray) -> tuple[float, float]:
+        """Where the vehicle is (north, east), pulled inside the fence by at least `hold_inset_m`."""
+        n, e = from_heading_frame(x[POSITION][0], x[POSITION][1], self.heading_rad)
+        if self.fence is None or self.fence.margin_m(n, e) >= self.limits.hold_inset_m:
+            return (n, e)
+        # towards the fence's centroid until inside by the inset (convex: the segment stays inside)
+        c = self.fence.vertices.mean(axis=0) if self.fence.vertices is not None else np.zeros(2)
+        p = np.array([n, e])
+        for f in np.linspace(0.0, 1.0, 101):
+            q = p + f * (c - p)
+            if self.fence.margin_m(*q) >= self.limits.hold_inset_m:
+                return (float(q[0]), float(q[1]))
+        return (float(c[0]), float(c[1]))
