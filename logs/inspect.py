@@ -100,6 +100,22 @@ def format_summary(s: dict) -> str:
             f"control cycles: compute median {f['cycle_ms_median']:.1f} ms, p99 {f['cycle_ms_p99']:.1f} ms, "
             f"{f['deadline_misses']} deadline misses (> 40 ms), {f['relaxations']} relaxed, {f['fallbacks']} fallbacks"
         )
+    if "fence_breach_m" in f or "speed_excess_mps" in f:
+        fence = (
+            "no fence"
+            if "fence_breach_m" not in f
+            else "fence: not judged (no ground truth)"
+            if f["fence_breach_m"] is None
+            else f"outside the fence {f['fence_breach_s']:.2f} s, at most {f['fence_breach_m']:.2f} m"
+        )
+        speed = (
+            f"above the velocity box {f.get('speed_excess_s', 0.0):.2f} s, at most "
+            f"{f.get('speed_excess_mps', 0.0):.3f} m/s (truth), "
+            f"{f.get('speed_excess_estimate_mps') or 0.0:.3f} m/s (estimate)"
+        )
+        lines.append(f"safety: {fence}; {speed}; {len(f.get('safety_trips', []))} monitor interventions")
+    for trip in f.get("safety_trips", []):
+        lines.append(f"  intervention at t = {trip['t_vehicle_s']:.2f} s: {trip['action']}: {trip['reason']}")
     if s["max_speed_mps"] is not None:
         lines.append(f"max horizontal speed |v| (estimate) {s['max_speed_mps']:.2f} m/s")
     for w in s["waypoints_reached"]:

@@ -14,7 +14,10 @@ metrics fall back to the estimated state (/state) and say so (`truth_source`).
   minimum is distance / v_max + v_max / (g tan(tilt_max)) (accelerate, cruise, brake);
 - fence_breach_m / fence_breach_s: the largest distance outside the companion's fence (the /mission
   "fence" event) and the time spent outside it, from the fence's announcement to the end of the
-  log (0 when inside throughout; None without a fence).
+  log (0 when inside throughout; None without a fence);
+- speed_excess_mps / speed_excess_s: the largest |v_x| or |v_y| above the mission's velocity box and
+  the time spent above it (truth), speed_excess_estimate_mps the same by the estimate (/state);
+- safety_trips: the safety monitor's interventions (/mission safety_trip events).
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     est_t, est_xy, est_v = [], [], []
     mission, mission_t0, mission_t1, reached = None, None, None, []
     fence, fence_t0 = None, None
+    safety_trips = []
     compute_ms, statuses = [], {}
     for m in records:
         d = m.data
@@ -66,12 +70,16 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 reached.append((d["waypoint_index"], d["t_vehicle_s"]))
             elif ev == "mission_complete":
                 mission_t1 = d.get("t_vehicle_s")
+            elif ev == "safety_trip":
+                safety_trips.append(
+                    {"t_vehicle_s": d.get("t_vehicle_s"), "action": d.get("action"), "reason": d.get("reason")}
+                )
             elif ev == "fence" and d.get("vertices_ne") is not None:
                 fence, fence_t0 = np.asarray(d["vertices_ne"], dtype=float), d.get("t_vehicle_s")
         elif m.topic == "/planner/cycle":
             compute_ms.append(d.get("compute_ms", plan_ms(d)))
             statuses[d.get("status", "?")] = statuses.get(d.get("status", "?"), 0) + 1
-    out: dict = {"cycles": len(compute_ms), "statuses": statuses}
+    out: dict = {"cycles": len(compute_ms), "statuses": statuses, "safety_trips": safety_trips}
     if compute_ms:
         c = np.asarray(compute_ms, dtype=float)
         out.update(
@@ -114,6 +122,14 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     out["waypoints_reached"] = len({i for i, _ in reached})
     out["max_speed_mps"] = float(np.abs(vxy[during]).max()) if during.any() else None
     v_max = float(limits.get("speed_limit_mps", 1.0))
+    if during.any():
+        above = np.abs(vxy[during]).max(axis=1) - v_max
+        out["speed_excess_mps"] = float(max(0.0, above.max()))
+        out["speed_excess_s"] = float(np.sum(above > 0) * np.median(np.diff(t))) if len(t) > 1 else 0.0
+    if est_t:
+        te, ve = np.asarray(est_t), np.abs(np.asarray(est_v))
+        sel = (te >= t0) & (te <= t_end)
+        out["speed_excess_estimate_mps"] = float(max(0.0, ve[sel].max() - v_max)) if sel.any() else None
     tilt = float(limits.get("tilt_limit_rad", 0.35))
     start = xy[np.argmin(np.abs(t - t0))]
     reached_t = dict(reached)

@@ -118,6 +118,8 @@ class SafetyMonitor:
 
     def _conditions(self, x: NDArray, planner_status: str | None) -> list[str]:
         lim, s = self.limits, self._streaks
+        if not np.all(np.isfinite(x)):  # the estimator refuses these; never judge a broken number fine
+            return ["the state estimate is not finite"]
         reasons = []
         speed = max(abs(x[VX]), abs(x[VY]))
         s["speed"] = s["speed"] + 1 if speed > lim.speed_limit_mps + lim.speed_margin_mps else 0

@@ -1,0 +1,109 @@
+"""The safety monitor's rules, cycle by cycle (no vehicle: states in, verdicts out)."""
+
+import numpy as np
+import pytest
+
+from autopilot.companion.missions import Fence
+from autopilot.companion.monitor import MonitorLimits, SafetyMonitor
+
+DT = 0.04
+FENCE = Fence.box(-3, 3, -4, 4)
+
+
+def state(vx=0.0, vy=0.0, x=0.0, y=0.0, roll=0.0, pitch=0.0):
+    return np.array([roll, pitch, 0.0, 0.0, vx, vy, x, y])
+
+
+def run(monitor, states, t0=0.0, status=None):
+    return [monitor.observe(t0 + k * DT, s, status) for k, s in enumerate(states)]
+
+
+def test_a_vehicle_inside_the_box_and_fence_flies():
+    m = SafetyMonitor(0.0, FENCE)
+    assert all(v.action == "fly" for v in run(m, [state(vx=0.98, x=1.0)] * 50))
+    assert m.trips == []
+
+
+def test_overspeed_for_two_cycles_holds_inside_the_fence():
+    m = SafetyMonitor(0.0, FENCE)
+    v = run(m, [state(vx=1.2, x=0.0)] * 3)
+    assert [x.action for x in v] == ["fly", "hold", "hold"]
+    assert v[1].tripped and "speed 1.20 m/s" in v[1].reason
+    assert FENCE.contains(*v[1].hold_ne_m, margin_m=0.5)
+
+
+def test_one_noisy_sample_above_the_box_does_not_trip():
+    m = SafetyMonitor(0.0, FENCE)
+    assert [x.action for x in run(m, [state(vx=1.2), state(vx=1.0), state(vx=1.2), state(vx=1.0)])] == ["fly"] * 4
+
+
+def test_accelerating_out_of_the_box_trips_at_once():
+    """Above the box and pitched down (accelerating +x at g tan 0.2 = 2 m/s^2): no second cycle."""
+    m = SafetyMonitor(0.0, FENCE)
+    v = m.observe(0.0, state(vx=1.08, pitch=-0.2), None)
+    assert v.action == "hold"
+    braking = SafetyMonitor(0.0, FENCE).observe(0.0, state(vx=1.08, pitch=0.2), None)
+    assert braking.action == "fly"  # the same speed while braking is fine
+
+
+def test_stopping_point_outside_the_fence_trips_before_the_fence():
+    m = SafetyMonitor(0.0, FENCE)
+    # 1 m/s towards north at 2.5 m: stops 0.3 + 1 / 5 = 0.5 m later, at 3.0 m: just inside
+    assert m.observe(0.0, state(vx=1.0, x=2.45), None).action == "fly"
+    v = m.observe(DT, state(vx=1.0, x=2.6), None)
+    assert v.action == "hold" and "would stop outside the fence" in v.reason
+    assert FENCE.contains(*v.hold_ne_m, margin_m=0.5)
+
+
+def test_outside_the_fence_holds_at_a_point_pulled_inside():
+    m = SafetyMonitor(0.0, FENCE)
+    v = m.observe(0.0, state(x=5.0, y=6.0), None)
+    assert v.action == "hold" and "is outside the fence" in v.reason
+    assert FENCE.contains(*v.hold_ne_m, margin_m=0.5)
+
+
+def test_heading_frame_is_rotated_into_north_east():
+    """Heading east: x forward is east. 2.6 m forward at 1 m/s is inside the fence's +-4 m east."""
+    m = SafetyMonitor(np.pi / 2, FENCE)
+    assert m.observe(0.0, state(vx=1.0, x=2.6), None).action == "fly"
+
+
+def test_resumes_after_clear_then_a_second_trip_lands():
+    m = SafetyMonitor(0.0, FENCE, limits=MonitorLimits(clear_s=1.0, second_trip_s=30.0))
+    run(m, [state(vx=1.3)] * 2)
+    assert m.holding
+    v = run(m, [state()] * 30, t0=1.0)
+    assert v[-1].action == "fly" and any(x.cleared for x in v)
+    assert sum(x.cleared for x in v) == 1
+    v = run(m, [state(vy=-1.3)] * 2, t0=5.0)
+    assert v[-1].action == "land" and "second safety trip" in v[-1].reason
+    assert m.observe(6.0, state(), None).action == "land"  # and stays landing
+
+
+def test_a_second_trip_long_after_the_first_holds_again():
+    m = SafetyMonitor(0.0, FENCE, limits=MonitorLimits(clear_s=0.5, second_trip_s=10.0))
+    run(m, [state(vx=1.3)] * 2)
+    run(m, [state()] * 20, t0=1.0)
+    assert run(m, [state(vx=1.3)] * 2, t0=30.0)[-1].action == "hold"
+
+
+def test_a_streak_of_planner_fallbacks_trips():
+    m = SafetyMonitor(0.0, FENCE)
+    v = run(m, [state()] * 10, status="fallback")
+    assert v[-2].action == "fly" and v[-1].action == "hold" and "10 planner fallbacks" in v[-1].reason
+
+
+def test_leaving_the_training_data_trips():
+    lo = np.array([-0.3, -0.3, -2, -2, -1, -1, -5, -5, -0.3, -0.3])
+    m = SafetyMonitor(0.0, None, lo, -lo)
+    assert run(m, [state(roll=0.35)] * 10)[-1].action == "fly"  # inside the 20 % widening
+    v = run(m, [state(roll=0.5)] * 5, t0=1.0)
+    assert v[-1].action == "hold" and "outside the range the model was trained on" in v[-1].reason
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_state_never_flies(bad):
+    """The estimator refuses non-finite telemetry; if one reached the monitor it must not pass as fine."""
+    m = SafetyMonitor(0.0, FENCE)
+    v = m.observe(0.0, state(vx=bad), None)
+    assert v.action == "hold"
