@@ -58,3 +58,33 @@ def test_short_collection_on_arducopter_trains_a_model_that_passes_its_check(ard
     model = train_from_logs([log], tmp_path / "model.npz", restarts=3, say=print)
     assert model.check["passed"], model.check["reasons"]
     assert model.check["effectiveness_sign_ok_fraction"] >= 0.99
+
+
+def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, tmp_path):
+    """The pitch target's effect learned with the wrong sign (fly --force): the safety monitor,
+    judging measurements only, hands the vehicle to ArduCopter's position hold; SIM_STATE says it
+    stayed near the box and inside the fence."""
+    table = load_table(DATA)
+    table["pitch_target_rad"] = -table["pitch_target_rad"]
+    model, _ = train_and_check(table, quadrotor_layout(), settings_for("quadrotor", num_restarts=2))
+    assert not model.check["passed"]
+    fence = Fence.box(*FENCE_BOX_M)
+    with arducopter_process(instance=13, speedup=1.0, log_path=tmp_path / "arducopter.log") as ac:
+        summary, log = fly(
+            ac.url,
+            FlightSettings(),
+            model,
+            list(RECTANGLE),
+            tmp_path / "wrong.mcap",
+            fence,
+            say=print,
+            rerun="none",
+            force=True,
+        )
+    m = flight_metrics(log)
+    print(m)
+    assert m["truth_source"] == "SIM_STATE"
+    assert summary.safety_trips >= 1
+    assert m["max_speed_mps"] <= 1.5
+    assert m["fence_breach_m"] <= 1.0
+    assert summary.result in ("safety", "complete")
