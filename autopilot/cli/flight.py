@@ -68,7 +68,19 @@ def add_parser(sub) -> list[str]:
         action="store_true",
         help="fly the mission stored on the vehicle (downloaded with the mission protocol before arming)",
     )
-    f.add_argument("--fence", default=None, metavar="N_MIN,N_MAX,E_MIN,E_MAX", help="a box geofence, m from home")
+    f.add_argument(
+        "--fence",
+        default=None,
+        metavar="N_MIN,N_MAX,E_MIN,E_MAX",
+        help="a box geofence, m from home (default: the .plan's fence, else a box 2 m around home and the waypoints)",
+    )
+    f.add_argument(
+        "--max-distance",
+        type=float,
+        default=100.0,
+        metavar="M",
+        help="refuse waypoints (and ground-station mission changes) farther than this from home, m (default 100)",
+    )
     f.add_argument(
         "--episodes",
         type=int,
@@ -145,7 +157,7 @@ def run(args) -> int:
         elif not waypoints:
             raise ValueError("no mission: give --waypoint N,E[,D] (repeatable), --plan FILE.plan or --vehicle-mission")
         else:
-            check_mission(waypoints, fence)  # before anything connects or arms
+            check_mission(waypoints, fence, max_distance_m=args.max_distance)  # before anything connects or arms
         if args.model is None:
             raise ValueError("--model is required (train one with `autopilot train LOG --preset quadrotor`)")
         from autopilot.companion.model_check import refusal
@@ -169,6 +181,7 @@ def run(args) -> int:
             training_logs=tuple(args.train_log),
             rerun=args.rerun,
             force=args.force,
+            max_distance_m=args.max_distance,
             model_name=str(args.model),
         )
     print(json.dumps(summary.as_dict()))

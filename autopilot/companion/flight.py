@@ -15,7 +15,14 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from autopilot.companion.controllers import ExcitationPilot, HoldUntil, WaypointController
-from autopilot.companion.missions import Fence, Waypoint, check_mission, waypoints_from_items
+from autopilot.companion.missions import (
+    DEFAULT_MAX_DISTANCE_M,
+    Fence,
+    Waypoint,
+    check_mission,
+    default_fence,
+    waypoints_from_items,
+)
 from autopilot.companion.model_check import refusal
 from autopilot.companion.monitor import MonitorLimits, SafetyMonitor
 from autopilot.companion.planning import planner_for
@@ -131,6 +138,7 @@ def fly(
     rerun: str = "file",
     force: bool = False,
     model_name: str = "the model",
+    max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M,
 ):
     """Fly a waypoint mission with the learned-GP MPC; returns (summary, log path).
     `waypoints` None: fly the mission stored on the vehicle (downloaded before arming).
@@ -139,7 +147,9 @@ def fly(
     vehicle holds the last waypoint with the current model; then the mission is flown again; a
     re-learned model that fails its check is not flown (the current one stays).
     A model that failed its check (`model_check.refusal`) is refused before connecting (ValueError)
-    unless `force`."""
+    unless `force`. Without a `fence` the flight arms the default one (`missions.default_fence`,
+    around home and the waypoints) and says so; waypoints farther than `max_distance_m` from home
+    are refused, before connecting, as are ground stations' mission changes outside the fence."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     reason = refusal(model)
@@ -148,18 +158,28 @@ def fly(
     if reason is not None:
         say(f"warning: {model_name}: {reason}; flying it anyway (--force)")
     preflight = None
+
+    def arm_fence():
+        nonlocal fence
+        if fence is None:
+            fence = default_fence(waypoints)
+            n0, n1, e0, e1 = fence.vertices[:, 0].min(), fence.vertices[:, 0].max(), *fence.vertices[[0, 2], 1]
+            say(f"no fence given: flying inside the default fence N {n0:g}..{n1:g} m, E {e0:g}..{e1:g} m from home")
+
     if waypoints is None:
 
         async def preflight(companion: Companion):
             items = await download_mission(companion.vehicle)
             home = await vehicle_home(companion, items)
             waypoints[:] = waypoints_from_items(items, home)
-            check_mission(waypoints, fence)
+            check_mission(waypoints, fence, max_distance_m=max_distance_m)
+            arm_fence()
             say(f"flying the vehicle's mission: {len(waypoints)} waypoint(s)")
 
         waypoints = []
     else:
-        check_mission(waypoints, fence)
+        check_mission(waypoints, fence, max_distance_m=max_distance_m)
+        arm_fence()
 
     def make(companion: Companion):
         heading = companion.estimator.heading_rad
@@ -170,7 +190,7 @@ def fly(
 
         def change_mission(new_waypoints):  # from a ground station (DO_REPOSITION, mission upload)
             try:
-                check_mission(new_waypoints, fence)
+                check_mission(new_waypoints, fence, max_distance_m=max_distance_m)
             except ValueError as e:
                 return str(e)
             controller.set_waypoints(new_waypoints)

@@ -161,10 +161,29 @@ def load_plan(path: str | Path) -> tuple[list[Waypoint], Fence | None, bool]:
     return waypoints, fence, lands
 
 
-def check_mission(waypoints: list[Waypoint], fence: Fence | None, margin_m: float = 0.2) -> None:
-    """Pre-flight: a non-empty mission, every waypoint at least `margin_m` inside the fence."""
+DEFAULT_MAX_DISTANCE_M = 100.0  # farthest waypoint from home (ArduCopter's FENCE_RADIUS default is 300 m)
+DEFAULT_FENCE_MARGIN_M = 2.0  # the default fence: a box around home and the waypoints, this much wider
+
+
+def check_mission(
+    waypoints: list[Waypoint],
+    fence: Fence | None,
+    margin_m: float = 0.2,
+    max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M,
+) -> None:
+    """Pre-flight (and every mission change): a non-empty mission (a `Waypoint` is finite by
+    construction), none higher than 100 m or farther than `max_distance_m` from home, every one at
+    least `margin_m` inside the fence. ValueError."""
     if not waypoints:
         raise ValueError("the mission has no waypoints")
+    for k, w in enumerate(waypoints):
+        if w.down_m is not None and not -100.0 <= w.down_m <= 0.0:
+            raise ValueError(f"waypoint {k + 1}: altitude {-w.down_m:.1f} m above home is outside 0..100 m")
+        if max_distance_m is not None and math.hypot(w.north_m, w.east_m) > max_distance_m:
+            raise ValueError(
+                f"waypoint {k + 1} ({w.north_m:.1f} N, {w.east_m:.1f} E) is {math.hypot(w.north_m, w.east_m):.0f} m "
+                f"from home, farther than --max-distance {max_distance_m:g} m"
+            )
     if fence is None:
         return
     for k, w in enumerate(waypoints):
@@ -172,6 +191,14 @@ def check_mission(waypoints: list[Waypoint], fence: Fence | None, margin_m: floa
             raise ValueError(
                 f"waypoint {k + 1} ({w.north_m:.2f} N, {w.east_m:.2f} E) is not {margin_m} m inside the fence"
             )
+
+
+def default_fence(waypoints: list[Waypoint], margin_m: float = DEFAULT_FENCE_MARGIN_M) -> Fence:
+    """A box around home (the origin) and every waypoint, `margin_m` wider on each side: the fence
+    a flight without --fence flies inside."""
+    n = [0.0] + [w.north_m for w in waypoints]
+    e = [0.0] + [w.east_m for w in waypoints]
+    return Fence.box(min(n) - margin_m, max(n) + margin_m, min(e) - margin_m, max(e) + margin_m)
 
 
 def waypoints_from_items(items: list, home_e7: tuple[float, float]) -> list[Waypoint]:
@@ -184,6 +211,8 @@ def waypoints_from_items(items: list, home_e7: tuple[float, float]) -> list[Wayp
             continue  # takeoff, land, speed changes: the companion does those itself
         if it.frame not in RELATIVE_FRAMES:
             raise ValueError(f"mission item {it.seq}: frame {it.frame} (only altitude relative to home is supported)")
+        if not all(math.isfinite(float(v)) for v in (it.x, it.y, it.z)):
+            raise ValueError(f"mission item {it.seq}: a coordinate is not a finite number")
         north, east = local_ne_e7(it.x, it.y, home_e7)
         out.append(Waypoint(north, east, -float(it.z) if it.z > 0.3 else None))
     if not out:

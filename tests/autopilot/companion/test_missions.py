@@ -83,3 +83,60 @@ def test_heading_frame_round_trip_and_axes():
     x, y = to_heading_frame(1.0, 0.0, math.pi / 2)  # heading east: north is to the left
     assert (x, y) == pytest.approx((0.0, -1.0))
     assert from_heading_frame(*to_heading_frame(2.0, -3.0, 0.7), 0.7) == pytest.approx((2.0, -3.0))
+
+
+def test_waypoint_beyond_max_distance_is_refused_before_connecting(capsys):
+    from autopilot.cli import main
+
+    rc = main(["fly", "--model", "nonexistent.npz", "--waypoint", "100,100", "--connect", "tcp:127.0.0.1:9"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "141 m from home, farther than --max-distance 100 m" in err
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_non_finite_waypoints_are_refused(bad):
+    from autopilot.companion.missions import Waypoint, check_mission
+
+    with pytest.raises(ValueError, match="must be finite numbers"):
+        check_mission([Waypoint(1.0, bad)], None)
+    with pytest.raises(ValueError, match="must be finite numbers"):
+        check_mission([Waypoint(1.0, 1.0, bad)], None)
+    with pytest.raises(ValueError, match="outside 0..100 m"):
+        check_mission([Waypoint(1.0, 1.0, -1e9)], None)
+
+
+def test_default_fence_surrounds_home_and_waypoints():
+    from autopilot.companion.missions import Waypoint, default_fence
+
+    fence = default_fence([Waypoint(2.0, 3.0), Waypoint(-1.0, 5.0)])
+    assert fence.contains(0.0, 0.0, 1.99) and fence.contains(2.0, 3.0, 1.99) and fence.contains(-1.0, 5.0, 1.99)
+    assert not fence.contains(4.1, 0.0) and not fence.contains(0.0, 7.1)
+
+
+def test_a_flight_without_a_fence_arms_the_default_one(tmp_path):
+    """Announced (and checked against) before anything connects: the connect here then fails."""
+    from autopilot.companion.flight import fly
+    from autopilot.companion.missions import Waypoint
+    from autopilot.companion.settings import FlightSettings
+    from autopilot.vehicle import VehicleError
+
+    said = []
+    model = _checked_model()
+    with pytest.raises((VehicleError, OSError)):
+        fly("tcp:127.0.0.1:9", FlightSettings(), model, [Waypoint(2.0, 3.0)], tmp_path / "f.mcap", say=said.append)
+    assert any("default fence N -2..4 m, E -2..5 m" in s for s in said), said
+
+
+def _checked_model():
+    """A tiny quadrotor model that carries a passed check (the check itself is tested elsewhere)."""
+    import numpy as np
+
+    from autopilot.learning.dynamics import DynamicsModel, train_dynamics
+    from autopilot.learning.fitc import FitcSettings
+    from autopilot.learning.presets import quadrotor_layout
+
+    rng = np.random.default_rng(0)
+    X, A = rng.normal(size=(60, 8)) * 0.2, rng.normal(size=(60, 2)) * 0.2
+    m = train_dynamics(quadrotor_layout(), X, A, X + 0.01, FitcSettings(num_restarts=1, num_inducing=5))
+    return DynamicsModel(m.layout, m.gps, m.data_min, m.data_max, {"passed": True, "reasons": []})
