@@ -4,7 +4,9 @@ Free-running, the simulation catches up with the wall clock (times the speedup) 
 periods, reading the links between them; when it cannot keep up it rebases instead of spiralling.
 Lockstep (when enabled): while a guided mode is active, the vehicle is armed and attitude targets have
 started, time advances in frames of `frame_s`, each released by the next accepted SET_ATTITUDE_TARGET
-(or after `timeout_s` of wall time).
+(or after `timeout_s` of wall time). A target stamped with the vehicle time it answers (time_boot_ms)
+releases time up to that stamp + `frame_s`, so the frame ends where the companion's next cycle is due and
+no later telemetry is sent before the next target; an unstamped one (0) releases `frame_s` from now.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from autopilot.vocabulary import QUAD_DT_S
 MAX_BURST = 100  # periods run in one wake-up before the clock rebases
 POLL_EVERY = 10  # periods between reads of the links within a burst
 LOCKSTEP_POLL_S = 0.0002  # wall time between reads of the links while a frame waits for its target
+STALE_TARGET_S = 1.0  # a target stamped further back (vehicle time) than this is not answering this vehicle
 
 
 class Simulation(Protocol):
@@ -43,6 +46,7 @@ class Lockstep:
     timeout_s: float = 1.0  # wall-clock bound: a frame runs anyway after this long
     targets: int = 0  # attitude targets accepted since the last mode change
     released: bool = False  # the next frame may run
+    target_time_s: float | None = None  # the vehicle time the latest target answers (None: unstamped)
 
     def engaged(self, guided_and_armed: bool) -> bool:
         return self.enabled and guided_and_armed and self.targets > 0
@@ -50,9 +54,10 @@ class Lockstep:
     def mode_changed(self) -> None:
         self.targets = 0  # wait for the new mode's first target
 
-    def target_accepted(self) -> None:
+    def target_accepted(self, time_s: float | None = None) -> None:
         self.targets += 1
         self.released = True
+        self.target_time_s = time_s
 
 
 @dataclass
@@ -92,7 +97,11 @@ class Clock:
         while not ls.released and time.perf_counter() < deadline_s and not stopped.is_set():
             await asyncio.sleep(LOCKSTEP_POLL_S)
             sim.poll()
-        ls.released = False
-        end_s = sim.time_s + ls.frame_s - 1e-9
-        while sim.time_s < end_s:
+        released, ls.released = ls.released, False
+        now_s, t_s = sim.time_s, ls.target_time_s
+        if released and t_s is not None and now_s - STALE_TARGET_S < t_s <= now_s + sim.period_s / 2:
+            end_s = t_s + ls.frame_s  # up to the next cycle; nothing when time is past it already (a stale target)
+        else:
+            end_s = now_s + ls.frame_s
+        while sim.time_s + sim.period_s / 2 < end_s:  # whole periods, the last one nearest end_s
             sim.step()

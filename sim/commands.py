@@ -190,7 +190,7 @@ def _attitude_target(v: SitlVehicle, msg) -> bool:
     target = AttitudeTarget(euler_rad, None if all(rate_ignored) else rates_radps, float(msg.thrust), v.time_s)
     if not v.fc.set_attitude_target(target):
         return False
-    v.lockstep.target_accepted()
+    v.lockstep.target_accepted(msg.time_boot_ms / 1000.0 or None)  # 0: unstamped
     return True
 
 

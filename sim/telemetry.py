@@ -52,7 +52,7 @@ class Snapshot:
 
     @property
     def time_ms(self) -> int:
-        return int(self.time_s * 1000)
+        return round(self.time_s * 1000)  # not int(): the period sum runs a hair below whole milliseconds
 
     @property
     def latlon_e7(self) -> tuple[int, int]:
@@ -210,13 +210,15 @@ class Streams:
     next_due_s: dict[int, float] = field(default_factory=dict)
 
     def set_interval(self, mid: int, interval_s: float, now_s: float) -> None:
-        """Send `mid` every `interval_s` from now; <= 0 stops it (-1 off; 0 default: off for every Copter stream)."""
+        """Send `mid` every `interval_s` from now, or with the streams already at that interval (they go out
+        together, as ArduPilot's message buckets); <= 0 stops it (-1 off; 0 default: off for every Copter stream)."""
         if interval_s <= 0:
             self.interval_s.pop(mid, None)
             self.next_due_s.pop(mid, None)
         else:
+            bucket = [self.next_due_s[m] for m, i in self.interval_s.items() if m != mid and i == interval_s]
             self.interval_s[mid] = interval_s
-            self.next_due_s[mid] = now_s
+            self.next_due_s[mid] = bucket[0] if bucket else now_s
 
     def due(self, now_s: float) -> list[int]:
         """The ids due now, each rescheduled one interval on: the exact average rate, never a burst after a stall."""

@@ -73,3 +73,14 @@ def test_run_advances_until_stopped():
 
     sim = asyncio.run(main())
     assert 0.5 <= sim.time_s < 0.5 + MAX_BURST * sim.period_s and sim.polls >= 1
+
+
+def test_a_stamped_target_runs_up_to_its_stamp_plus_one_frame():
+    sim, lockstep = FakeSim(), Lockstep(enabled=True, frame_s=0.04)
+    sim.steps, sim.time_s = 3, 0.03  # the vehicle ran on past the telemetry the target answers
+    lockstep.target_accepted(0.019)  # the companion's stamp, a millisecond short
+    asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
+    assert sim.steps == 6  # up to 0.06, where its next cycle is due
+    lockstep.target_accepted(0.01)  # stale: answers telemetry time has already run past
+    asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
+    assert sim.steps == 6 and not lockstep.released

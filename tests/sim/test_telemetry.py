@@ -92,3 +92,13 @@ def test_streams_keep_the_average_rate_and_never_burst():
     assert after_stall[0] == 5.0 and len(after_stall) <= 11
     streams.set_interval(30, 0, now_s=5.2)  # 0: the default, which is off
     assert streams.due(6.0) == []
+
+
+def test_streams_at_one_rate_go_out_together():
+    streams = Streams()
+    streams.set_interval(30, 0.02, now_s=1.00)  # ATTITUDE
+    assert streams.due(1.00) == [30]
+    streams.set_interval(32, 0.02, now_s=1.01)  # LOCAL_POSITION_NED, asked for a period later
+    streams.set_interval(245, 0.2, now_s=1.01)  # another rate keeps its own schedule
+    assert streams.due(1.01) == [245]
+    assert streams.due(1.02) == [30, 32]
