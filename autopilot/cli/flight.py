@@ -28,6 +28,13 @@ def _common(p: argparse.ArgumentParser) -> None:
     add("--log", type=Path, default=None, help="the MCAP flight log to write (default runs/flights/KIND-TIME.mcap)")
     add("--config", type=Path, default=None, help="a TOML file with any of these options")
     add(
+        "--gcs-sysid",
+        default="255",
+        metavar="ID[,ID]",
+        help="system ids of the ground stations allowed to change the mission in flight (default 255, as MAVProxy "
+        "and QGroundControl)",
+    )
+    add(
         "--rerun",
         default="file",
         metavar="TARGET",
@@ -128,7 +135,13 @@ def _apply_config(parser: argparse.ArgumentParser, sub: argparse.ArgumentParser,
 def settings_from_args(args):
     from autopilot.companion.settings import FlightSettings
 
-    return FlightSettings(altitude_m=args.altitude, heading_deg=args.heading, mode=args.mode)
+    try:
+        sysids = tuple(int(v) for v in str(args.gcs_sysid).split(",") if v.strip())
+    except ValueError:
+        raise ValueError(f"--gcs-sysid takes system ids 1-255, comma separated, got {args.gcs_sysid!r}") from None
+    if not sysids or not all(1 <= v <= 255 for v in sysids):
+        raise ValueError(f"--gcs-sysid takes system ids 1-255, got {args.gcs_sysid!r}")
+    return FlightSettings(altitude_m=args.altitude, heading_deg=args.heading, mode=args.mode, gcs_sysids=sysids)
 
 
 def run(args) -> int:

@@ -37,12 +37,19 @@ class QuadState:
         return dict(zip(QUAD_STATES, (float(v) for v in self.values)))
 
 
+# the largest magnitude each field can have on a multicopter (beyond: a broken or hostile message)
+PHYSICAL_LIMITS = {
+    "ATTITUDE": {"roll": math.pi, "pitch": math.pi / 2, "yaw": 2 * math.pi, "rollspeed": 35.0, "pitchspeed": 35.0},
+    "LOCAL_POSITION_NED": {"x": 1e5, "y": 1e5, "z": 1e4, "vx": 100.0, "vy": 100.0, "vz": 100.0},
+}
+
+
 class StateEstimator:
     """Keeps the latest ATTITUDE and LOCAL_POSITION_NED; `estimate()` combines them.
 
     `estimate()` returns None while either message is missing, older than `max_age_s` (vehicle
-    time) relative to the other, or holds a non-finite number: the controller never acts on a
-    broken state.
+    time) relative to the other; a message with a non-finite number or one outside physical ranges
+    (PHYSICAL_LIMITS) is refused (counted in `rejected`): the controller never acts on a broken state.
     """
 
     def __init__(self, heading_rad: float = 0.0, max_age_s: float = 0.1) -> None:
@@ -54,13 +61,11 @@ class StateEstimator:
 
     def update(self, msg) -> None:
         kind = msg.get_type()
-        if kind == "ATTITUDE":
-            fields = (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed)
-        elif kind == "LOCAL_POSITION_NED":
-            fields = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-        else:
+        limits = PHYSICAL_LIMITS.get(kind)
+        if limits is None:
             return
-        if not all(math.isfinite(v) for v in fields):
+        values = [getattr(msg, name) for name in limits]
+        if not all(math.isfinite(v) and abs(v) <= limits[n] for n, v in zip(limits, values)):
             self.rejected += 1
             return
         if kind == "ATTITUDE":

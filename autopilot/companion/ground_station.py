@@ -1,7 +1,8 @@
 """Requests a ground station addresses to the companion itself (component 191, routed by the
 autopilot): COMMAND_LONG / COMMAND_INT DO_REPOSITION and mission uploads. Each becomes a new
 mission for `on_mission(waypoints) -> None | reason`; every request is answered (COMMAND_ACK,
-MISSION_ACK)."""
+MISSION_ACK). Only the ground stations the user allows (`gcs_sysids`, default 255 as MAVProxy and
+QGroundControl use) may change the mission; others are denied and logged."""
 
 from __future__ import annotations
 
@@ -14,8 +15,10 @@ from autopilot.vehicle.mission import MissionReceiver
 
 
 class GroundStationServer:
-    def __init__(self, vehicle, status, log) -> None:
+    def __init__(self, vehicle, status, log, gcs_sysids: tuple[int, ...] = (255,)) -> None:
         self.vehicle, self.status, self.log = vehicle, status, log
+        self.gcs_sysids = tuple(gcs_sysids)
+        self.refused = 0  # requests from systems that are not allowed
         # set by the flight: called with a new mission (list of Waypoint); returns None to accept
         # or the reason to refuse
         self.on_mission = None
@@ -27,6 +30,25 @@ class GroundStationServer:
 
     def handle(self, msg) -> None:
         kind = msg.get_type()
+        if not (kind.startswith("MISSION_") or kind in ("COMMAND_LONG", "COMMAND_INT")):
+            return  # e.g. the autopilot's COMMAND_ACKs to the companion: not requests
+        if msg.get_srcSystem() == self.vehicle.target_system:
+            return  # the autopilot answering the companion (mission download), not a ground station
+        if msg.get_srcSystem() not in self.gcs_sysids:
+            self.refused += 1
+            if self.refused == 1 or self.refused % 100 == 0:
+                self.log(
+                    f"ignored {kind} from system {msg.get_srcSystem()}: not an allowed ground station "
+                    f"(--gcs-sysid {','.join(map(str, self.gcs_sysids))}); {self.refused} so far",
+                    "warning",
+                )
+            if kind in ("COMMAND_LONG", "COMMAND_INT"):
+                self.vehicle.send(
+                    self.vehicle.mav.command_ack_encode(
+                        msg.command, M.MAV_RESULT_DENIED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                    )
+                )
+            return
         if kind.startswith("MISSION_"):
             self._receiver.handle(msg)
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
@@ -44,7 +66,9 @@ class GroundStationServer:
         else:
             lat_e7, lon_e7, alt = msg.x, msg.y, msg.z
         home = self.status.home_e7
-        if home is None or not math.isfinite(lat_e7 + lon_e7 + alt):
+        if home is None or not all(math.isfinite(v) for v in (lat_e7, lon_e7, alt)):
+            return M.MAV_RESULT_DENIED
+        if abs(lat_e7) > 90e7 or abs(lon_e7) > 180e7:
             return M.MAV_RESULT_DENIED
         north, east = local_ne_e7(lat_e7, lon_e7, home)
         try:

@@ -54,6 +54,7 @@ async def prepare(c: Companion) -> None:
     estimate = c.estimator.estimate()
     if status.armed and status.in_air(estimate.altitude_m if estimate else None) and status.guided:
         c.log(f"already flying in {status.mode_name}: taking over from here")
+        status.lock_home()
     else:
         await _set_mode_with_retries(c, "GUIDED")
         await _arm_with_retries(c)
@@ -117,6 +118,7 @@ async def _arm_with_retries(c: Companion) -> None:
     while True:
         try:
             await c.vehicle.arm()
+            c.status.lock_home()  # the mission is relative to home: it stays where it was at arming
             c.log("armed")
             return
         except CommandRefused as e:

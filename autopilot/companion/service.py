@@ -41,7 +41,7 @@ class Companion:
         heading = 0.0 if settings.heading_deg is None else math.radians(settings.heading_deg)
         self.estimator = StateEstimator(heading)
         self.status = VehicleStatus()
-        self.ground_station = GroundStationServer(vehicle, self.status, self.log)
+        self.ground_station = GroundStationServer(vehicle, self.status, self.log, settings.gcs_sysids)
         self.stop_requested = asyncio.Event()  # set by SIGINT / SIGTERM handlers: land and finish
         self._new_position = asyncio.Event()
         self.cycle = 0  # control cycles since start, all flights
@@ -67,6 +67,9 @@ class Companion:
             self.estimator.update(msg)
             if kind == "LOCAL_POSITION_NED":
                 self._new_position.set()
+        elif kind == "HOME_POSITION":
+            if (problem := self.status.update_home(msg)) is not None and self.status.home_refused in (1, 10, 100):
+                self.log(f"{problem} ({self.status.home_refused} so far)", "warning")
         elif (text := self.status.update(msg)) is not None:
             self.log(f"vehicle: {text}", "warning" if msg.severity <= 4 else "info")
 

@@ -24,6 +24,7 @@ class FlightSettings:
     takeoff_timeout_s: float = 60.0  # wall seconds to reach the flight altitude
     climb_gain_per_s: float = 1.0  # altitude loop: climb-rate request per metre of altitude error
     max_climb_mps: float = 0.5  # altitude loop: largest climb or descent rate requested
+    gcs_sysids: tuple[int, ...] = (255,)  # ground stations allowed to change the mission (MAVProxy, QGC: 255)
     request_truth: bool = True  # ask for SIM_STATE (ground truth; simulators only, a refusal is fine)
 
     def __post_init__(self) -> None:

@@ -14,6 +14,8 @@ class VehicleStatus:
         self.heartbeat = None  # the autopilot's latest HEARTBEAT (component 1)
         self.landed_state: int | None = None  # EXTENDED_SYS_STATE
         self.home_e7: tuple[int, int] | None = None  # HOME_POSITION latitude, longitude (degE7)
+        self.home_locked = False  # fixed at arming: later HOME_POSITIONs that move it are refused
+        self.home_refused = 0
         self.last_statustext = ""
 
     def update(self, msg) -> str | None:
@@ -22,13 +24,29 @@ class VehicleStatus:
         if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             self.heartbeat = msg
         elif kind == "HOME_POSITION":
-            self.home_e7 = (msg.latitude, msg.longitude)
+            self.update_home(msg)
         elif kind == "EXTENDED_SYS_STATE":
             self.landed_state = msg.landed_state
         elif kind == "STATUSTEXT":
             text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
             self.last_statustext = text.rstrip("\x00")
             return self.last_statustext
+        return None
+
+    def lock_home(self) -> None:
+        """From now on home stays where it is (the mission is relative to it)."""
+        self.home_locked = self.home_e7 is not None
+
+    def update_home(self, msg) -> str | None:
+        """Take a HOME_POSITION; returns why it was refused (None: taken)."""
+        lat, lon = msg.latitude, msg.longitude
+        if not (isinstance(lat, int) and isinstance(lon, int) and abs(lat) <= 90e7 and abs(lon) <= 180e7):
+            self.home_refused += 1
+            return f"refused a HOME_POSITION outside the Earth ({lat}, {lon})"
+        if self.home_locked and (abs(lat - self.home_e7[0]) > 10 or abs(lon - self.home_e7[1]) > 10):  # ~1 m
+            self.home_refused += 1
+            return f"refused a HOME_POSITION that moves home in flight (to {lat / 1e7:.7f}, {lon / 1e7:.7f})"
+        self.home_e7 = (lat, lon)
         return None
 
     @property

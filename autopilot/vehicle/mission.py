@@ -13,6 +13,7 @@ waypoints (`autopilot.companion.missions.waypoints_from_items`).
 from __future__ import annotations
 
 import asyncio
+import math
 
 from autopilot.link import mavlink
 
@@ -69,7 +70,13 @@ class MissionReceiver:
             if msg.seq != len(self.items):
                 self.vehicle.send(mav.mission_request_int_encode(*peer, len(self.items), 0))
                 return
+            if not all(math.isfinite(float(v)) for v in (msg.x, msg.y, msg.z)):
+                self._ack(M.MAV_MISSION_INVALID)  # NaN or inf: never a waypoint
+                return
             if kind == "MISSION_ITEM":  # float degrees: as MISSION_ITEM_INT
+                if abs(msg.x) > 90.0 or abs(msg.y) > 180.0:
+                    self._ack(M.MAV_MISSION_INVALID)
+                    return
                 msg.x, msg.y = int(msg.x * 1e7), int(msg.y * 1e7)
             self.items.append(msg)
             if len(self.items) < self.count:

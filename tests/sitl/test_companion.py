@@ -331,3 +331,52 @@ def test_mission_uploaded_to_the_companion_replaces_the_mission(pipeline, tmp_pa
     assert summary.result == "complete"
     reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
     assert [(round(d["north_m"], 1), round(d["east_m"], 1)) for d in reached] == [(0.0, 1.0), (-1.0, 1.0)]
+
+
+def test_hostile_messages_in_flight_neither_stop_nor_hijack_the_companion(pipeline, tmp_path):
+    """Mid-leg, over real sockets: a DO_REPOSITION from a system that is not an allowed ground
+    station (altitude 1e9 m), a mission upload whose item has x = inf, a HOME_POSITION spoofed as the
+    vehicle that moves home 1000 km, garbage bytes. The flight completes the mission it was given."""
+    import threading
+
+    r, _ = pipeline
+    model = load_model(r["model"])
+    port, port2 = free_udp_port(), free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    rogue = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port2}", source_system=77, source_component=190)
+    spoof = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)  # pretends to be the vehicle
+
+    def inf_upload():
+        gcs.mav.mission_count_send(1, 191, 2, 0)
+        gcs.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST"], blocking=True, timeout=5)
+        gcs.mav.mission_item_send(1, 191, 0, 6, 16, 0, 1, 0, 0, 0, 0, float("inf"), 8.0, 2.0)
+        return gcs.recv_match(type="MISSION_ACK", blocking=True, timeout=5)
+
+    def attack(controller, state, cycle):
+        rogue.mav.command_int_send(1, 191, 6, 192, 0, 0, -1, 0, 0, 0, 473977420, 85455940, 1e9)
+        rogue.write(bytes(range(256)) * 4)  # garbage on the wire
+        rogue.write(spoof.home_position_encode(int(10e7), int(10e7), 0, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0).pack(spoof))
+        result = {}
+        thread = threading.Thread(target=lambda: result.update(ack=inf_upload()))
+        thread.start()
+        return thread, result
+
+    ready, attacked = once_past(0.5, attack)
+    try:
+        links = ["--link", f"udpout:127.0.0.1:{port}", "--link", f"udpout:127.0.0.1:{port2}"]
+        with sitl_process(links) as sitl:
+            assert gcs.wait_heartbeat(timeout=10) is not None and rogue.wait_heartbeat(timeout=10) is not None
+            summary, log = _fly(sitl.url, model, [Waypoint(3.0, 0.0)], tmp_path / "hostile.mcap", ready)
+        thread, result = attacked["result"]
+        thread.join(timeout=10)
+    finally:
+        gcs.close()
+        rogue.close()
+    assert summary.result == "complete"
+    reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
+    assert [(d["north_m"], d["east_m"]) for d in reached] == [(3.0, 0.0)]  # the mission it was given
+    texts = [m.data["text"] for m in read_log(log, topics=["/log"])]
+    assert any("ignored COMMAND_INT from system 77" in t for t in texts), texts
+    assert any("refused a HOME_POSITION" in t for t in texts), texts
+    assert result["ack"] is not None and result["ack"].type == mavutil.mavlink.MAV_MISSION_INVALID
+    assert not any(m.data["type"] == "SET_POSITION_TARGET_LOCAL_NED" for m in read_log(log, topics=["/mavlink/out"]))
