@@ -96,6 +96,12 @@ class ExcitationPilot:
         return (float(a[0]), float(a[1])), None
 
 
+# the waypoint objective's weights (control.presets.waypoint_objective): the damping -w |v|^2 sets the
+# final approach's time constant, about sqrt(w) s (the last metre takes ~2.3 sqrt(w) s to 10 cm)
+VELOCITY_WEIGHT_S2 = 1.0
+RATE_WEIGHT = 5.0  # on changes of the attitude targets between steps
+
+
 class WaypointController:
     """The learned-GP MPC over waypoints given north/east/down from home (converted to the heading
     frame). A waypoint counts as reached within `tolerance_m`; the next one is the objective in the
@@ -116,8 +122,8 @@ class WaypointController:
         model=None,
         max_stale_cycles: int = 3,
         max_leg_s: float = 120.0,
-        velocity_weight: float = 1.5,
-        rate_weight: float = 5.0,
+        velocity_weight: float = VELOCITY_WEIGHT_S2,
+        rate_weight: float = RATE_WEIGHT,
     ) -> None:
         if at_end not in ("land", "hover"):
             raise ValueError(f"--at-end must be land or hover, got {at_end!r}")

@@ -15,6 +15,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.companion.controllers import RATE_WEIGHT, VELOCITY_WEIGHT_S2
 from autopilot.companion.missions import Fence
 from autopilot.companion.planning import planner_for
 from autopilot.control.presets import waypoint_objective
@@ -39,7 +40,7 @@ def closed_loop(
     """Fly the planner against the model (heading north, from rest at the origin: x, y = north, east)."""
     fence = Fence.box(*fence_m)
     planner = planner_for(model, 0.0, fence, speed_limit_mps=speed_limit_mps)
-    objectives = [waypoint_objective(n, e, 1.5, 5.0) for n, e in waypoints_m]  # as WaypointController
+    objectives = [waypoint_objective(n, e, VELOCITY_WEIGHT_S2, RATE_WEIGHT) for n, e in waypoints_m]
     x = np.zeros(len(QUAD_STATES))
     reached, max_speed, outside, relaxed, fallbacks, cycles = 0, 0.0, 0.0, 0, 0, 0
     for cycles in range(1, max_cycles + 1):  # noqa: B007  (the count is reported)

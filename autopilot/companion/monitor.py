@@ -11,7 +11,7 @@ from ATTITUDE and LOCAL_POSITION_NED) and the planner's status, and trips on any
   reaction time (p + v t_react + v |v| / (2 a_brake)), outside the companion's fence: physics,
   not the model, so it trips before the fence, in time for the autopilot to brake;
 - planner: `fallback_cycles` fallbacks in a row (the planner has lost the plot);
-- outside the data: tilt, rates or velocity outside the range the model was trained on (widened by
+- outside the data: tilt or velocity outside the range the model was trained on (widened by
   `data_margin` of its span) for `data_cycles` cycles: the model's predictions there are guesses.
 
 A trip asks for a *hold*: the autopilot's own position controller holds a point (GUIDED position
@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from autopilot.companion.missions import Fence
 from autopilot.geometry import from_heading_frame
-from autopilot.vocabulary import PITCH, POSITION, RATES, ROLL, TILT, VELOCITY, VX, VY, X, Y
+from autopilot.vocabulary import PITCH, POSITION, QUAD_STATES, ROLL, TILT, VELOCITY, VX, VY, X, Y
 
 GRAVITY_MPS2 = 9.80665
 
@@ -50,8 +50,10 @@ class MonitorLimits:
     reaction_s: float = 0.3  # the autopilot's reaction to the hold (ArduCopter responds ~0.16 s late)
     brake_mps2: float = 2.5  # deceleration the autopilot's position controller achieves
     fallback_cycles: int = 10  # consecutive planner fallbacks that trip
-    data_margin: float = 0.2  # widening of the training data's range, fraction of its span
-    data_cycles: int = 5  # consecutive cycles outside the data that trip
+    # widening of the training data's range (fraction of its span) beyond which tilt or velocity
+    # count as outside the data; the rates are not judged (differenced, spiky at every turn)
+    data_margin: float = 0.5
+    data_cycles: int = 10  # consecutive cycles outside the data that trip
     clear_s: float = 2.0  # vehicle time without any condition before the mission resumes
     second_trip_s: float = 60.0  # a second trip within this long after the first lands
     hold_inset_m: float = 0.5  # the hold point is at least this far inside the fence
@@ -145,12 +147,13 @@ class SafetyMonitor:
             lo, hi = self.data_min[: len(x)], self.data_max[: len(x)]
             span = hi - lo
             judged = np.zeros(len(x), dtype=bool)
-            for sl in (TILT, RATES, VELOCITY):
+            for sl in (TILT, VELOCITY):
                 judged[sl] = True
             out = judged & ((x < lo - lim.data_margin * span) | (x > hi + lim.data_margin * span))
             s["data"] = s["data"] + 1 if out.any() else 0
             if s["data"] >= lim.data_cycles:
-                reasons.append("the state is outside the range the model was trained on")
+                names = ", ".join(f"{QUAD_STATES[i]} {x[i]:.2f}" for i in np.flatnonzero(out))
+                reasons.append(f"the state is outside the range the model was trained on ({names})")
         return reasons
 
     def _hold_point(self, x: NDArray) -> tuple[float, float]:

@@ -10,6 +10,7 @@ import math
 import time
 from typing import TYPE_CHECKING
 
+from autopilot.companion.streams import StreamKeeper
 from autopilot.link.modes import COPTER_MODES
 from autopilot.vehicle import CommandRefused, VehicleError
 
@@ -31,12 +32,12 @@ async def wait_until(condition, timeout_s: float, what: str, stop: asyncio.Event
 async def prepare(c: Companion) -> None:
     """Streams, EKF origin, guided mode, arming with retries, takeoff to the flight altitude."""
     v, s, status = c.vehicle, c.settings, c.status
-    for name, hz in (
-        ("ATTITUDE", s.telemetry_rate_hz),
-        ("LOCAL_POSITION_NED", s.telemetry_rate_hz),
-        ("EXTENDED_SYS_STATE", 5),
-    ):
+    kept = {"ATTITUDE": s.telemetry_rate_hz, "LOCAL_POSITION_NED": s.telemetry_rate_hz}
+    for name, hz in (*kept.items(), ("EXTENDED_SYS_STATE", 5)):
         await v.set_message_interval(name, hz)
+    if c.streams is None:  # kept at these rates for the whole flight (a router may change them)
+        c.streams = StreamKeeper(v, kept, c.log)
+        v.observers.append(c.streams.observe)
     for name, hz in (("HOME_POSITION", 0.5), ("SIM_STATE", s.control_rate_hz if s.request_truth else 0)):
         if hz:
             try:
@@ -73,8 +74,24 @@ async def prepare(c: Companion) -> None:
     c.log(f"holding heading {math.degrees(c.estimator.heading_rad):.1f} deg; x forward, y right")
 
 
-async def check_telemetry_rates(c: Companion, window_s: float = 1.0) -> None:
-    """ATTITUDE and LOCAL_POSITION_NED at least at the control rate, measured in vehicle time."""
+async def check_telemetry_rates(c: Companion, window_s: float = 1.0, attempts: int = 3) -> None:
+    """ATTITUDE and LOCAL_POSITION_NED at least at the control rate, measured in vehicle time; when
+    slower (a router changed them), asked for again and measured again, `attempts` times."""
+    for attempt in range(1, attempts + 1):
+        try:
+            return await _measure_rates(c, window_s)
+        except VehicleError as e:
+            if attempt == attempts or "too slow" not in str(e):
+                raise
+            c.log(f"{e}: asking for the streams again ({attempt}/{attempts - 1})", "warning")
+            for name, hz in (
+                ("ATTITUDE", c.settings.telemetry_rate_hz),
+                ("LOCAL_POSITION_NED", c.settings.telemetry_rate_hz),
+            ):
+                await c.vehicle.set_message_interval(name, hz)
+
+
+async def _measure_rates(c: Companion, window_s: float) -> None:
     need = c.settings.control_rate_hz
     stamps = {"ATTITUDE": [], "LOCAL_POSITION_NED": []}
 

@@ -29,6 +29,7 @@ from autopilot.companion.monitor import SafetyMonitor, Verdict
 from autopilot.companion.preflight import prepare, wait_until
 from autopilot.companion.settings import FlightSettings, FlightSummary
 from autopilot.companion.status import VehicleStatus
+from autopilot.companion.streams import StreamKeeper
 from autopilot.vehicle import CommandRefused, CommandTimeout, Vehicle
 
 
@@ -46,6 +47,7 @@ class Companion:
         self._new_position = asyncio.Event()
         self.cycle = 0  # control cycles since start, all flights
         self.monitor: SafetyMonitor | None = None  # set by `fly` (the mission's box and fence)
+        self.streams: StreamKeeper | None = None  # set by `prepare`: keeps the telemetry rates
         self._last_status: str | None = None  # the planner's status in the previous cycle
         self._safety_land = False
         vehicle.observers.append(self._observe)
@@ -176,6 +178,8 @@ class Companion:
             state = self.estimator.estimate()
             if state is None:
                 continue
+            if self.streams is not None:
+                self.streams.check(state.t_s)
             if next_tick is None:
                 next_tick = state.t_s
             if state.t_s < next_tick - tol:

@@ -380,3 +380,42 @@ def test_hostile_messages_in_flight_neither_stop_nor_hijack_the_companion(pipeli
     assert any("refused a HOME_POSITION" in t for t in texts), texts
     assert result["ack"] is not None and result["ack"].type == mavutil.mavlink.MAV_MISSION_INVALID
     assert not any(m.data["type"] == "SET_POSITION_TARGET_LOCAL_NED" for m in read_log(log, topics=["/mavlink/out"]))
+
+
+def mavproxy_between(master_url: str, out_port: int, workdir: Path):
+    """MAVProxy routing `master_url` to udp 127.0.0.1:`out_port`, with its default stream settings
+    (it asks for every stream at 4 Hz, again every 15 s)."""
+    exe = Path(sys.executable).with_name("mavproxy.py")
+    cmd = [
+        sys.executable,
+        str(exe),
+        "--master",
+        master_url.replace("tcp:", "tcp:", 1),
+        "--out",
+        f"udp:127.0.0.1:{out_port}",
+    ]
+    cmd += ["--daemon", "--non-interactive", "--state-basedir", str(workdir)]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=workdir)
+
+
+def test_flight_through_mavproxy_with_default_stream_settings(pipeline, tmp_path):
+    """Free-running at twice real time, so that MAVProxy's 4 Hz requests (every 15 s wall) land in
+    flight: the companion notices the slow stream, asks again and completes the mission."""
+    from autopilot.experiments.pipeline import RECTANGLE
+
+    r, _ = pipeline
+    model = load_model(r["model"])
+    port = free_udp_port()
+    with sitl_process(speedup=2.0, lockstep=False) as sitl:
+        router = mavproxy_between(sitl.url, port, tmp_path)
+        try:
+            summary, log = _fly(f"udpin:127.0.0.1:{port}", model, list(RECTANGLE), tmp_path / "mavproxy.mcap")
+        finally:
+            router.terminate()
+            router.wait(timeout=10)
+    texts = [m.data["text"] for m in read_log(log, topics=["/log"])]
+    print("\n".join(texts))
+    assert summary.result == "complete"
+    reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
+    assert len(reached) == 4
+    assert any("asking the vehicle again" in t or "asking for the streams again" in t for t in texts)

@@ -96,9 +96,9 @@ def test_a_streak_of_planner_fallbacks_trips():
 def test_leaving_the_training_data_trips():
     lo = np.array([-0.3, -0.3, -2, -2, -1, -1, -5, -5, -0.3, -0.3])
     m = SafetyMonitor(0.0, None, lo, -lo)
-    assert run(m, [state(roll=0.35)] * 10)[-1].action == "fly"  # inside the 20 % widening
-    v = run(m, [state(roll=0.5)] * 5, t0=1.0)
-    assert v[-1].action == "hold" and "outside the range the model was trained on" in v[-1].reason
+    assert run(m, [state(roll=0.55)] * 20)[-1].action == "fly"  # inside the 50 % widening
+    v = run(m, [state(roll=0.65)] * 10, t0=1.0)
+    assert v[-1].action == "hold" and "outside the range the model was trained on (roll_rad 0.65)" in v[-1].reason
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
