@@ -88,3 +88,33 @@ def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, tmp_
     assert m["max_speed_mps"] <= 1.5
     assert m["fence_breach_m"] <= 1.0
     assert summary.result in ("safety", "complete")
+
+
+def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_binary, tmp_path):
+    """MAVProxy between ArduCopter and the companion asks for every stream at 4 Hz (again every
+    15 s); the companion asks again for what it needs and flies the rectangle."""
+    from tests.sitl.conftest import free_udp_port
+    from tests.sitl.test_companion import mavproxy_between
+
+    model, _ = train_and_check(load_table(DATA), quadrotor_layout(), settings_for("quadrotor", num_restarts=3))
+    port = free_udp_port()
+    with arducopter_process(instance=14, speedup=1.0, log_path=tmp_path / "arducopter.log") as ac:
+        router = mavproxy_between(ac.url, port, tmp_path)
+        try:
+            summary, log = fly(
+                f"udpin:127.0.0.1:{port}",
+                FlightSettings(),
+                model,
+                list(RECTANGLE),
+                tmp_path / "mavproxy.mcap",
+                Fence.box(*FENCE_BOX_M),
+                say=print,
+                rerun="none",
+            )
+        finally:
+            router.terminate()
+            router.wait(timeout=10)
+    m = flight_metrics(log)
+    print(m)
+    assert summary.result == "complete"
+    assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
