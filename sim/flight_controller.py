@@ -45,6 +45,11 @@ def default_params() -> dict[str, float]:
         "PILOT_TKOFF_SPD": 100.0,  # cm/s: not ArduCopter's exact takeoff profile, a simple climb rate
         "LAND_SPEED": 50.0,  # cm/s: final descent rate in LAND
         "DISARM_DELAY": 10.0,  # s: landed and idle this long disarms
+        # angle loop gains, 1/s. ArduCopter's default is 4.5 behind its input shaping (ATC_INPUT_TC 0.15 s);
+        # this controller has no shaping: 5.0 matches the firmware's response to the same targets
+        # (scripts/attitude_response.py: lag, gain and 63 % step time within 20 %, docs/quadrotor.md)
+        "ATC_ANG_RLL_P": 5.0,
+        "ATC_ANG_PIT_P": 5.0,
         "ATC_RATE_RP_MAX": 360.0,  # deg/s: roll and pitch rate limit
         "ATC_RATE_Y_MAX": 90.0,  # deg/s: yaw rate limit
     }
@@ -287,7 +292,7 @@ class FlightController:
         err = euler_cmd - truth.euler_rad
         err[2] = wrap_pi(err[2])
         rp_max, y_max = math.radians(p["ATC_RATE_RP_MAX"]), math.radians(p["ATC_RATE_Y_MAX"])
-        rate_cmd = np.array([6.0, 6.0, 3.0]) * err + rate_ff
+        rate_cmd = np.array([p["ATC_ANG_RLL_P"], p["ATC_ANG_PIT_P"], 3.0]) * err + rate_ff
         rate_cmd = clip(rate_cmd, [-rp_max, -rp_max, -y_max], [rp_max, rp_max, y_max])
         rates = truth.body_rates_radps
         rate_err = rate_cmd - rates
