@@ -9,6 +9,7 @@ the flight without landing (the pilot has the vehicle).
 from __future__ import annotations
 
 import asyncio
+import os
 import signal
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -223,7 +224,8 @@ def fly(
             out = log_path.with_name(f"{log_path.stem}-model{episode + 1}.npz")
             job = [str(p) for p in training_logs] + [str(log_path)]
             companion.log(f"re-learning the models from {len(job)} log(s) while hovering")
-            with ProcessPoolExecutor(1) as pool:
+            # at low priority: on a companion computer's few cores the control loop must win
+            with ProcessPoolExecutor(1, initializer=os.nice, initargs=(10,)) as pool:
                 future = asyncio.get_running_loop().run_in_executor(pool, retrain, job, str(out), episode)
                 hold = await companion.fly(HoldUntil(controller, future))
                 total.merge(hold)

@@ -94,7 +94,8 @@ def check_model(
     report["lengthscales"], r = lengthscales(model, limits)
     reasons += r
     if held_states:
-        report["heldout"], r = heldout_error(model, held_states, held_actions, limits)
+        judged = ("vx_mps", "vy_mps") if model.layout.state_names == QUAD_STATES else None
+        report["heldout"], r = heldout_error(model, held_states, held_actions, limits, judged)
         reasons += r
     if fly and model.layout.state_names == QUAD_STATES:
         report["closed_loop"], r = closed_loop(model)

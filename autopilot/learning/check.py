@@ -8,8 +8,11 @@
   overfits by explaining the data with wiggles and no noise (the collapse seen on ArduCopter data).
   A GP whose signal std is below `min_signal_to_noise` of its noise std adds nothing above the
   noise (with a linear prior mean the GP often switches itself off); its length-scales are moot;
-- held-out k-step error: the open-loop RMSE after the longest horizon, per state, at most
-  `max_rmse_fraction` of that state's spread (standard deviation) in the held-out data.
+- held-out k-step error: the open-loop RMSE after the longest horizon, per state, reported for
+  every state and judged for the `judged` ones (the constrained states: the quadrotor's velocities):
+  at most `max_rmse_fraction` of that state's spread (standard deviation) in the held-out data, or
+  `rmse_floor` when the held-out flight barely moved it (a hover has no spread to compare with).
+  Fast states (rates) are not judged at 25 steps: open loop they are noise after a second.
 
 Each check gives a dict of numbers and a list of failure reasons in the user's words.
 """
@@ -30,7 +33,8 @@ class CheckLimits:
     min_sign_fraction: float = 0.99  # of the training points with the expected effectiveness sign
     min_lengthscale: float = 0.25  # standardized units (data standard deviations)
     min_signal_to_noise: float = 0.25  # sigma_f / sigma_n below which a GP's length-scales are not judged
-    max_rmse_fraction: float = 0.5  # k-step RMSE / held-out standard deviation, per state
+    max_rmse_fraction: float = 0.5  # k-step RMSE / held-out standard deviation, per judged state
+    rmse_floor: float = 0.1  # a judged state's k-step RMSE this small always passes (its units)
     max_points: int = 4000  # effectiveness is evaluated on at most this many training points
 
 
@@ -80,8 +84,11 @@ def lengthscales(model: DynamicsModel, limits: CheckLimits = CheckLimits()):
     return report, reasons
 
 
-def heldout_error(model: DynamicsModel, states: list[NDArray], actions: list[NDArray], limits=CheckLimits()):
-    """({"steps": k, state: {rmse, std, fraction}}, reasons) at the longest held-out horizon."""
+def heldout_error(
+    model: DynamicsModel, states: list[NDArray], actions: list[NDArray], limits=CheckLimits(), judged=None
+):
+    """({"steps": k, state: {rmse, std, fraction}}, reasons) at the longest held-out horizon;
+    `judged`: the state names held to the limits (default all)."""
     rmse = multistep_rmse(model, states, actions)
     if not rmse:
         return {}, []
@@ -93,7 +100,9 @@ def heldout_error(model: DynamicsModel, states: list[NDArray], actions: list[NDA
         std = float(S[:, i].std())
         frac = rmse[k][n] / std if std > 0 else 0.0
         report[n] = {"rmse": rmse[k][n], "std": std, "fraction": frac}
-        if frac > limits.max_rmse_fraction:
+        if judged is not None and n not in judged:
+            continue
+        if frac > limits.max_rmse_fraction and rmse[k][n] > limits.rmse_floor:
             reasons.append(
                 f"{n}: the {k}-step prediction error on held-out data is {frac:.0%} of its spread "
                 f"(at most {limits.max_rmse_fraction:.0%})"
