@@ -1,8 +1,9 @@
 """Flight metrics from a companion log: one module for `autopilot logs inspect`, the quadrotor
 experiment script and the flight tests.
 
-Ground truth comes from SIM_STATE in /mavlink/in (simulators send it), positions relative to the
-latest HOME_POSITION (both in degE7, converted with the equirectangular formula of
+Ground truth comes from SIM_STATE in /mavlink/in (simulators send it; samples with non-finite
+fields are skipped), positions relative to the latest valid HOME_POSITION before the mission starts
+(both in degE7, converted with the equirectangular formula of
 `autopilot.mission`), rotated into the heading frame logged with /state. Without SIM_STATE the
 metrics fall back to the estimated state (/state) and say so (`truth_source`).
 
@@ -34,6 +35,15 @@ from logs.topics import plan_ms
 GRAVITY_MPS2 = 9.80665
 
 
+def number(value) -> float:
+    """A logged field as a float: numbers, and the strings 'nan' / 'inf' the recorder writes for
+    non-finite wire values; anything else is NaN."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
 def flight_metrics(path: str | Path, records=None) -> dict:
     """Waypoints reached, max speed, overshoot, leg times, cycle times, relaxations, deadline misses."""
     records = list(read_log(path)) if records is None else records
@@ -49,15 +59,23 @@ def flight_metrics(path: str | Path, records=None) -> dict:
         if m.topic == "/mavlink/in":
             kind, f = d.get("type"), d.get("fields", {})
             if kind == "HOME_POSITION":
-                home = (f["latitude"], f["longitude"])
+                lat, lon = number(f.get("latitude")), number(f.get("longitude"))
+                # the latest valid home before the mission starts (the companion fixes home at arming)
+                if abs(lat) <= 90e7 and abs(lon) <= 180e7 and (home is None or mission is None):
+                    home = (lat, lon)
             elif kind == "SIM_STATE" and home is not None:
+                values = [number(f.get(k)) for k in ("lat_int", "lon_int", "vn", "ve")]
+                if not all(math.isfinite(v) for v in values):
+                    continue  # a broken truth sample is not evidence either way
                 truth_t.append(m.vehicle_ns / 1e9)
-                truth_ne.append(local_ne_e7(f["lat_int"], f["lon_int"], home))
-                truth_v.append((f["vn"], f["ve"]))
+                truth_ne.append(local_ne_e7(values[0], values[1], home))
+                truth_v.append((values[2], values[3]))
         elif m.topic == "/state":
             heading = d.get("heading_rad", heading)
             v = dict(zip(d.get("names", []), d.get("values", [])))
-            if {"x_m", "y_m", "vx_mps", "vy_mps"} <= set(v):
+            if {"x_m", "y_m", "vx_mps", "vy_mps"} <= set(v) and all(
+                math.isfinite(number(v[k])) for k in ("x_m", "y_m", "vx_mps", "vy_mps")
+            ):
                 est_t.append(d["t_vehicle_s"])
                 est_xy.append((v["x_m"], v["y_m"]))
                 est_v.append((v["vx_mps"], v["vy_mps"]))

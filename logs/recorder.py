@@ -76,6 +76,12 @@ class Recorder:
         return self.record("/mavlink/in" if direction == "in" else "/mavlink/out", msg, t_vehicle_s)
 
     def _run(self) -> None:
+        try:
+            self._write_loop()
+        except BaseException as e:  # noqa: BLE001  (never silent: close() reports it and does not wait)
+            self.error = e
+
+    def _write_loop(self) -> None:
         last_flush = time.monotonic()
         while True:
             try:
@@ -101,7 +107,7 @@ class Recorder:
                             data=json.dumps(body, default=_to_json).encode(),
                             publish_time=vehicle_ns,
                         )
-                except (TypeError, ValueError, OSError, AttributeError) as e:
+                except Exception as e:  # noqa: BLE001  (any bad message is dropped and counted; the thread lives)
                     self.error = e
                     self.dropped += 1
                 for sink in self.sinks:
@@ -120,18 +126,32 @@ class Recorder:
         except OSError as e:
             self.error = e
 
-    def close(self) -> None:
-        """Drain the queue, record the counters and finish the file (idempotent)."""
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Drain the queue, record the counters and finish the file (idempotent). Never blocks for
+        longer than about `timeout_s`: if the writer thread has died (or hangs), what it wrote stays
+        readable as a truncated file and `error` says why."""
         if self._closed:
             return
         self._closed = True
         counters = {"t_vehicle_s": None, "dropped": self.dropped, "written": self.written}
         now = time.time_ns()
-        self._queue.put(("/recorder", counters, now, now))  # waits for room: the counters are never dropped
-        self._queue.put(_STOP)
-        self._thread.join()
-        self._writer.finish()
-        self._file.close()
+        deadline = time.monotonic() + timeout_s
+        for item in (("/recorder", counters, now, now), _STOP):  # the counters are dropped only if the thread is gone
+            while self._thread.is_alive():
+                try:
+                    self._queue.put(item, timeout=0.1)
+                    break
+                except queue.Full:
+                    if time.monotonic() > deadline:
+                        break
+        self._thread.join(timeout=max(0.0, deadline - time.monotonic()))
+        if self._thread.is_alive():
+            self.error = self.error or TimeoutError(f"the recorder's writer did not finish within {timeout_s} s")
+            return  # the file stays as the last flush left it (readable, truncated)
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
         for sink in self.sinks:
             try:
                 sink.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 
@@ -31,12 +32,23 @@ def add_parser(sub) -> list[str]:
     return ["logs"]
 
 
+def finite_json(value):
+    """NaN and inf as null: strict JSON for tools like jq (Python's json would write NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    return value
+
+
 def run(args) -> int:
     if args.logs_command == "inspect":
         from logs.inspect import format_summary, summarize
 
         summary = summarize(args.file)
-        print(json.dumps(summary) if args.json else format_summary(summary))
+        print(json.dumps(finite_json(summary)) if args.json else format_summary(summary))
     elif args.logs_command == "tlog":
         from logs.mavlink_log import export_tlog
 

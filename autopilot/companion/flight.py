@@ -225,13 +225,21 @@ def fly(
             job = [str(p) for p in training_logs] + [str(log_path)]
             companion.log(f"re-learning the models from {len(job)} log(s) while hovering")
             # at low priority: on a companion computer's few cores the control loop must win
-            with ProcessPoolExecutor(1, initializer=os.nice, initargs=(10,)) as pool:
+            pool = ProcessPoolExecutor(1, initializer=os.nice, initargs=(10,))
+            try:
                 future = asyncio.get_running_loop().run_in_executor(pool, retrain, job, str(out), episode)
                 hold = await companion.fly(HoldUntil(controller, future))
                 total.merge(hold)
                 if hold.result != "complete":
-                    break
-                new_model = load_model(future.result())
+                    break  # stopped, pilot, link: the worker is ended below, never waited for
+                try:
+                    new_model = load_model(future.result())
+                except Exception as e:  # noqa: BLE001  (training failed: fly on with the current model)
+                    companion.log(f"re-learning failed ({type(e).__name__}: {e}); keeping the current model", "error")
+                    companion.event("model_rejected", model=str(out), reason=str(e))
+                    continue
+            finally:
+                end_pool(pool)
             if (why := refusal(new_model)) is not None:
                 companion.log(f"the re-learned model {out} is not flown ({why}); keeping the current one", "warning")
                 companion.event("model_rejected", model=str(out), reason=why)
@@ -244,6 +252,15 @@ def fly(
 
     run = learning_loop if episodes > 1 else None
     return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight, run, rerun))
+
+
+def end_pool(pool: ProcessPoolExecutor) -> None:
+    """Shut a worker pool down without waiting for its work (Ctrl-C during re-learning must land at
+    once): the workers are terminated (ProcessPoolExecutor has no public handle on them)."""
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        if proc.is_alive():
+            proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 async def vehicle_home(companion: Companion, items: list) -> tuple[float, float]:

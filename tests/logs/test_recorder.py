@@ -132,3 +132,49 @@ def test_planner_cycles_with_numpy_plans_derive_a_scene_without_drops(tmp_path):
     assert rec.dropped == 0 and rec.error is None
     scenes = [m.data for m in read_log(path, topics=["/foxglove/scene"])]
     assert len(scenes) == 3 and len(scenes[0]["entities"][0]["lines"][0]["points"]) == 101
+
+
+class _Boom:
+    """Serializes by raising IndexError (as a malformed decoded message once did)."""
+
+    def tolist(self):
+        raise IndexError("list index out of range")
+
+
+def test_a_message_that_fails_to_serialize_is_dropped_and_the_writer_lives(tmp_path):
+    from logs.reader import read_log
+    from logs.recorder import Recorder
+
+    rec = Recorder(tmp_path / "boom.mcap")
+    rec.record("/log", {"t_vehicle_s": 1.0, "level": "info", "text": _Boom()})
+    rec.record("/log", {"t_vehicle_s": 2.0, "level": "info", "text": "after"})
+    rec.close()
+    assert rec.dropped == 1 and isinstance(rec.error, IndexError)
+    texts = [m.data["text"] for m in read_log(tmp_path / "boom.mcap", topics=["/log"])]
+    assert texts == ["after"]
+
+
+def test_close_does_not_block_when_the_writer_thread_died(tmp_path):
+    import time
+
+    from logs.reader import read_log
+    from logs.recorder import Recorder
+
+    class Dies:
+        def write(self, topic, message):
+            raise KeyboardInterrupt  # a BaseException: escapes the per-message handling
+
+        def close(self):
+            pass
+
+    rec = Recorder(tmp_path / "dead.mcap", queue_size=10, sinks=[Dies()])
+    rec.record("/log", {"t_vehicle_s": 1.0, "level": "info", "text": "first"})
+    rec._thread.join(timeout=5)
+    assert not rec._thread.is_alive()
+    for k in range(20):  # fills the queue: nobody drains it any more
+        rec.record("/log", {"t_vehicle_s": 2.0, "level": "info", "text": str(k)})
+    t0 = time.monotonic()
+    rec.close(timeout_s=2.0)
+    assert time.monotonic() - t0 < 3.0
+    assert isinstance(rec.error, KeyboardInterrupt)
+    assert [m.data["text"] for m in read_log(tmp_path / "dead.mcap", topics=["/log"])] == ["first"]
