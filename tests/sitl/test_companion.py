@@ -180,11 +180,42 @@ def test_sigint_to_autopilot_fly_lands_and_leaves_readable_logs(pipeline, tmp_pa
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=120)
     text = "".join(lines) + out
-    assert proc.returncode == 0, text
+    assert proc.returncode == 1, text  # the flight was stopped: not a success
     assert "landing" in text and "landed and disarmed" in text
-    assert json.loads(text.strip().splitlines()[-1])["result"] == "stopped"
+    assert "the flight ended early: stopped by Ctrl-C or SIGTERM (landed)" in text
+    summary = next(json.loads(t) for t in reversed(text.strip().splitlines()) if t.startswith("{"))
+    assert summary["result"] == "stopped"
     s = summarize(log)
     assert s["complete"] and s["dropped"] == 0 and s["topics"]["/state"]["count"] > 5
+
+
+def test_sigint_while_relearning_lands_at_once(pipeline, tmp_path):
+    """Ctrl-C while the models are re-learned between episodes (a worker process training, the
+    vehicle hovering): the companion lands without waiting for the training."""
+    r, _ = pipeline
+    log = tmp_path / "relearn.mcap"
+    with sitl_process() as sitl:
+        cmd = [sys.executable, "-m", "autopilot.cli", "fly", "--connect", sitl.url, "--model", r["model"]]
+        cmd += ["--waypoint", "1,0", "--episodes", "2", "--train-log", r["logs"]["collect"], "--log", str(log)]
+        cmd += ["--rerun", "none"]
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        lines = []
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if "re-learning the models" in line or not line:
+                break
+        t0 = time.time()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=120)
+        landed_s = time.time() - t0
+    text = "".join(lines) + out
+    assert "re-learning the models" in text, text
+    assert proc.returncode == 1 and "stopped by Ctrl-C" in text, text
+    assert "landed and disarmed" in text
+    assert "flying with the re-learned model" not in text
+    assert landed_s < 30.0, text  # lockstep landing from 2 m: seconds, not a training's worth
 
 
 def test_malformed_plan_file_is_refused_before_anything_arms(pipeline, tmp_path):
