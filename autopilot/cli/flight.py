@@ -82,6 +82,12 @@ def add_parser(sub) -> list[str]:
         help="a box geofence, m from home (default: the .plan's fence, else a box 2 m around home and the waypoints)",
     )
     f.add_argument(
+        "--keep-vehicle-fence",
+        action="store_true",
+        help="leave the autopilot's own fence as it is (default: before arming, set it 1 m outside the companion's "
+        "fence as a backstop, FENCE_ACTION brake, and restore the previous one after landing)",
+    )
+    f.add_argument(
         "--max-distance",
         type=float,
         default=100.0,
@@ -195,6 +201,7 @@ def run(args) -> int:
             rerun=args.rerun,
             force=args.force,
             max_distance_m=args.max_distance,
+            vehicle_fence=not args.keep_vehicle_fence,
             model_name=str(args.model),
         )
     print(json.dumps(summary.as_dict()))

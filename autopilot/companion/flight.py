@@ -27,9 +27,11 @@ from autopilot.companion.missions import (
 from autopilot.companion.model_check import refusal
 from autopilot.companion.monitor import MonitorLimits, SafetyMonitor
 from autopilot.companion.planning import planner_for
+from autopilot.companion.preflight import wait_until
 from autopilot.companion.service import Companion
 from autopilot.companion.settings import FlightSettings, FlightSummary
 from autopilot.companion.training import retrain
+from autopilot.companion.vehicle_fence import NoVehicleFence, arm_vehicle_fence, restore_vehicle_fence
 from autopilot.learning.model_file import load_model
 from autopilot.vehicle import Vehicle, VehicleError
 from autopilot.vehicle.mission import download_mission
@@ -75,6 +77,11 @@ async def fly_once(
         summary = await (companion.fly(controller) if run is None else run(companion, controller))
         if summary.result in ("complete", "stopped", "timeout", "safety"):
             await companion.land_and_disarm()
+            for hook in companion.after_landing:
+                try:
+                    await hook(companion)
+                except (VehicleError, TimeoutError) as e:
+                    say(f"after landing: {e}")
         elif summary.result == "pilot":
             say("the pilot has the vehicle: not landing")
     finally:
@@ -140,6 +147,7 @@ def fly(
     force: bool = False,
     model_name: str = "the model",
     max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M,
+    vehicle_fence: bool = True,
 ):
     """Fly a waypoint mission with the learned-GP MPC; returns (summary, log path).
     `waypoints` None: fly the mission stored on the vehicle (downloaded before arming).
@@ -150,7 +158,10 @@ def fly(
     A model that failed its check (`model_check.refusal`) is refused before connecting (ValueError)
     unless `force`. Without a `fence` the flight arms the default one (`missions.default_fence`,
     around home and the waypoints) and says so; waypoints farther than `max_distance_m` from home
-    are refused, before connecting, as are ground stations' mission changes outside the fence."""
+    are refused, before connecting, as are ground stations' mission changes outside the fence.
+    `vehicle_fence`: before arming, the autopilot's own fence is set 1 m outside the companion's
+    (`vehicle_fence.arm_vehicle_fence`) and the vehicle's previous one restored after landing;
+    False leaves the vehicle's fence as it is."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     reason = refusal(model)
@@ -181,6 +192,28 @@ def fly(
     else:
         check_mission(waypoints, fence, max_distance_m=max_distance_m)
         arm_fence()
+
+    async def backstop(companion: Companion) -> None:
+        """The autopilot's fence, 1 m outside the companion's, uploaded and read back before arming."""
+        await wait_until(lambda: companion.status.home_e7 is not None, 30.0, "waiting for the vehicle's home")
+        try:
+            armed = await arm_vehicle_fence(companion.vehicle, fence, companion.status.home_e7)
+        except NoVehicleFence as e:
+            companion.log(f"the vehicle has no geofence ({e}): flying without the autopilot's backstop", "warning")
+            companion.event("vehicle_fence", vertices_ne=None, params=None)
+            return
+        n = armed["vertices_ne"]
+        companion.log(
+            f"the autopilot's fence: {len(n)} vertices 1 m outside the companion's, "
+            f"FENCE_TYPE {armed['now']['FENCE_TYPE']:g}, FENCE_ACTION {armed['now']['FENCE_ACTION']:g} (brake), enabled"
+        )
+        companion.event("vehicle_fence", vertices_ne=n, params=armed["now"])
+
+        async def restore(c: Companion) -> None:
+            await restore_vehicle_fence(c.vehicle, armed["previous"])
+            c.log("the vehicle's previous fence is restored")
+
+        companion.after_landing.append(restore)
 
     def make(companion: Companion):
         heading = companion.estimator.heading_rad
@@ -251,7 +284,15 @@ def fly(
         return total
 
     run = learning_loop if episodes > 1 else None
-    return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight, run, rerun))
+    mission_preflight = preflight
+
+    async def preflight_all(companion: Companion) -> None:
+        if mission_preflight is not None:
+            await mission_preflight(companion)
+        if vehicle_fence:
+            companion.before_arming.append(backstop)
+
+    return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight_all, run, rerun))
 
 
 def end_pool(pool: ProcessPoolExecutor) -> None:

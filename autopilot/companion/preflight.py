@@ -58,6 +58,8 @@ async def prepare(c: Companion) -> None:
         status.lock_home()
     else:
         await _set_mode_with_retries(c, "GUIDED")
+        for hook in c.before_arming:  # e.g. the autopilot's own fence
+            await hook(c)
         await _arm_with_retries(c)
         await v.takeoff(s.altitude_m)
         c.log(f"taking off to {s.altitude_m:.1f} m")

@@ -50,6 +50,8 @@ class Companion:
         self.streams: StreamKeeper | None = None  # set by `prepare`: keeps the telemetry rates
         self._last_status: str | None = None  # the planner's status in the previous cycle
         self._safety_land = False
+        self.before_arming: list = []  # async hooks(companion) run by `prepare` just before arming
+        self.after_landing: list = []  # async hooks(companion) run once the vehicle has landed
         vehicle.observers.append(self._observe)
 
     # -- what the vehicle says ---------------------------------------------------------------

@@ -3,6 +3,9 @@
 - `download_mission(vehicle)`: the mission stored on the vehicle (MISSION_REQUEST_LIST ->
   MISSION_COUNT -> MISSION_REQUEST_INT per item -> MISSION_ITEM_INT, then MISSION_ACK), each
   request resent up to 3 times.
+- `upload_mission(vehicle, items, mission_type)`: items to the vehicle (MISSION_COUNT -> the vehicle
+  asks with MISSION_REQUEST_INT / MISSION_REQUEST -> MISSION_ITEM_INT -> MISSION_ACK), e.g. the
+  geofence (MAV_MISSION_TYPE_FENCE).
 - `MissionReceiver`: a ground station uploads a mission to the companion itself (MISSION_COUNT
   addressed to its component 191 -> it asks for each item -> MISSION_ACK), as ArduPilot routes it.
 
@@ -16,12 +19,13 @@ import asyncio
 import math
 
 from autopilot.link import mavlink
+from autopilot.vehicle.errors import VehicleError
 
 M = mavlink
 
 
-async def download_mission(vehicle, timeout_s: float = 1.5, attempts: int = 3) -> list:
-    """The vehicle's stored mission items (MISSION_ITEM_INT), in order."""
+async def download_mission(vehicle, timeout_s: float = 1.5, attempts: int = 3, mission_type: int = 0) -> list:
+    """The vehicle's stored mission items (MISSION_ITEM_INT), in order; `mission_type` 1: its fence."""
     mav, ts, tc = vehicle.mav, vehicle.target_system, vehicle.target_component
 
     async def ask(msg, kind: str, accept=lambda m: True):
@@ -37,14 +41,73 @@ async def download_mission(vehicle, timeout_s: float = 1.5, attempts: int = 3) -
                     return reply
         raise TimeoutError(f"no {kind} from the vehicle after {attempts} requests")
 
-    count = await ask(mav.mission_request_list_encode(ts, tc, 0), "MISSION_COUNT")
+    count = await ask(mav.mission_request_list_encode(ts, tc, mission_type), "MISSION_COUNT")
     items = []
     for seq in range(count.count):
         items.append(
-            await ask(mav.mission_request_int_encode(ts, tc, seq, 0), "MISSION_ITEM_INT", lambda m, s=seq: m.seq == s)
+            await ask(
+                mav.mission_request_int_encode(ts, tc, seq, mission_type),
+                "MISSION_ITEM_INT",
+                lambda m, s=seq: m.seq == s,
+            )
         )
-    vehicle.send(mav.mission_ack_encode(ts, tc, M.MAV_MISSION_ACCEPTED, 0))
+    vehicle.send(mav.mission_ack_encode(ts, tc, M.MAV_MISSION_ACCEPTED, mission_type))
     return items
+
+
+async def upload_mission(vehicle, items: list[dict], mission_type: int, timeout_s: float = 10.0) -> None:
+    """Upload MISSION_ITEM_INT items given as dicts (frame, command, param1..4, x, y, z), in order;
+    VehicleError when the vehicle denies it or stops asking."""
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    replies = vehicle.telemetry.listen(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"))
+    try:
+        await _upload(vehicle, items, mission_type, replies, deadline)
+    finally:
+        vehicle.telemetry.unlisten(replies)
+
+
+async def _upload(vehicle, items, mission_type, replies, deadline) -> None:
+    mav, ts, tc = vehicle.mav, vehicle.target_system, vehicle.target_component
+    loop = asyncio.get_running_loop()
+    vehicle.send(mav.mission_count_encode(ts, tc, len(items), mission_type))
+    last_sent = loop.time()
+    while loop.time() < deadline:
+        try:
+            reply = await asyncio.wait_for(replies.get(), 0.5)
+        except TimeoutError:
+            if loop.time() - last_sent > 2.0:  # nothing asked for: the count was lost
+                vehicle.send(mav.mission_count_encode(ts, tc, len(items), mission_type))
+                last_sent = loop.time()
+            continue
+        if reply.get_srcSystem() != ts or getattr(reply, "mission_type", mission_type) != mission_type:
+            continue
+        if reply.get_type() == "MISSION_ACK":
+            if reply.type != M.MAV_MISSION_ACCEPTED:
+                raise VehicleError(f"the vehicle refused the upload (MISSION_ACK {reply.type})")
+            return
+        if 0 <= reply.seq < len(items):
+            it = items[reply.seq]
+            vehicle.send(
+                mav.mission_item_int_encode(
+                    ts,
+                    tc,
+                    reply.seq,
+                    it["frame"],
+                    it["command"],
+                    0,
+                    1,
+                    it.get("param1", 0),
+                    it.get("param2", 0),
+                    it.get("param3", 0),
+                    it.get("param4", 0),
+                    int(it["x"]),
+                    int(it["y"]),
+                    float(it.get("z", 0)),
+                    mission_type,
+                )
+            )
+            last_sent = loop.time()
+    raise VehicleError("the vehicle did not finish the upload in time")
 
 
 class MissionReceiver:

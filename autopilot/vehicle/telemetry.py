@@ -29,6 +29,19 @@ class Telemetry:
         finally:
             self._subs[kind].remove(q)
 
+    def listen(self, kinds: tuple[str, ...], queue_size: int = 100) -> asyncio.Queue:
+        """A queue that receives every message of these types from now on (registered at once, so
+        no reply to a request sent next is missed); `unlisten` it when done."""
+        q: asyncio.Queue = asyncio.Queue(maxsize=queue_size)
+        for kind in kinds:
+            self._subs.setdefault(kind, []).append(q)
+        return q
+
+    def unlisten(self, q: asyncio.Queue) -> None:
+        for subs in self._subs.values():
+            if q in subs:
+                subs.remove(q)
+
     async def next(self, kind: str, timeout_s: float = 3.0):
         """The next message of a type (asyncio.TimeoutError after `timeout_s`)."""
         gen = self.subscribe(kind)
