@@ -258,7 +258,7 @@ def fly(
             job = [str(p) for p in training_logs] + [str(log_path)]
             companion.log(f"re-learning the models from {len(job)} log(s) while hovering")
             # at low priority: on a companion computer's few cores the control loop must win
-            pool = ProcessPoolExecutor(1, initializer=os.nice, initargs=(10,))
+            pool = ProcessPoolExecutor(1, initializer=_relearning_worker)
             try:
                 future = asyncio.get_running_loop().run_in_executor(pool, retrain, job, str(out), episode)
                 hold = await companion.fly(HoldUntil(controller, future))
@@ -293,6 +293,16 @@ def fly(
             companion.before_arming.append(backstop)
 
     return asyncio.run(fly_once(connect, settings, log_path, make, say, companion_ready, preflight_all, run, rerun))
+
+
+def _relearning_worker() -> None:
+    """A re-learning worker: low priority (the control loop must win the cores), and none of the
+    parent's signal handling. A forked child inherits asyncio's wakeup fd: a SIGTERM to the worker
+    would otherwise reach the parent's loop as its own SIGTERM and stop the flight."""
+    os.nice(10)
+    signal.set_wakeup_fd(-1)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends this worker
 
 
 def end_pool(pool: ProcessPoolExecutor) -> None:

@@ -13,6 +13,7 @@ from autopilot.experiments.pipeline import RECTANGLE
 from autopilot.learning.dataset import load_table
 from autopilot.learning.presets import quadrotor_layout
 from logs.metrics import flight_metrics
+from logs.reader import read_log
 from sim.ardupilot import arducopter_process
 
 pytestmark = pytest.mark.ardupilot
@@ -88,6 +89,11 @@ def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, tmp_
     assert m["max_speed_mps"] <= 1.5
     assert m["fence_breach_m"] <= 1.0
     assert summary.result in ("safety", "complete")
+    # the autopilot's own fence (1 m outside the companion's) was armed before the vehicle was
+    fences = [r.data for r in read_log(log, topics=["/mission"]) if r.data["event"] == "vehicle_fence"]
+    assert fences and fences[0]["params"]["FENCE_ENABLE"] == 1 and int(fences[0]["params"]["FENCE_TYPE"]) & 4
+    texts = [r.data["text"] for r in read_log(log, topics=["/log"])]
+    assert texts.index(next(t for t in texts if t.startswith("the autopilot's fence"))) < texts.index("armed")
 
 
 def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_binary, tmp_path):
