@@ -99,8 +99,8 @@ def add_parser(sub) -> list[str]:
         type=int,
         default=1,
         help="fly the mission N times, re-learning the models after each from --train-log files plus this flight "
-        "(the paper's learning loop; default 1). Experimental: models re-learned with the MPC's own flight data "
-        "currently fly worse (see docs/quadrotor.md)",
+        "(the paper's learning loop, Algorithm 1; default 1). The vehicle hovers at the last waypoint while a "
+        "worker re-learns; a re-learned model that fails its check is not flown (the current one stays)",
     )
     f.add_argument(
         "--train-log", action="append", default=[], type=Path, help="earlier logs to learn from (repeatable)"
