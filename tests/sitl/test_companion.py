@@ -24,6 +24,7 @@ from autopilot.experiments.pipeline import run_pipeline  # noqa: E402
 from autopilot.geometry import offset_latlon  # noqa: E402
 from autopilot.learning.model_file import load_model  # noqa: E402
 from logs.inspect import summarize  # noqa: E402
+from logs.metrics import flight_metrics  # noqa: E402
 from logs.reader import read_log  # noqa: E402
 from sim.process import sitl_process  # noqa: E402
 from tests.sitl.conftest import ROOT, free_udp_port  # noqa: E402
@@ -450,3 +451,104 @@ def test_flight_through_mavproxy_with_default_stream_settings(pipeline, tmp_path
     reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
     assert len(reached) == 4
     assert any("asking the vehicle again" in t or "asking for the streams again" in t for t in texts)
+
+
+def _hostile_frames(seed: int, n: int):
+    """`n` hostile byte strings: garbage, frames with a bad CRC, truncated frames, the vehicle's own
+    message types spoofed as system 1 with NaN, inf and out-of-range fields, and other systems'
+    messages and commands for the companion. (Valid in-range messages spoofed as the vehicle are not
+    hostile input a companion can tell apart without signing, so they are left out.)"""
+    import random
+
+    rnd = random.Random(seed)
+    spoof = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    bad = [float("nan"), float("inf"), float("-inf"), 1e30, -1e30]
+    while n > 0:
+        kind = rnd.randrange(8)
+        other = mavutil.mavlink.MAVLink(None, srcSystem=rnd.randrange(2, 255), srcComponent=rnd.randrange(256))
+        b = rnd.choice(bad)
+        if kind == 0:
+            frame = bytes(rnd.randrange(256) for _ in range(rnd.randrange(1, 280)))
+        elif kind == 1:
+            msg = spoof.attitude_encode(rnd.randrange(2**32), b, b, b, b, b, b)
+            frame = msg.pack(spoof)
+        elif kind == 2:
+            msg = spoof.local_position_ned_encode(rnd.randrange(2**32), b, b, b, b, b, b)
+            frame = msg.pack(spoof)
+        elif kind == 3:
+            lat = rnd.choice([2**31 - 1, -(2**31), 91 * 10**7])
+            frame = spoof.home_position_encode(lat, lat, 0, b, b, b, [b, b, b, b], b, b, b).pack(spoof)
+        elif kind == 4:  # other systems: repositions and missions for the companion
+            frame = other.command_int_encode(1, 191, 6, 192, 0, 0, -1, 0, 0, 0, 473977420, 85455940, b).pack(other)
+        elif kind == 5:
+            frame = other.mission_count_encode(1, 191, rnd.randrange(65536), 0).pack(other)
+        else:  # a valid frame, corrupted (CRC) or cut short
+            frame = bytearray(spoof.attitude_encode(0, 0.1, 0.1, 0, 0, 0, 0).pack(spoof))
+            if kind == 6:
+                frame[rnd.randrange(len(frame))] ^= 1 + rnd.randrange(255)
+            else:
+                frame = frame[: rnd.randrange(1, len(frame))]
+            frame = bytes(frame)
+        yield frame
+        n -= 1
+
+
+def test_companion_fuzz_100k_hostile_frames_in_flight(pipeline, tmp_path):
+    """100 000 hostile frames injected on the vehicle's side of the link during the rectangle: the
+    mission completes as planned, inside the box and the fence, and nothing non-finite or out of
+    range is ever sent."""
+    import math
+    import threading
+
+    from autopilot.companion.missions import Fence
+    from autopilot.experiments.pipeline import RECTANGLE
+
+    r, _ = pipeline
+    model = load_model(r["model"])
+    port = free_udp_port()
+    rogue = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=42, source_component=190)
+    sent = {"n": 0}
+
+    def inject():
+        for frame in _hostile_frames(7, 100_000):
+            rogue.write(frame)
+            sent["n"] += 1
+            if sent["n"] % 500 == 0:
+                time.sleep(0.001)  # let the vehicle's reader keep up (a real link's bandwidth)
+
+    thread = threading.Thread(target=inject, daemon=True)
+    ready, _ = once_past(0.3, lambda controller, state, cycle: thread.start())
+    try:
+        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as sitl:
+            assert rogue.wait_heartbeat(timeout=10) is not None
+            summary, log = fly(
+                sitl.url,
+                FlightSettings(),
+                model,
+                list(RECTANGLE),
+                tmp_path / "fuzz.mcap",
+                Fence.box(-3, 3, -4, 4),
+                say=lambda m: None,
+                companion_ready=ready,
+                rerun="none",
+            )
+            thread.join(timeout=120)
+    finally:
+        rogue.close()
+    assert sent["n"] == 100_000
+    assert summary.result == "complete"
+    m = flight_metrics(log)
+    print(m)
+    assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    reached = [d.data for d in read_log(log, topics=["/mission"]) if d.data["event"] == "waypoint_reached"]
+    assert [(w["north_m"], w["east_m"]) for w in reached] == [(w.north_m, w.east_m) for w in RECTANGLE]
+    texts = [d.data["text"] for d in read_log(log, topics=["/log"])]
+    assert any("refused a HOME_POSITION outside the Earth" in t for t in texts)  # the frames reached it
+    assert any("not an allowed ground station" in t for t in texts)
+    for out in read_log(log, topics=["/mavlink/out"]):
+        f = out.data["fields"]
+        numbers = [v for v in f.values() if isinstance(v, float)] + [v for v in f.get("q", []) if isinstance(v, float)]
+        assert all(math.isfinite(v) for v in numbers), out.data
+        assert not any(v in ("nan", "inf", "-inf") for v in f.values() if isinstance(v, str)), out.data
+        if out.data["type"] == "SET_ATTITUDE_TARGET":
+            assert 0.0 <= f["thrust"] <= 1.0
