@@ -53,10 +53,12 @@ def handle(v: SitlVehicle, ls: LinkState, msg) -> None:
 
 
 def set_mode(v: SitlVehicle, mode: int) -> bool:
-    """Change the mode; lockstep then waits for the new mode's first attitude target."""
+    """Change the mode (any caller's: a ground station, the companion, the fence); lockstep then waits for
+    the new mode's first attitude target; during a fence breach it starts the fence's manual recovery."""
     ok = v.fc.set_mode(mode, v.fdm.truth())
     if ok:
         v.lockstep.mode_changed()
+        v.fence.mode_changed(v.time_s)
     return ok
 
 

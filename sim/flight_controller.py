@@ -10,6 +10,7 @@ It reaches the airframe only through motor commands. Units SI; frames local NED 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,11 +26,13 @@ STABILIZE, ALT_HOLD, GUIDED, LAND, BRAKE, GUIDED_NOGPS = (
 )
 SUPPORTED_MODES = frozenset({STABILIZE, ALT_HOLD, GUIDED, LAND, BRAKE, GUIDED_NOGPS})  # the modes this controller flies
 ARMABLE_MODES = frozenset({STABILIZE, ALT_HOLD, GUIDED, BRAKE, GUIDED_NOGPS})
-POSITION_MODES = frozenset({GUIDED, LAND, BRAKE})  # they need a position estimate
+POSITION_MODES = frozenset({GUIDED, LAND, BRAKE})  # position-controlled (HEARTBEAT's guided flag)
+REQUIRES_POSITION = frozenset({GUIDED, BRAKE})  # refused without an estimate (ArduCopter's LAND is not: requires_GPS)
 # body (x forward, y right) positions of motors 1..4: front-right, rear-left, front-left, rear-right
 ARM_M = 0.225 / math.sqrt(2)
 MOTOR_XY_M = np.array([[ARM_M, ARM_M], [-ARM_M, -ARM_M], [ARM_M, -ARM_M], [-ARM_M, ARM_M]])
 INERTIA_KGM2 = np.array([0.015, 0.015, 0.027])  # as in the airframe XML
+BRAKE_STOPPED_MPS = 0.2  # BRAKE holds the position where the horizontal speed fell below this
 
 
 def default_params() -> dict[str, float]:
@@ -84,6 +87,7 @@ class FlightController:
         self.landed = True
         self.time_s = 0.0
         self.status_texts: list[tuple[int, str]] = []  # (severity, text) waiting to be sent
+        self.prearm_checks: list[Callable[[], str | None]] = []  # more pre-arm checks (the fence's): why not, or None
         self._mix_inv = np.linalg.inv(self._mixer_matrix())
         self._reset_targets(None)
         self._vel_i = np.zeros(2)  # horizontal velocity integrator
@@ -109,7 +113,7 @@ class FlightController:
     def set_mode(self, mode: int, truth: VehicleTruth) -> bool:
         if mode not in SUPPORTED_MODES:
             return False
-        if mode in POSITION_MODES and not self.position_ok:
+        if mode in REQUIRES_POSITION and not self.position_ok:
             self.say("Mode change failed: requires position", 4)
             return False
         self.mode = mode
@@ -126,6 +130,10 @@ class FlightController:
             if self.mode not in ARMABLE_MODES:
                 self.say(f"Arm: Mode not armable ({mode_name(self.mode)})", 2)
                 return False, "mode not armable"
+            for check in self.prearm_checks:
+                if (why := check()) is not None:
+                    self.say(f"PreArm: {why}", 2)
+                    return False, f"PreArm: {why}"
         self.armed = True
         self.landed = truth.on_ground
         self._idle_since = self.time_s
@@ -253,7 +261,9 @@ class FlightController:
             h = np.linalg.norm(vel_cmd[:2])
             if h > vmax:
                 vel_cmd[:2] *= vmax / h
-        if self.mode == BRAKE:
+        if self.mode == BRAKE:  # as ModeBrake: decelerate to a stop, then hold where it stopped
+            if math.hypot(vel[0], vel[1]) > BRAKE_STOPPED_MPS:
+                self._pos_target[:2] = pos[:2]
             vel_cmd[:2] = 1.0 * (self._pos_target[:2] - pos[:2])
         err = vel_cmd[:2] - vel[:2]
         self._vel_i = clip(self._vel_i + err * dt, -2, 2)

@@ -5,8 +5,9 @@ at 1 Hz and STATUSTEXT always, every other stream off until asked (SET_MESSAGE_I
 REQUEST_DATA_STREAM) with rates per link; COMMAND_ACK for every COMMAND_LONG / COMMAND_INT;
 SET_MODE and DO_SET_MODE; arming (both force codes); NAV_TAKEOFF, NAV_LAND; SET_ATTITUDE_TARGET
 (GUIDED, GUIDED_NOGPS) and SET_POSITION_TARGET_LOCAL_NED (GUIDED); a small parameter set;
-SIM_STATE with the ground truth. Every timestamp is vehicle time. Bad input (garbage, NaN
-targets, messages for other systems) is dropped and counted, never acted on.
+ArduCopter's geofence (FENCE_* parameters, the fence uploaded as MAV_MISSION_TYPE_FENCE, breach
+actions, FENCE_STATUS); SIM_STATE with the ground truth. Every timestamp is vehicle time. Bad
+input (garbage, NaN targets, messages for other systems) is dropped and counted, never acted on.
 
 `SitlVehicle` is the composition of its seams, each a module:
   sim/clock.py       the clock: free-running at the speedup, or lockstep with the attitude targets
@@ -14,9 +15,11 @@ targets, messages for other systems) is dropped and counted, never acted on.
   sim/routing.py     routing between links, as ArduPilot routes MAVLink
   sim/commands.py    command handlers (COMMAND_LONG/INT, modes, arming, intervals, params, targets)
   sim/telemetry.py   HEARTBEAT, the telemetry encoders (message id -> encoder), per-link streams
-  sim/mission_store.py  missions, uploaded and downloaded with the mission protocol (AUTO is not built)
+  sim/mission_store.py  missions and the fence, uploaded and downloaded with the mission protocol (AUTO is not built)
+  sim/fence.py       the geofence: its parameters, breach check every period, the response to a breach
 
-Not yet built (see the issue): BRAKE's full behaviour, ArduPilot's unsigned-on-channel-0 exception.
+Not yet built (see the issue): BRAKE's exact deceleration (ours stops as the velocity loop allows, then
+holds where it stopped), ArduPilot's unsigned-on-channel-0 exception.
 """
 
 from __future__ import annotations
@@ -31,8 +34,10 @@ from autopilot.link import Link, open_link
 from autopilot.link.modes import GUIDED_MODES
 from autopilot.vocabulary import QUAD_DT_S
 from sim.clock import Clock, Lockstep
-from sim.commands import handle
+from sim.commands import handle, set_mode
 from sim.faults import FaultyLink, LinkFaults, SensorNoise
+from sim.fence import Fence
+from sim.fence import default_params as fence_params
 from sim.flight_controller import FlightController
 from sim.mission_store import MissionStore
 from sim.quadrotor_fdm import QuadrotorFdm, QuadrotorParams, VehicleTruth, WindSettings
@@ -99,6 +104,10 @@ class SitlVehicle:
         self.time_s = 0.0
         self.links: list[LinkState] = []
         self.missions = MissionStore()
+        self.fc.params.update(fence_params())  # served and set like the controller's own
+        home_e7 = (self.airframe.home_lat_deg * 1e7, self.airframe.home_lon_deg * 1e7)
+        self.fence = Fence(self.fc.params, home_e7, self.fc.say)
+        self.fc.prearm_checks.append(lambda: self.fence.prearm_failure(self.fc.position_ok))
         self.mission_link: LinkState | None = None  # the link of the last mission message
         self.lockstep = Lockstep(settings.lockstep, settings.lockstep_frame_s, settings.lockstep_timeout_s)
         self.clock = Clock(settings.speedup, settings.frame_s, self.lockstep)
@@ -133,7 +142,15 @@ class SitlVehicle:
         """One flight-controller period (control, then `substeps` JSBSim steps), then the messages due."""
         self.fdm.step(self.fc.update(self.fdm.truth(), self.period_s), self.substeps)
         self.time_s = self.fdm.time_s
-        self._send_due(self.fdm.truth())
+        truth = self.fdm.truth()
+        self._check_fence(truth)
+        self._send_due(truth)
+
+    def _check_fence(self, truth: VehicleTruth) -> None:
+        """The geofence every period (ArduCopter checks at 25 Hz), armed or not; it acts only when armed."""
+        self.fence.load(self.missions.fence)
+        new = self.fence.check(truth.position_ned_m, self.fc.position_ok, self.fc.landed, self.time_s)
+        self.fence.respond(new, self.fc, lambda mode: set_mode(self, mode))
 
     # -- incoming ------------------------------------------------------------------------------
     def poll(self) -> None:
@@ -150,7 +167,7 @@ class SitlVehicle:
     # -- outgoing ------------------------------------------------------------------------------
     def telemetry(self, ls: LinkState, mid: int, truth: VehicleTruth):
         """Message `mid` for link `ls` (None: not simulated, or nothing to send now)."""
-        return encode(mid, Snapshot.of(ls.link.codec.mav, self.time_s, truth, self.fc, self.airframe))
+        return encode(mid, Snapshot.of(ls.link.codec.mav, self.time_s, truth, self.fc, self.airframe, self.fence))
 
     def _send_due(self, truth: VehicleTruth) -> None:
         for ls in self.links:
@@ -162,6 +179,10 @@ class SitlVehicle:
             for ls in self.links:
                 ls.send(ls.link.codec.mav.statustext_encode(severity, text.encode()[:STATUSTEXT_LENGTH]))
         self.fc.status_texts.clear()
+        if self.fence.status_due:  # a new breach: FENCE_STATUS on every link at once, as AC_Fence::record_breach
+            self.fence.status_due = False
+            for ls in self.links:
+                ls.send(self.fence.status(ls.link.codec.mav))
         if self.time_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = self.time_s + HEARTBEAT_PERIOD_S
             for ls in self.links:

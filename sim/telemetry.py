@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from autopilot.geometry import euler_to_quaternion, offset_latlon
 from autopilot.link import mavlink
+from sim.fence import Fence
 from sim.flight_controller import GRAVITY_MPS2, FlightController
 from sim.quadrotor_fdm import QuadrotorParams, VehicleTruth
 
@@ -37,9 +38,18 @@ class Snapshot:
     ned_m: Vector
     velocity_ned_mps: Vector
     specific_force_mps2: Vector
+    fence: Fence | None = None  # the geofence (None: FENCE_STATUS not sent)
 
     @classmethod
-    def of(cls, mav, time_s: float, truth: VehicleTruth, fc: FlightController, airframe: QuadrotorParams):
+    def of(
+        cls,
+        mav,
+        time_s: float,
+        truth: VehicleTruth,
+        fc: FlightController,
+        airframe: QuadrotorParams,
+        fence: Fence | None = None,
+    ):
         """`truth` as measured (with sensor noise), or the truth itself for SIM_STATE and REQUEST_MESSAGE."""
         vectors = (
             truth.euler_rad,
@@ -48,7 +58,7 @@ class Snapshot:
             truth.velocity_ned_mps,
             truth.specific_force_body_mps2,
         )
-        return cls(mav, time_s, fc, airframe, *(tuple(float(v) for v in vector) for vector in vectors))
+        return cls(mav, time_s, fc, airframe, *(tuple(float(v) for v in vector) for vector in vectors), fence)
 
     @property
     def time_ms(self) -> int:
@@ -155,6 +165,11 @@ def extended_sys_state(s: Snapshot):
     return s.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
 
 
+def fence_status(s: Snapshot):
+    """None while the fence is disabled: ArduCopter sends FENCE_STATUS only when it is enabled."""
+    return None if s.fence is None else s.fence.status(s.mav)
+
+
 ENCODERS: dict[int, Callable[[Snapshot], object]] = {  # each under the id of the message it is named after
     getattr(M, f"MAVLINK_MSG_ID_{encoder.__name__.upper()}"): encoder
     for encoder in (
@@ -170,13 +185,14 @@ ENCODERS: dict[int, Callable[[Snapshot], object]] = {  # each under the id of th
         autopilot_version,
         home_position,
         extended_sys_state,
+        fence_status,
     )
 }
 NOT_SIMULATED = frozenset({GPS_RAW_INT})  # rates accepted (ArduCopter's EXTENDED_STATUS group has it), none sent
 TELEMETRY_IDS = frozenset(ENCODERS) | NOT_SIMULATED  # the ids SET_MESSAGE_INTERVAL accepts
 # REQUEST_DATA_STREAM groups (ArduCopter's), message ids
 STREAM_GROUPS = {
-    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, GPS_RAW_INT),
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, GPS_RAW_INT, M.MAVLINK_MSG_ID_FENCE_STATUS),
     M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
     M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS,),

@@ -6,6 +6,8 @@ import pytest
 from autopilot.geometry import local_ne_e7
 from autopilot.link import mavlink
 from autopilot.link.modes import COPTER_MODES
+from sim.fence import Fence
+from sim.fence import default_params as fence_params
 from sim.flight_controller import FlightController
 from sim.quadrotor_fdm import QuadrotorParams, VehicleTruth
 from sim.telemetry import (
@@ -35,7 +37,10 @@ def snapshot(position_estimate_delay_s=0.0, time_s=7.0):
         on_ground=False,
     )
     fc = FlightController(AIRFRAME, position_estimate_delay_s)
-    return Snapshot.of(mavlink.MAVLink(None, srcSystem=1, srcComponent=1), time_s, truth, fc, AIRFRAME)
+    fence = Fence(
+        {**fence_params(), "FENCE_ENABLE": 1.0}, (AIRFRAME.home_lat_deg * 1e7, AIRFRAME.home_lon_deg * 1e7), fc.say
+    )
+    return Snapshot.of(mavlink.MAVLink(None, srcSystem=1, srcComponent=1), time_s, truth, fc, AIRFRAME, fence)
 
 
 def decoded(msg, mav):
@@ -51,7 +56,9 @@ def test_every_advertised_message_id_encodes_as_that_message(mid):
 
 
 def test_the_advertised_ids_are_the_table_and_the_stream_groups_are_within_them():
-    assert TELEMETRY_IDS == set(ENCODERS) | NOT_SIMULATED == {1, 24, 26, 30, 31, 32, 33, 105, 108, 147, 148, 242, 245}
+    assert (
+        TELEMETRY_IDS == set(ENCODERS) | NOT_SIMULATED == {1, 24, 26, 30, 31, 32, 33, 105, 108, 147, 148, 162, 242, 245}
+    )
     assert {mid for group in STREAM_GROUPS.values() for mid in group} <= TELEMETRY_IDS
     assert NOT_SIMULATED == {GPS_RAW_INT}  # accepted in SET_MESSAGE_INTERVAL and EXTENDED_STATUS, never sent
     assert encode(GPS_RAW_INT, snapshot()) is None and encode(999, snapshot()) is None
