@@ -43,6 +43,8 @@ def test_pipeline_flies_the_rectangle_inside_the_box(pipeline):
     m = r["metrics"]
     print(m)  # shown when an assertion fails
     assert r["flight"]["result"] == "complete"
+    assert r["model_check"]["passed"], r["model_check"]["reasons"]  # a model trained on our SITL's data passes
+    assert r["model_check"]["effectiveness_sign_ok_fraction"] >= 0.99
     assert m["truth_source"] == "SIM_STATE"
     assert m["waypoints_reached"] == m["waypoints_total"] == 4
     assert max(m["waypoint_distance_m"]) <= 0.10 + 0.02  # true distance when the estimate said 10 cm
