@@ -279,6 +279,8 @@ def fly(
                 continue
             controller.planner.set_model(new_model)
             controller.model = new_model
+            if companion.monitor is not None:  # "outside the training data" now means the new data
+                companion.monitor.data_min, companion.monitor.data_max = new_model.data_min, new_model.data_max
             companion.log(f"flying with the re-learned model {out}")
             companion.event("model_changed", model=str(out), episode=episode + 1)
         return total
