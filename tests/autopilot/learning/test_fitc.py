@@ -150,3 +150,37 @@ def test_predictor_rejects_wrong_input_width():
 def test_settings_validation():
     with pytest.raises(ValueError):
         FitcSettings(num_restarts=0)
+
+
+def test_linear_prior_mean_extrapolates_along_the_plane_and_its_jacobian_is_exact(tmp_path):
+    """y = 3 x0 - 2 x1 + 0.3 sin(2 x0): inside the data the GP fits the wiggle; 10 standard
+    deviations out, the zero-mean GP reverts to the mean, the linear one follows the plane.
+    The mean's Jacobian matches central finite differences; the model file keeps the plane."""
+    from autopilot.learning.dynamics import DynamicsLayout, DynamicsModel, LearnedRate
+    from autopilot.learning.model_file import load_model, save_model
+
+    rng = np.random.default_rng(5)
+    X = rng.normal(size=(400, 2))
+    y = 3 * X[:, 0] - 2 * X[:, 1] + 0.3 * np.sin(2 * X[:, 0]) + 0.01 * rng.normal(size=400)
+    far = np.array([[10.0, -10.0]])
+    zero = fit_fitc(X, y, FitcSettings(num_restarts=2, prior_mean="zero"))
+    lin = fit_fitc(X, y, FitcSettings(num_restarts=2, prior_mean="linear", objective="vfe"))
+    plane = 3 * far[0, 0] - 2 * far[0, 1]
+    assert abs(lin.mean(far)[0] - plane) < 0.1 * abs(plane)
+    assert abs(zero.mean(far)[0] - plane) > 0.5 * abs(plane)
+    Xs = rng.normal(size=(5, 2))
+    assert np.max(np.abs(lin.mean(Xs) - (3 * Xs[:, 0] - 2 * Xs[:, 1] + 0.3 * np.sin(2 * Xs[:, 0])))) < 0.1
+    _, jac = lin.mean_and_jacobian(Xs)
+    eps = 1e-6
+    fd = np.stack([(lin.mean(Xs + eps * e) - lin.mean(Xs - eps * e)) / (2 * eps) for e in np.eye(2)], axis=1)
+    assert np.allclose(jac, fd, atol=1e-5)
+    layout = DynamicsLayout(("v_mps",), ("f_n",), 0.1, (LearnedRate("v_mps", ("v_mps", "f_n")),))
+    model = DynamicsModel(layout, (lin,), X.min(0), X.max(0))
+    loaded = load_model(save_model(model, tmp_path / "lin.npz"))
+    assert np.allclose(loaded.gps[0].mean(far), lin.mean(far))
+    # the fast rollout (its own inlined mean) agrees with step-by-step prediction, plane included
+    A = rng.normal(size=(6, 1))
+    steps = [np.array([0.5])]
+    for a in A:
+        steps.append(model.predict(steps[-1][None, :], a[None, :])[0])
+    assert np.allclose(model.rollout(np.array([0.5]), A), np.stack(steps))
