@@ -44,7 +44,8 @@ REPORT_KEYS = (
 def wind_params(wind: tuple[float, float] | None, turbulence_mps: float = 0.0) -> dict[str, float]:
     """ArduPilot SITL wind parameters for a wind (north, east) m/s it blows *towards*.
 
-    SIM_WIND_DIR is where the wind comes *from*, in degrees (ArduPilot's meteorological convention)."""
+    SIM_WIND_DIR is taken as where the wind comes *from*, in degrees (the meteorological convention
+    of MAVLink's WIND message); not yet checked against a flight's drift."""
     if wind is None or (wind[0] == 0 and wind[1] == 0):
         return {}
     speed = float(np.hypot(*wind))
