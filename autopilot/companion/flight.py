@@ -238,7 +238,16 @@ def fly(
             companion.event("fence", vertices_ne=fence.vertices.tolist())
         return controller
 
+    workers: list[ProcessPoolExecutor] = []  # the re-learning worker, started on the ground
+
     async def learning_loop(companion: Companion, controller: WaypointController) -> FlightSummary:
+        try:
+            return await _learning_loop(companion, controller)
+        finally:
+            for pool in workers:
+                end_pool(pool)
+
+    async def _learning_loop(companion: Companion, controller: WaypointController) -> FlightSummary:
         total = FlightSummary()
         mission = list(controller.waypoints)
         for episode in range(episodes):
@@ -257,22 +266,17 @@ def fly(
             out = log_path.with_name(f"{log_path.stem}-model{episode + 1}.npz")
             job = [str(p) for p in training_logs] + [str(log_path)]
             companion.log(f"re-learning the models from {len(job)} log(s) while hovering")
-            # at low priority: on a companion computer's few cores the control loop must win
-            pool = ProcessPoolExecutor(1, initializer=_relearning_worker)
+            future = asyncio.get_running_loop().run_in_executor(workers[0], retrain, job, str(out), episode)
+            hold = await companion.fly(HoldUntil(controller, future))
+            total.merge(hold)
+            if hold.result != "complete":
+                break  # stopped, pilot, link: the worker is ended (finally below), never waited for
             try:
-                future = asyncio.get_running_loop().run_in_executor(pool, retrain, job, str(out), episode)
-                hold = await companion.fly(HoldUntil(controller, future))
-                total.merge(hold)
-                if hold.result != "complete":
-                    break  # stopped, pilot, link: the worker is ended below, never waited for
-                try:
-                    new_model = load_model(future.result())
-                except Exception as e:  # noqa: BLE001  (training failed: fly on with the current model)
-                    companion.log(f"re-learning failed ({type(e).__name__}: {e}); keeping the current model", "error")
-                    companion.event("model_rejected", model=str(out), reason=str(e))
-                    continue
-            finally:
-                end_pool(pool)
+                new_model = load_model(future.result())
+            except Exception as e:  # noqa: BLE001  (training failed: fly on with the current model)
+                companion.log(f"re-learning failed ({type(e).__name__}: {e}); keeping the current model", "error")
+                companion.event("model_rejected", model=str(out), reason=str(e))
+                continue
             if (why := refusal(new_model)) is not None:
                 companion.log(f"the re-learned model {out} is not flown ({why}); keeping the current one", "warning")
                 companion.event("model_rejected", model=str(out), reason=why)
@@ -291,6 +295,10 @@ def fly(
     async def preflight_all(companion: Companion) -> None:
         if mission_preflight is not None:
             await mission_preflight(companion)
+        if episodes > 1:  # fork the worker now, on the ground: forking a big process in flight costs a deadline
+            pool = ProcessPoolExecutor(1, initializer=_relearning_worker)
+            workers.append(pool)
+            await asyncio.get_running_loop().run_in_executor(pool, os.getpid)
         if vehicle_fence:
             companion.before_arming.append(backstop)
 
@@ -298,10 +306,10 @@ def fly(
 
 
 def _relearning_worker() -> None:
-    """A re-learning worker: low priority (the control loop must win the cores), and none of the
+    """A re-learning worker: the lowest priority (the control loop must win the cores), and none of the
     parent's signal handling. A forked child inherits asyncio's wakeup fd: a SIGTERM to the worker
     would otherwise reach the parent's loop as its own SIGTERM and stop the flight."""
-    os.nice(10)
+    os.nice(19)
     signal.set_wakeup_fd(-1)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends this worker

@@ -118,8 +118,9 @@ def run_ardupilot_rectangle(
 
 
 def pass_metrics(fly_log: Path, first_model: Path) -> list[dict]:
-    """The report of each pass over the mission in a `fly --episodes` log: the log cut after each
-    pass's mission_complete (a flight that did not complete is one pass up to the end)."""
+    """The report of each pass over the mission in a `fly --episodes` log: each pass from the end of
+    the previous one (the hover while re-learning included) to its mission_complete, after the
+    flight's preamble (home, fence); a flight that did not complete is one pass up to the end."""
     records = list(read_log(fly_log))
     cuts = [
         i + 1
@@ -130,9 +131,14 @@ def pass_metrics(fly_log: Path, first_model: Path) -> list[dict]:
     changes = [m.data["model"] for m in records if m.topic == "/mission" and m.data.get("event") == "model_changed"]
     models = [str(first_model)] + changes
     table = load_training_table(fly_log)
-    out, start = [], 0
+    out = []
+    first_mission = next(
+        (i for i, m in enumerate(records) if m.topic == "/mission" and m.data.get("event") == "mission"), 0
+    )
+    preamble = records[:first_mission]
+    start = first_mission
     for k, cut in enumerate(cuts):
-        m = flight_metrics(fly_log, records[:cut])
+        m = flight_metrics(fly_log, preamble + records[start:cut])
         used = load_model(models[min(k, len(models) - 1)])
         row = {key: m.get(key) for key in REPORT_KEYS if key != "fallback_fraction"}
         row["fallback_fraction"] = m.get("fallbacks", 0) / max(m.get("cycles", 0), 1)
