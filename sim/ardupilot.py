@@ -22,6 +22,8 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from sim.process import stop_process
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_BINARY = ROOT.parent / "shared" / "ardupilot" / "arducopter"
 DEFAULT_HOME = "47.397742,8.545594,488,0"  # lat, lon, alt (m), heading (deg): ArduPilot's CMAC-like default
@@ -93,13 +95,7 @@ def arducopter_process(
                     time.sleep(0.05)  # polling a port: there is no event to wait on
                 yield ArduCopterProcess(f"tcp:127.0.0.1:{port}", proc, workdir)
             finally:
-                if proc.poll() is None:
-                    proc.terminate()
-                    try:
-                        proc.wait(timeout=STOP_TIMEOUT_S)
-                    except subprocess.TimeoutExpired:
-                        proc.kill()
-                        proc.wait()
+                stop_process(proc, STOP_TIMEOUT_S)
 
 
 def _listening(port: int) -> bool:

@@ -90,15 +90,20 @@ def _announcement(proc: subprocess.Popen, stderr) -> tuple[str, ...]:
     raise RuntimeError(f"the SITL {problem}; its stderr ends:\n{_tail(stderr)}")
 
 
-def _stop(proc: subprocess.Popen) -> int:
-    """Terminate the child, kill it after STOP_TIMEOUT_S; its exit code."""
+def stop_process(proc: subprocess.Popen, timeout_s: float = STOP_TIMEOUT_S) -> int:
+    """Terminate a child, kill it if it is still there after `timeout_s`; its exit code."""
     if proc.poll() is None:
         proc.terminate()
         try:
-            proc.wait(timeout=STOP_TIMEOUT_S)
+            proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             proc.kill()
-    code = proc.wait()
+    return proc.wait()
+
+
+def _stop(proc: subprocess.Popen) -> int:
+    """Stop the SITL child and close its stdout; its exit code."""
+    code = stop_process(proc)
     if proc.stdout is not None:
         proc.stdout.close()
     return code

@@ -21,24 +21,47 @@ pytestmark = pytest.mark.ardupilot
 DATA = Path(__file__).resolve().parents[1] / "data" / "arducopter_excitation.npz"
 
 
+def trained(flip_pitch: bool = False, restarts: int = 3):
+    """The default quadrotor model from the committed ArduCopter data (pitch target negated: a
+    model with the wrong sign of the pitch effectiveness)."""
+    table = load_table(DATA)
+    if flip_pitch:
+        table["pitch_target_rad"] = -table["pitch_target_rad"]
+    model, _ = train_and_check(table, quadrotor_layout(), settings_for("quadrotor", num_restarts=restarts))
+    return model
+
+
+def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False, router=None):
+    """The rectangle with the fence on ArduCopter SITL instance `instance` at speedup 1; `router(url)
+    -> (companion url, stop)` puts something between them. Returns (summary, log, metrics)."""
+    with arducopter_process(instance=instance, speedup=1.0, log_path=tmp_path / "arducopter.log") as ac:
+        url, stop = (ac.url, None) if router is None else router(ac.url)
+        try:
+            summary, log = fly(
+                url,
+                FlightSettings(),
+                model,
+                list(RECTANGLE),
+                tmp_path / f"{name}.mcap",
+                Fence.box(*FENCE_BOX_M),
+                say=print,
+                rerun="none",
+                force=force,
+            )
+        finally:
+            if stop is not None:
+                stop()
+    m = flight_metrics(log)
+    print(m)  # shown when an assertion fails
+    return summary, log, m
+
+
 def test_learned_mpc_flies_the_rectangle_inside_the_box_and_fence(arducopter_binary, tmp_path):
     """A model trained on 200 s of ArduCopter excitation data (the default VFE, linear prior mean)
     flies the rectangle at real time: every waypoint, true speed within the box, never outside the fence."""
-    model, _ = train_and_check(load_table(DATA), quadrotor_layout(), settings_for("quadrotor", num_restarts=3))
+    model = trained()
     assert model.check["passed"], model.check["reasons"]
-    with arducopter_process(instance=11, speedup=1.0, log_path=tmp_path / "arducopter.log") as ac:
-        summary, log = fly(
-            ac.url,
-            FlightSettings(),
-            model,
-            list(RECTANGLE),
-            tmp_path / "fly.mcap",
-            Fence.box(*FENCE_BOX_M),
-            say=print,
-            rerun="none",
-        )
-    m = flight_metrics(log)
-    print(m)  # shown when an assertion fails
+    summary, log, m = fly_rectangle(model, 11, tmp_path, "fly")
     assert summary.result == "complete"
     assert m["truth_source"] == "SIM_STATE"
     assert m["waypoints_reached"] == m["waypoints_total"] == 4
@@ -65,25 +88,9 @@ def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, tmp_
     """The pitch target's effect learned with the wrong sign (fly --force): the safety monitor,
     judging measurements only, hands the vehicle to ArduCopter's position hold; SIM_STATE says it
     stayed near the box and inside the fence."""
-    table = load_table(DATA)
-    table["pitch_target_rad"] = -table["pitch_target_rad"]
-    model, _ = train_and_check(table, quadrotor_layout(), settings_for("quadrotor", num_restarts=2))
+    model = trained(flip_pitch=True, restarts=2)
     assert not model.check["passed"]
-    fence = Fence.box(*FENCE_BOX_M)
-    with arducopter_process(instance=13, speedup=1.0, log_path=tmp_path / "arducopter.log") as ac:
-        summary, log = fly(
-            ac.url,
-            FlightSettings(),
-            model,
-            list(RECTANGLE),
-            tmp_path / "wrong.mcap",
-            fence,
-            say=print,
-            rerun="none",
-            force=True,
-        )
-    m = flight_metrics(log)
-    print(m)
+    summary, log, m = fly_rectangle(model, 13, tmp_path, "wrong", force=True)
     assert m["truth_source"] == "SIM_STATE"
     assert summary.safety_trips >= 1
     assert m["max_speed_mps"] <= 1.5
@@ -102,25 +109,12 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
     from tests.sitl.conftest import free_udp_port
     from tests.sitl.test_companion import mavproxy_between
 
-    model, _ = train_and_check(load_table(DATA), quadrotor_layout(), settings_for("quadrotor", num_restarts=3))
     port = free_udp_port()
-    with arducopter_process(instance=14, speedup=1.0, log_path=tmp_path / "arducopter.log") as ac:
-        router = mavproxy_between(ac.url, port, tmp_path)
-        try:
-            summary, log = fly(
-                f"udpin:127.0.0.1:{port}",
-                FlightSettings(),
-                model,
-                list(RECTANGLE),
-                tmp_path / "mavproxy.mcap",
-                Fence.box(*FENCE_BOX_M),
-                say=print,
-                rerun="none",
-            )
-        finally:
-            router.terminate()
-            router.wait(timeout=10)
-    m = flight_metrics(log)
-    print(m)
+
+    def through_mavproxy(url):
+        proxy = mavproxy_between(url, port, tmp_path)
+        return f"udpin:127.0.0.1:{port}", lambda: (proxy.terminate(), proxy.wait(timeout=10))
+
+    summary, log, m = fly_rectangle(trained(), 14, tmp_path, "mavproxy", router=through_mavproxy)
     assert summary.result == "complete"
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
