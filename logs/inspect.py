@@ -100,6 +100,14 @@ def format_summary(s: dict) -> str:
             f"control cycles: compute median {f['cycle_ms_median']:.1f} ms, p99 {f['cycle_ms_p99']:.1f} ms, "
             f"{f['deadline_misses']} deadline misses (> 40 ms), {f['relaxations']} relaxed, {f['fallbacks']} fallbacks"
         )
+    if "command_ripple_rad" in f:
+        ripple = f["command_ripple_rad"]
+        lines.append(
+            "smoothness: no stretch at constant speed"
+            if ripple is None
+            else f"smoothness: attitude targets at constant speed vary by {ripple:.4f} rad peak to peak "
+            f"(median of {f['constant_speed_windows']} half-second windows)"
+        )
     if "fence_breach_m" in f or "speed_excess_mps" in f:
         fence = (
             "no fence"

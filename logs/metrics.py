@@ -54,6 +54,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     fence, fence_t0 = None, None
     safety_trips = []
     compute_ms, statuses = [], {}
+    cmd_t, cmd = [], []
     for m in records:
         d = m.data
         if m.topic == "/mavlink/in":
@@ -94,6 +95,10 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 )
             elif ev == "fence" and d.get("vertices_ne") is not None:
                 fence, fence_t0 = np.asarray(d["vertices_ne"], dtype=float), d.get("t_vehicle_s")
+        elif m.topic == "/command" and d.get("kind") == "attitude_target":
+            f = d.get("fields", {})
+            cmd_t.append(number(d.get("t_vehicle_s")))
+            cmd.append((number(f.get("roll_target_rad")), number(f.get("pitch_target_rad"))))
         elif m.topic == "/planner/cycle":
             compute_ms.append(d.get("compute_ms", plan_ms(d)))
             statuses[d.get("status", "?")] = statuses.get(d.get("status", "?"), 0) + 1
@@ -148,6 +153,9 @@ def flight_metrics(path: str | Path, records=None) -> dict:
         te, ve = np.asarray(est_t), np.abs(np.asarray(est_v))
         sel = (te >= t0) & (te <= t_end)
         out["speed_excess_estimate_mps"] = float(max(0.0, ve[sel].max() - v_max)) if sel.any() else None
+        out["command_ripple_rad"], out["constant_speed_windows"] = command_ripple(
+            np.asarray(cmd_t), np.asarray(cmd).reshape(-1, 2), te, np.asarray(est_v), t0, t_end
+        )
     tilt = float(limits.get("tilt_limit_rad", 0.35))
     start = xy[np.argmin(np.abs(t - t0))]
     reached_t = dict(reached)
@@ -180,3 +188,27 @@ def flight_metrics(path: str | Path, records=None) -> dict:
         if i in reached_t
     ]
     return out
+
+
+RIPPLE_WINDOW_S = 0.5  # windows of this length ...
+CONSTANT_SPEED_MPS = 0.05  # ... over which the speed varies by less than this ...
+MOVING_MPS = 0.5  # ... above this speed count as flying at constant speed
+
+
+def command_ripple(t_cmd, targets, t_est, v_est, t0: float, t1: float) -> tuple[float | None, int]:
+    """(median over windows at constant speed of the attitude targets' peak-to-peak, rad (the larger
+    axis), number of such windows). A planner riding the velocity box with bang-bang targets shows
+    here (0.27 rad); a smooth one stays under 0.01 rad. (None, 0) without such windows."""
+    keep = np.isfinite(t_cmd) & np.all(np.isfinite(targets), axis=1) & (t_cmd >= t0) & (t_cmd <= t1)
+    t_cmd, targets = t_cmd[keep], targets[keep]
+    if len(t_cmd) < 3 or len(t_est) < 2:
+        return None, 0
+    speed = np.hypot(np.interp(t_cmd, t_est, v_est[:, 0]), np.interp(t_cmd, t_est, v_est[:, 1]))
+    n = max(2, int(round(RIPPLE_WINDOW_S / max(float(np.median(np.diff(t_cmd))), 1e-3))))
+    p2p = []
+    for i in range(len(t_cmd) - n + 1):
+        s = speed[i : i + n]
+        if s.min() > MOVING_MPS and s.max() - s.min() < CONSTANT_SPEED_MPS:
+            w = targets[i : i + n]
+            p2p.append(float((w.max(axis=0) - w.min(axis=0)).max()))
+    return (float(np.median(p2p)) if p2p else None), len(p2p)

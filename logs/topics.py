@@ -45,7 +45,10 @@ TOPICS: dict[str, dict] = {
             "deadline_hit": {"type": "boolean"},
             "states": {"type": "array"},
             "actions": {"type": "array"},
-            "std": {"type": "array"},
+            "std": {"type": "array"},  # the model's latent std of each next state along the plan
+            "disturbance_mps2": {"type": ["array", "null"]},  # the offset-free estimate on vx, vy
+            "speed_margin_mps": {"type": "number"},  # the largest uncertainty tightening of the box
+            "fence_margin_m": {"type": "number"},  # ... and of the fence rows
         },
     },
     "/mission": {

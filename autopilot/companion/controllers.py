@@ -19,6 +19,7 @@ import numpy as np
 
 from autopilot.companion.estimate import QuadState
 from autopilot.companion.missions import Waypoint
+from autopilot.control.disturbance import DisturbanceEstimator, UncertaintyMargins, uncertainty_margins
 from autopilot.control.presets import waypoint_objective
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import to_heading_frame
@@ -99,7 +100,16 @@ class ExcitationPilot:
 # the waypoint objective's weights (control.presets.waypoint_objective): the damping -w |v|^2 sets the
 # final approach's time constant, about sqrt(w) s (the last metre takes ~2.3 sqrt(w) s to 10 cm)
 VELOCITY_WEIGHT_S2 = 1.0
-RATE_WEIGHT = 5.0  # on changes of the attitude targets between steps
+# on changes of the attitude targets between steps (rad^-2, against 1 per m^2 of distance). Riding
+# the velocity box needs precise tilt, and the learned model is wrong about fast target changes
+# (it has no state for the flight controller's rate integrator, motor lag or input shaping): at 5
+# the plan rode the box with bang-bang targets (0.27-0.33 rad peak to peak at constant speed on
+# our SITL and on ArduCopter); at 1e5 they vary by < 0.01 rad. The price is a slower final
+# approach (the closed loop's bandwidth), which the offset-free estimate keeps from stalling
+# short of the waypoint. Measurements: docs/quadrotor.md, "Smooth commands"
+RATE_WEIGHT = 1.0e5
+DISTURBANCE_TIME_CONSTANT_S = 0.5  # the offset-free estimate's filter: gusts shorter than this average out
+DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degrees of tilt)
 
 
 class WaypointController:
@@ -124,6 +134,8 @@ class WaypointController:
         max_leg_s: float = 120.0,
         velocity_weight: float = VELOCITY_WEIGHT_S2,
         rate_weight: float = RATE_WEIGHT,
+        offset_free: bool = True,
+        margins: UncertaintyMargins | None = UncertaintyMargins(),
     ) -> None:
         if at_end not in ("land", "hover"):
             raise ValueError(f"--at-end must be land or hover, got {at_end!r}")
@@ -137,6 +149,14 @@ class WaypointController:
         self.max_leg_s = max_leg_s  # vehicle seconds to reach a waypoint before the flight is ended
         self.velocity_weight, self.rate_weight = velocity_weight, rate_weight
         self.fallbacks_in_row = 0
+        dt = self.problem.dt_s
+        self.disturbance = (
+            DisturbanceEstimator(self.problem.p, [VX, VY], dt, DISTURBANCE_TIME_CONSTANT_S, DISTURBANCE_BOUND_MPS2 * dt)
+            if offset_free
+            else None
+        )
+        self.margins = margins
+        self._sigma = None  # the model's latent std along the last plan [T, p] (next cycle's margins)
         self.set_waypoints(waypoints)
 
     def set_waypoints(self, waypoints: list[Waypoint]) -> None:
@@ -172,7 +192,21 @@ class WaypointController:
         return self.default_altitude_m if w.down_m is None else -w.down_m
 
     def resume(self) -> None:
+        """Start over: the vehicle was flown by something else (a hold, a link loss)."""
         self.planner.reset()
+        self.reset_estimates()
+
+    def set_model(self, model) -> None:
+        """Fly a new (re-learned) model from the next cycle; its errors are not the old one's."""
+        self.planner.set_model(model)
+        self.model = model
+        self.reset_estimates()
+
+    def reset_estimates(self) -> None:
+        """Forget the disturbance and uncertainty estimates (also when the model changes)."""
+        if self.disturbance is not None:
+            self.disturbance.reset()
+        self._sigma = None
 
     def pop_events(self) -> list:
         events, self._events = self._events, []
@@ -202,9 +236,23 @@ class WaypointController:
                 self.finished = True
                 self._events.append(("mission_complete", {"waypoint_index": self.index}))
                 self.done = self.at_end == "land"
+        d = self.disturbance.update(x) if self.disturbance is not None else None
+        state_margin = row_margin = None
+        if self.margins is not None and self._sigma is not None:
+            pr = self.problem
+            rows = pr.G_x[:, POSITION] if len(pr.g) else None
+            state_margin, row_margin = uncertainty_margins(self._sigma, VELOCITY, pr.dt_s, rows, POSITION, self.margins)
         try:
-            plan = self.planner.plan(x, self.objectives[self.index], deadline_s=self.budget_s)
+            plan = self.planner.plan(
+                x,
+                self.objectives[self.index],
+                deadline_s=self.budget_s,
+                disturbance=d,
+                state_margin=state_margin,
+                row_margin=row_margin,
+            )
         except ValueError as e:  # a non-finite model output: never fly on it
+            self.reset_estimates()
             return (0.0, 0.0), {"status": "fallback", "message": f"planner refused: {e}"}
         pr = self.problem
         a = plan.action
@@ -216,7 +264,12 @@ class WaypointController:
         message = plan.message
         if plan.status == "fallback":
             message += "; flying the previous plan" if ok else "; level hover target"
-        std = self.model.std(plan.states[:-1], plan.actions) if hasattr(self.model, "std") else None
+        std = None
+        if hasattr(self.model, "std"):
+            std = self.model.std(plan.states[:-1], plan.actions, include_noise=False)
+            self._sigma = np.vstack([std[1:], std[-1:]])  # next cycle's plan starts one step later
+        if self.disturbance is not None:
+            self.disturbance.predicted(self.model.predict(x[None, :], action[None, :])[0])
         info = {
             "status": plan.status,
             "message": message,
@@ -235,6 +288,10 @@ class WaypointController:
             "states": plan.states.copy(),
             "actions": plan.actions.copy(),
             "std": std,
+            # the offset-free correction on vx, vy (as an acceleration) and the largest extra tightening
+            "disturbance_mps2": None if d is None else [float(d[VX]) / pr.dt_s, float(d[VY]) / pr.dt_s],
+            "speed_margin_mps": 0.0 if state_margin is None else float(state_margin[:, VELOCITY].max()),
+            "fence_margin_m": 0.0 if row_margin is None else float(row_margin.max()),
         }
         return (float(action[0]), float(action[1])), info
 

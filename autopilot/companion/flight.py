@@ -281,8 +281,7 @@ def fly(
                 companion.log(f"the re-learned model {out} is not flown ({why}); keeping the current one", "warning")
                 companion.event("model_rejected", model=str(out), reason=why)
                 continue
-            controller.planner.set_model(new_model)
-            controller.model = new_model
+            controller.set_model(new_model)
             if companion.monitor is not None:  # "outside the training data" now means the new data
                 companion.monitor.data_min, companion.monitor.data_max = new_model.data_min, new_model.data_max
             companion.log(f"flying with the re-learned model {out}")

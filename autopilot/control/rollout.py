@@ -10,16 +10,18 @@ from numpy.typing import NDArray
 from autopilot.control.problem import Objective, Plan, PlannerProblem
 
 
-def rollout(model, x0: NDArray, actions: NDArray) -> NDArray:
-    """States [T + 1, p] from x0 [p] under actions [T, q] through `model.predict` (exact dynamics).
+def rollout(model, x0: NDArray, actions: NDArray, disturbance: NDArray | None = None) -> NDArray:
+    """States [T + 1, p] from x0 [p] under actions [T, q] through `model.predict` (exact dynamics),
+    plus `disturbance` [p] on every step when given.
 
     Uses the model's own `rollout` when it has one (the learned model's is much faster)."""
     if hasattr(model, "rollout"):
-        return model.rollout(x0, actions)
+        return model.rollout(x0, actions) if disturbance is None else model.rollout(x0, actions, disturbance)
+    d = 0.0 if disturbance is None else np.asarray(disturbance, dtype=float)
     X = np.empty((len(actions) + 1, len(x0)))
     X[0] = x0
     for t, a in enumerate(actions):
-        X[t + 1] = model.predict(X[t : t + 1], a[None, :])[0]
+        X[t + 1] = model.predict(X[t : t + 1], a[None, :])[0] + d
     return X
 
 

@@ -66,6 +66,7 @@ class SqpPlanner:
         self._qp_solve_s = 0.0  # running estimate of one successful QP solve's time
         self._fallback_s = 0.0  # running estimate of a fallback rollout's time (reserved in the budget)
         self._lin = None  # the model's linearization at (_X, _A), reused shifted by the next cycle
+        self._margins = (None, None)  # this cycle's extra (state, general-row) margins
 
     def set_model(self, model) -> None:
         """Plan with a new (e.g. re-learned) model from the next cycle on; keeps the warm start."""
@@ -73,7 +74,22 @@ class SqpPlanner:
         self._lin = None
 
     # -- the cycle -----------------------------------------------------------------------
-    def plan(self, state: NDArray, objective: Objective, deadline_s: float | None = None) -> Plan:
+    def plan(
+        self,
+        state: NDArray,
+        objective: Objective,
+        deadline_s: float | None = None,
+        disturbance: NDArray | None = None,
+        state_margin: NDArray | None = None,
+        row_margin: NDArray | None = None,
+    ) -> Plan:
+        """One cycle of Algorithm 1 from `state` [p].
+
+        `disturbance` [p]: added to every model prediction over the horizon, x_{t+1} = f(x_t, a_t) + d
+        (offset-free MPC: the estimated model error, see `control.disturbance`). `state_margin`
+        [T, p] and `row_margin` [T, ng] (>= 0) tighten the state bounds of x_1..x_T and the general
+        rows of stages 0..T-1 beyond the problem's own margins, for this cycle (uncertainty-aware
+        constraints); only bounds change, the QP's pattern stays."""
         t_start = time.perf_counter()
         # the solver's time ends early enough to leave room for a fallback rollout
         t_end = math.inf if deadline_s is None else t_start + deadline_s - self._fallback_s
@@ -84,6 +100,13 @@ class SqpPlanner:
         if not np.all(np.isfinite(x0)):
             bad = [n for n, v in zip(pr.state_names, x0) if not np.isfinite(v)]
             raise ValueError(f"state contains NaN or inf in {bad}; refusing to plan on it")
+        d = np.zeros(pr.p) if disturbance is None else np.asarray(disturbance, dtype=float).reshape(-1)
+        if d.shape != (pr.p,) or not np.all(np.isfinite(d)):
+            raise ValueError(f"disturbance must be {pr.p} finite numbers")
+        for qp in (self.qp, self._soft_qp):
+            if qp is not None:
+                qp.set_margins(state_margin, row_margin)
+        self._margins = (state_margin, row_margin)
         new_objective = objective is not self._objective or self._X is None
         resolved = objective.resolved(pr.p, pr.q) if new_objective else self._resolved
 
@@ -109,7 +132,8 @@ class SqpPlanner:
             if new_objective or self._lin is None
             else self._shifted_linearization(X, A, stats)
         )
-        if relaxed < self.block and self._leading_stages_violate(X, lin):
+        # `lin` holds the model's own f; the QP sees f + d (the disturbance, constant over the horizon)
+        if relaxed < self.block and self._leading_stages_violate(X, lin, d):
             relaxed = self.block  # the first stages cannot stay inside: relax them at once
         for _ in range(budget):
             now = time.perf_counter()
@@ -117,7 +141,9 @@ class SqpPlanner:
                 deadline_hit = True
                 break
             Fx, Fa, f = lin
-            result, relaxed, soft_used = self._solve_with_relaxation(X, A, Fx, Fa, f, relaxed, t_end, stats, resolved)
+            result, relaxed, soft_used = self._solve_with_relaxation(
+                X, A, Fx, Fa, f + d, relaxed, t_end, stats, resolved
+            )
             if result is None or not result.ok:
                 deadline_hit = deadline_hit or result.timed_out or time.perf_counter() >= t_end
                 message = "no QP solution this iteration" + (f" ({result.status})" if result is not None else "")
@@ -134,7 +160,7 @@ class SqpPlanner:
             slack_stages, last_slack = result.slack_stages, result.last_slack_stage
             step = np.concatenate([np.abs(result.dX).max(0), np.abs(result.dA).max(0)]) / self._step_scale
             step_norm = float(step.max())
-            defect_norm = float((np.abs(f_new - X[1:]).max(0) / self._step_scale[: pr.p]).max())
+            defect_norm = float((np.abs(f_new + d - X[1:]).max(0) / self._step_scale[: pr.p]).max())
             converged = step_norm < st.step_tol or defect_norm < st.defect_tol
             if converged:
                 # keep the Jacobians of this iteration (one small step old) with the exact f: the
@@ -153,7 +179,7 @@ class SqpPlanner:
         if not any_accepted:
             A = np.clip(A, pr.action_lower, pr.action_upper)
             t_fb = time.perf_counter()
-            X = rollout(self.model, x0, A)
+            X = rollout(self.model, x0, A, d if disturbance is not None else None)
             self._fallback_s = max(0.8 * self._fallback_s, time.perf_counter() - t_fb)
             status = "fallback"
             message = message or "deadline before any SQP iteration"
@@ -251,6 +277,7 @@ class SqpPlanner:
         T = self.problem.horizon
         if self._soft_qp is None:
             self._soft_qp = StagewiseQp(self.problem, self.jac_mask, self.settings, soft_stages=T)
+            self._soft_qp.set_margins(*self._margins)
         if self._soft_qp.objective is not resolved:
             self._soft_qp.set_objective(resolved)
         res = self._timed_solve(self._soft_qp, X, A, Fx, Fa, f, T, t_end, stats)
@@ -268,18 +295,18 @@ class SqpPlanner:
         stats["qp_solves"] += 1
         return res
 
-    def _leading_stages_violate(self, X: NDArray, lin) -> bool:
+    def _leading_stages_violate(self, X: NDArray, lin, d: NDArray) -> bool:
         """Whether the first relaxation block, propagated from x_0 under the planned actions with
         the linearization, leaves the (tightened) state bounds: then the QP would be infeasible,
         and detecting that costs a whole interior-point solve, while relaxing a stage that can
         stay inside costs nothing (exact penalty)."""
         Fx, _, f = lin
         tol = self.settings.feasibility_tol
-        x = f[0]
+        lb, ub = self.qp.lb_T, self.qp.ub_T  # this cycle's bounds (with any extra margins)
+        x = f[0] + d
         for t in range(1, self.block + 1):
-            lo, hi = self.problem.bounds_at(t)
-            if np.any(x > hi + tol) or np.any(x < lo - tol):
+            if np.any(x > ub[t - 1] + tol) or np.any(x < lb[t - 1] - tol):
                 return True
             if t < self.block:
-                x = f[t] + Fx[t] @ (x - X[t])
+                x = f[t] + d + Fx[t] @ (x - X[t])
         return False

@@ -8,6 +8,7 @@ A z + s = b, s in {0}^(eq) x R+^(ineq). Rows:
   equalities H_x dx_t + H_a da_t = -(h + H_x xbar_t + H_a abar_t)
   states     +-dx_t <= (ub_t - xbar_t) or (xbar_t - lb_t), finite bounds only  (t = 1..T)
   general    G_x dx_t + G_a da_t <= -(g + G_x xbar_t + G_a abar_t)
+  (`set_margins` tightens the state and general rows per stage: only b changes, not the pattern)
   actions    +-da_t <= (ub - abar_t) or (abar_t - lb)
 
 Relaxation (the paper's, 5 % of the horizon at a time from the first stages) makes the state
@@ -119,6 +120,8 @@ class StagewiseQp:
         self.ub_T = np.array([pr.bounds_at(t)[1] for t in range(1, T + 1)])
         self.ub_mask = np.isfinite(self.ub_T)
         self.lb_mask = np.isfinite(self.lb_T)
+        self._lb_base, self._ub_base = self.lb_T.copy(), self.ub_T.copy()
+        self._row_margin: NDArray | None = None  # [T, ng] tightening of the general rows (set_margins)
         ub_t, ub_i = np.nonzero(self.ub_mask)
         lb_t, lb_i = np.nonzero(self.lb_mask)
         self.state_row_stage = np.concatenate([ub_t + 1, lb_t + 1])  # stage of each state row
@@ -217,6 +220,28 @@ class StagewiseQp:
         return np.concatenate(vals) if vals else np.array([])
 
     # -- numbers ---------------------------------------------------------------------------
+    def set_margins(self, state_margin: NDArray | None = None, row_margin: NDArray | None = None) -> None:
+        """Tighten the bounds of x_1..x_T by `state_margin` [T, p] >= 0 (on top of the problem's own
+        margins; never past the middle of a bound pair) and the general rows of stages 0..T-1 by
+        `row_margin` [T, ng] >= 0. None: no extra tightening. Only right-hand sides change."""
+        T, p, ng = self.T, self.p, len(self.problem.g)
+        if state_margin is None:
+            self.lb_T, self.ub_T = self._lb_base.copy(), self._ub_base.copy()
+        else:
+            m = np.asarray(state_margin, dtype=float)
+            if m.shape != (T, p) or not np.all(np.isfinite(m)) or np.any(m < 0):
+                raise ValueError(f"state_margin must be [{T}, {p}] finite numbers >= 0")
+            half = np.where(np.isfinite(self._ub_base - self._lb_base), (self._ub_base - self._lb_base) / 2, np.inf)
+            m = np.minimum(m, half)
+            self.lb_T, self.ub_T = self._lb_base + m, self._ub_base - m
+        if row_margin is None or ng == 0:
+            self._row_margin = None
+        else:
+            r = np.asarray(row_margin, dtype=float)
+            if r.shape != (T, ng) or not np.all(np.isfinite(r)) or np.any(r < 0):
+                raise ValueError(f"row_margin must be [{T}, {ng}] finite numbers >= 0")
+            self._row_margin = r
+
     def set_objective(self, objective: Objective) -> None:
         """Write the cost Hessian for a (resolved) objective; rebuilds nothing."""
         T = self.T
@@ -254,7 +279,10 @@ class StagewiseQp:
         i += len(ub) + len(lb)
         ng = len(pr.g)
         if ng:
-            b[i : i + T * ng] = -(pr.g + Xr @ pr.G_x.T + A @ pr.G_a.T).ravel()
+            rhs = -(pr.g + Xr @ pr.G_x.T + A @ pr.G_a.T)
+            if self._row_margin is not None:
+                rhs = rhs - self._row_margin
+            b[i : i + T * ng] = rhs.ravel()
             i += T * ng
         au = (pr.action_upper - A)[:, self.au_mask].ravel()
         al = (A - pr.action_lower)[:, self.al_mask].ravel()

@@ -163,9 +163,10 @@ class DynamicsModel:
             J[:, i, j] += dt
         return J[:, :, :p], J[:, :, p:], f
 
-    def rollout(self, x0: NDArray, A: NDArray) -> NDArray:
+    def rollout(self, x0: NDArray, A: NDArray, disturbance: NDArray | None = None) -> NDArray:
         """States [T + 1, p] from x0 [p] under actions A [T, q]: the same as T calls of `predict`,
-        with the per-step numpy overhead cut (a fallback plan must be cheap)."""
+        with the per-step numpy overhead cut (a fallback plan must be cheap); `disturbance` [p] is
+        added to every predicted next state (the planner's offset-free correction)."""
         A = np.asarray(A, dtype=float)
         x0 = np.asarray(x0, dtype=float)
         joint_inputs(self.layout, x0[None, :], A[:1])  # shape and NaN checks
@@ -201,7 +202,7 @@ class DynamicsModel:
                 u = (z[c] - xm) / scale
                 nxt[i] += dt * (ym + ys * (w @ np.exp(-0.5 * ((U - u) ** 2).sum(1)) + ((z[c] - xm) / xs) @ beta))
             nxt[kin_i] += dt * z[kin_j]
-            X[t + 1] = nxt
+            X[t + 1] = nxt if disturbance is None else nxt + disturbance
         return X
 
     def jacobian_pattern(self) -> NDArray:

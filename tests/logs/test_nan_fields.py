@@ -35,3 +35,19 @@ def test_inspect_json_on_nan_and_inf_fields_is_strict_json(tmp_path, capsys):
     m = flight_metrics(path)
     assert m["truth_source"] == "SIM_STATE"
     assert m["max_speed_mps"] == pytest.approx(0.7, abs=1e-6)  # the broken sample is skipped, not fatal
+
+
+def test_command_ripple_is_the_peak_to_peak_at_constant_speed_only():
+    import numpy as np
+
+    from logs.metrics import command_ripple
+
+    t = np.arange(0.0, 10.0, 0.04)
+    targets = np.stack([0.004 * np.sin(2 * np.pi * 2.5 * t), np.zeros_like(t)], axis=1)  # 2.5 Hz, 0.008 p2p
+    cruise = np.stack([np.full_like(t, 0.9), np.zeros_like(t)], axis=1)
+    ripple, windows = command_ripple(t, targets, t, cruise, 0.0, 10.0)
+    assert ripple == pytest.approx(0.008, abs=6e-4) and windows > 200  # sampled at 25 Hz: 0.0076
+    accelerating = np.stack([0.2 * t, np.zeros_like(t)], axis=1)  # 0.1 m/s per half second: not constant
+    assert command_ripple(t, targets, t, accelerating, 0.0, 10.0) == (None, 0)
+    hovering = np.zeros_like(cruise)
+    assert command_ripple(t, targets, t, hovering, 0.0, 10.0) == (None, 0)
