@@ -39,6 +39,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--wind", default=None, metavar="N,E", help="steady wind, m/s (default none)")
     ap.add_argument("--gust", type=float, default=0.0, help="gust standard deviation, m/s (default 0)")
+    ap.add_argument("--loss", type=float, default=0.0, help="message loss both ways, 0..1 (default 0)")
+    ap.add_argument("--latency", type=float, default=0.0, help="latency of the vehicle's messages, s (default 0)")
     ap.add_argument("--out", type=Path, default=Path("runs/quad_rectangle"), help="output folder")
     ap.add_argument("--objective", choices=("fitc", "vfe"), default=None, help="GP objective (default: the preset's)")
     ap.add_argument(
@@ -50,6 +52,10 @@ def main() -> int:
         sim_args += ["--wind", args.wind]
     if args.gust:
         sim_args += ["--gust", str(args.gust)]
+    if args.loss:
+        sim_args += ["--loss", str(args.loss)]
+    if args.latency:
+        sim_args += ["--latency", str(args.latency)]
     say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     training = {k: v for k, v in (("objective", args.objective), ("prior_mean", args.prior_mean)) if v is not None}
     r = run_pipeline(args.out, args.collect, args.restarts, args.seed, sim_args, say=say, training=training)
@@ -72,6 +78,7 @@ def main() -> int:
         "relaxations",
         "fallbacks",
         "waypoint_distance_m",
+        "command_ripple_rad",
         "truth_source",
     )
     out = {k: m.get(k) for k in keys}
@@ -82,6 +89,8 @@ def main() -> int:
         collect_samples=r["collect_samples"],
         wind=args.wind,
         gust_mps=args.gust,
+        loss=args.loss,
+        latency_s=args.latency,
         wall_s=r["wall_s"],
         logs=r["logs"],
         model=r["model"],

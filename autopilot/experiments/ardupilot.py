@@ -38,6 +38,7 @@ REPORT_KEYS = (
     "leg_time_ratio_max",
     "max_overshoot_m",
     "cycle_ms_p99",
+    "command_ripple_rad",
 )
 
 
