@@ -16,17 +16,22 @@ def summarize(path: str | Path) -> dict:
     """Duration, topics with counts and rates, planner timing and status, mission events, drops."""
     records = list(read_log(path))
     counts: Counter = Counter()
-    first, last = {}, {}
+    first, last, timed = {}, {}, Counter()  # vehicle time span per topic, and how many carry it
     planner_ms, statuses, relaxed, deadline = [], Counter(), 0, 0
     speeds, waypoints, recorder = [], [], {}
+    wall_first, wall_last = {}, {}
     t0 = t1 = None
     for m in records:
         counts[m.topic] += 1
         t = m.wall_ns / 1e9
         # rates in vehicle time where the message has it (vehicle clocks are far below the epoch)
-        tv = m.vehicle_ns / 1e9 if 0 < m.vehicle_ns < 10**17 else t
-        first.setdefault(m.topic, tv)
-        last[m.topic] = tv
+        if 0 < m.vehicle_ns < 10**17:
+            tv = m.vehicle_ns / 1e9
+            timed[m.topic] += 1
+            first[m.topic] = min(first.get(m.topic, tv), tv)
+            last[m.topic] = max(last.get(m.topic, tv), tv)
+        wall_first.setdefault(m.topic, t)
+        wall_last[m.topic] = t
         t0 = t if t0 is None else min(t0, t)
         t1 = t if t1 is None else max(t1, t)
         d = m.data
@@ -45,14 +50,23 @@ def summarize(path: str | Path) -> dict:
         elif m.topic == "/recorder":
             recorder = d
     duration = 0.0 if t0 is None else t1 - t0
-    topics = {
-        k: {"count": n, "rate_hz": (n - 1) / (last[k] - first[k]) if n > 1 and last[k] > first[k] else 0.0}
-        for k, n in sorted(counts.items())
-    }
+
+    def rate(k: str, n: int) -> tuple[float | None, str]:
+        """Messages per second of vehicle time when every message of the topic carries it, else of wall time."""
+        a, b, clock = (first, last, "vehicle") if timed[k] == n else (wall_first, wall_last, "wall")
+        span = b.get(k, 0.0) - a.get(k, 0.0)
+        return ((n - 1) / span if n > 1 and span > 0 else None), clock
+
+    topics = {}
+    for k, n in sorted(counts.items()):
+        r, clock = rate(k, n)
+        topics[k] = {"count": n, "rate_hz": r, "clock": clock}
+    vehicle_span = [last[k] - first[k] for k in last]
     out = {
         "file": str(path),
         "complete": bool(recorder),  # the recorder's closing counters made it to disk
-        "duration_s": duration,
+        "duration_s": duration,  # wall time
+        "vehicle_duration_s": max(vehicle_span) if vehicle_span else None,
         "messages": int(sum(counts.values())),
         "topics": topics,
         "max_speed_mps": max(speeds) if speeds else None,
@@ -73,32 +87,46 @@ def summarize(path: str | Path) -> dict:
     return out
 
 
+def _num(v, fmt: str = ".2f", missing: str = "n/a") -> str:
+    """A number for people: never 'nan'."""
+    return missing if v is None or not np.isfinite(v) else format(v, fmt)
+
+
 def format_summary(s: dict) -> str:
+    vd = s.get("vehicle_duration_s")
+    span = f"{vd:.1f} s of vehicle time ({s['duration_s']:.1f} s of wall time)" if vd else f"{s['duration_s']:.1f} s"
     lines = [
-        f"{s['file']}: {s['messages']} messages over {s['duration_s']:.1f} s of wall time"
+        f"{s['file']}: {s['messages']} messages over {span}"
         + ("" if s["complete"] else "  (truncated: the recorder did not close it; read up to the cut)"),
-        f"{'topic':<20} {'count':>8} {'rate (Hz)':>10}  (vehicle time where logged)",
+        f"{'topic':<20} {'count':>8} {'rate (Hz)':>10}",
     ]
     for topic, t in s["topics"].items():
-        lines.append(f"{topic:<20} {t['count']:>8} {t['rate_hz']:>10.1f}")
+        rate = "-" if t["rate_hz"] is None else f"{t['rate_hz']:.1f}"
+        lines.append(f"{topic:<20} {t['count']:>8} {rate:>10}" + ("  (wall clock)" if t["clock"] == "wall" else ""))
+    f = s.get("flight") or {}
+    t_mission = f.get("mission_start_s")
     if "planner" in s:
         p = s["planner"]
+        n = max(p["cycles"], 1)
         lines.append(
-            f"planner: {p['cycles']} cycles, planning time median {p['plan_ms_median']:.1f} ms, "
-            f"p99 {p['plan_ms_p99']:.1f} ms; {p['relaxed_cycles']} relaxed, "
-            f"{p['deadline_misses']} hit the planning budget; {p['statuses']}"
+            f"planner: {p['cycles']} cycles, planning time median {p['plan_ms_median']:.1f} ms, p99 "
+            f"{p['plan_ms_p99']:.1f} ms; {p['relaxed_cycles']} ({p['relaxed_cycles'] / n:.0%}) flew a relaxed plan "
+            f"(Algorithm 1: the first stages' constraints relaxed); {p['deadline_misses']} stopped iterating at the "
+            f"planning budget and flew the best plan so far (not a deadline miss); {p['statuses']}"
         )
-    f = s.get("flight") or {}
     if f.get("waypoints_total"):
+        ratio = f.get("leg_time_ratio_max")
         lines.append(
             f"mission: {f['waypoints_reached']}/{f['waypoints_total']} waypoints reached; max |vx|, |vy| "
-            f"{f['max_speed_mps']:.3f} m/s ({f['truth_source']}); max overshoot {f.get('max_overshoot_m') or 0:.3f} m; "
-            f"worst leg time / minimum {f.get('leg_time_ratio_max') or float('nan'):.2f}"
+            f"{_num(f['max_speed_mps'], '.3f')} m/s ({f['truth_source']}); max overshoot "
+            f"{_num(f.get('max_overshoot_m'), '.3f')} m; worst leg time / minimum "
+            + (_num(ratio) if f["waypoints_reached"] == f["waypoints_total"] else f"{_num(ratio)} (legs flown)")
         )
     if f.get("cycles"):
         lines.append(
-            f"control cycles: compute median {f['cycle_ms_median']:.1f} ms, p99 {f['cycle_ms_p99']:.1f} ms, "
-            f"{f['deadline_misses']} deadline misses (> 40 ms), {f['relaxations']} relaxed, {f['fallbacks']} fallbacks"
+            f"control cycles: compute (planning, estimate, command) median {f['cycle_ms_median']:.1f} ms, p99 "
+            f"{f['cycle_ms_p99']:.1f} ms; {f['deadline_misses']} deadline misses (a cycle over its 40 ms period), "
+            f"{f['fallbacks']} fallbacks"
         )
     if "command_ripple_rad" in f:
         ripple = f["command_ripple_rad"]
@@ -127,6 +155,8 @@ def format_summary(s: dict) -> str:
     if s["max_speed_mps"] is not None:
         lines.append(f"max horizontal speed |v| (estimate) {s['max_speed_mps']:.2f} m/s")
     for w in s["waypoints_reached"]:
-        lines.append(f"waypoint {w['index']} reached at t = {w['t_vehicle_s']} s")
+        t = w["t_vehicle_s"]
+        when = f"{t - t_mission:.2f} s after the mission started" if t_mission is not None else f"t = {t} s"
+        lines.append(f"waypoint {w['index'] + 1} (index {w['index']}) reached {when}")
     lines.append(f"recorder drops: {s['dropped'] if s['dropped'] is not None else 'unknown (file not closed)'}")
     return "\n".join(lines)

@@ -139,6 +139,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     wps_ne = np.asarray([w[:2] for w in mission["waypoints"]], dtype=float)
     wps = np.stack([c * wps_ne[:, 0] + s * wps_ne[:, 1], -s * wps_ne[:, 0] + c * wps_ne[:, 1]], axis=1)
     t0 = mission_t0 if mission_t0 is not None else t[0]
+    out["mission_start_s"] = float(t0)
     t_end = mission_t1 if mission_t1 is not None else t[-1]
     during = (t >= t0) & (t <= t_end)
     out["waypoints_total"] = len(wps)

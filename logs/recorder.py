@@ -107,6 +107,7 @@ class Recorder:
                             data=json.dumps(body, default=_to_json).encode(),
                             publish_time=vehicle_ns,
                         )
+                        self.written += 1  # every message in the file counts (as `logs inspect` counts them)
                 except Exception as e:  # noqa: BLE001  (any bad message is dropped and counted; the thread lives)
                     self.error = e
                     self.dropped += 1

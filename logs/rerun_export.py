@@ -116,6 +116,7 @@ class RerunSink:
 
     def __init__(self, target: str, recording_id: str, queue_size: int = 5000) -> None:
         self.rec = open_stream(target, recording_id)
+        self.path = target if target.endswith(".rrd") else None  # the file it writes, if any
         self.logger = RerunFlightLogger(self.rec)
         self.dropped = 0
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)

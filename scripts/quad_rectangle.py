@@ -52,8 +52,8 @@ def main() -> int:
         sim_args += ["--wind", args.wind]
     if args.gust:
         sim_args += ["--gust", str(args.gust)]
-    if args.loss:
-        sim_args += ["--loss", str(args.loss)]
+    if args.loss:  # a lost target must not stall the lockstep for the companion's whole link timeout
+        sim_args += ["--loss", str(args.loss), "--lockstep-timeout", "0.15"]
     if args.latency:
         sim_args += ["--latency", str(args.latency)]
     say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731

@@ -26,7 +26,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     add("--heading", type=float, default=None, help="heading to hold, deg from north (default: the vehicle's at start)")
     add("--mode", choices=("GUIDED", "GUIDED_NOGPS"), default="GUIDED", help="guided mode to fly in (default GUIDED)")
     add("--log", type=Path, default=None, help="the MCAP flight log to write (default runs/flights/KIND-TIME.mcap)")
-    add("--config", type=Path, default=None, help="a TOML file with any of these options")
+    add("--config", type=Path, default=None, help="a TOML file with any of these options (default none)")
     add(
         "--gcs-sysid",
         default="255",
@@ -36,10 +36,11 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     add(
         "--rerun",
-        default="file",
+        default="none",
         metavar="TARGET",
-        help="live Rerun recording: file (LOG.rrd beside the MCAP log, default), none, spawn (open a viewer), "
-        "connect[:URL] (a running viewer, e.g. connect:rerun+http://127.0.0.1:9876/proxy) or PATH.rrd",
+        help="a live Rerun recording besides the MCAP log: none (default; `autopilot logs rerun LOG` builds one "
+        "afterwards), file (LOG.rrd beside the log, ~10 MB per minute), spawn (open a viewer), connect[:URL] "
+        "(a running viewer, e.g. connect:rerun+http://127.0.0.1:9876/proxy) or PATH.rrd (never overwritten)",
     )
 
 
@@ -67,9 +68,16 @@ def add_parser(sub) -> list[str]:
     )
     _common(f)
     # not required=True: --config may give it
-    f.add_argument("--model", type=Path, default=None, help="a model file from `autopilot train` (required)")
+    f.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="a model file from `autopilot train` (required, here or in --config; default none)",
+    )
     f.add_argument("--waypoint", action="append", default=[], metavar="N,E[,D]", help="a waypoint (repeatable)")
-    f.add_argument("--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence)")
+    f.add_argument(
+        "--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence; default none)"
+    )
     f.add_argument(
         "--vehicle-mission",
         action="store_true",
@@ -159,7 +167,18 @@ def run(args) -> int:
     settings = settings_from_args(args)
     log_path = args.log or default_log_path(args.command)
     if args.command == "collect":
-        summary, path = collect(args.connect, settings, args.duration, log_path, args.seed, rerun=args.rerun)
+        from autopilot.experiments.progress import progress_bar
+
+        with progress_bar(args.duration, "collecting", unit="s", bar_format=COLLECT_BAR) as bar:
+
+            def progress(flown_s: float, samples: int) -> None:
+                if samples % 25 == 0:  # once per second of vehicle time
+                    bar.n = min(flown_s, args.duration)
+                    bar.set_postfix_str(f"{samples} samples", refresh=True)
+
+            summary, path = collect(
+                args.connect, settings, args.duration, log_path, args.seed, rerun=args.rerun, progress=progress
+            )
     else:
         waypoints = [parse_waypoint(w) for w in args.waypoint]
         fence = parse_fence(args.fence) if args.fence else None
@@ -213,6 +232,8 @@ def run(args) -> int:
     )
     return 1
 
+
+COLLECT_BAR = "{desc}: {n:.0f}/{total:.0f} s of vehicle time |{bar}| {postfix} [{elapsed} wall]"
 
 RESULTS = {  # a flight summary's result, in the user's words
     "stopped": "stopped by Ctrl-C or SIGTERM (landed)",

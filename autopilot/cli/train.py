@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
+
+MIN_ROWS = 2000  # fewer training rows than this (80 s at 25 Hz) get a warning
 
 
 def add_parser(sub) -> list[str]:
@@ -22,9 +25,13 @@ def add_parser(sub) -> list[str]:
     train.add_argument("data", nargs="+", type=Path, help="data files (.npz, .csv, .mcap or .tlog)")
     train.add_argument("--out", type=Path, required=True, help="model file to write (.npz)")
     group = train.add_mutually_exclusive_group()
-    group.add_argument("--preset", default="cartpole", help="layout preset: cartpole, cartpole-manual, quadrotor")
     group.add_argument(
-        "--layout", type=Path, help="layout JSON file (state_names, action_names, dt_s, learned, kinematics)"
+        "--preset", default="cartpole", help="layout preset: cartpole, cartpole-manual, quadrotor (default cartpole)"
+    )
+    group.add_argument(
+        "--layout",
+        type=Path,
+        help="layout JSON file (state_names, action_names, dt_s, learned, kinematics; default: the preset's)",
     )
     train.add_argument("--inducing", type=int, default=None, help="inducing inputs m (default min(40, n))")
     train.add_argument("--restarts", type=int, default=10, help="random restarts (default 10)")
@@ -89,6 +96,12 @@ def run(args) -> int:
         prior_mean=args.prior_mean,
     )
     held_rows = n_rows - int(round(n_rows * (1.0 - args.holdout)))
+    if n_rows - held_rows < MIN_ROWS:
+        print(
+            f"warning: only {n_rows - held_rows} rows to train on (a 480 s collection gives 12 000); the models "
+            "will know little and the model check may fail: collect longer",
+            file=sys.stderr,
+        )
     print(
         f"training on {n_rows - held_rows} rows from {len(args.data)} file(s) ({settings.objective}, "
         f"{settings.prior_mean} prior mean); {held_rows} rows held out"

@@ -74,6 +74,7 @@ class ExcitationPilot:
         self.done = False
         self.result = "complete"
         self.samples = 0
+        self.on_step = None  # called as on_step(vehicle seconds flown, samples) every cycle (progress)
 
     def resume(self) -> None:
         self.ou[:] = 0.0
@@ -94,6 +95,8 @@ class ExcitationPilot:
         pilot = np.array([0.25 * (v_des[1] - x[VY]), -0.25 * (v_des[0] - x[VX])])
         a = np.clip(pilot + self.ou, -self.max_tilt_rad, self.max_tilt_rad)
         self.samples += 1
+        if self.on_step is not None:
+            self.on_step(state.t_s - self.t0, self.samples)
         return (float(a[0]), float(a[1])), None
 
 

@@ -52,7 +52,7 @@ async def fly_once(
     companion_ready=None,
     preflight=None,
     run=None,
-    rerun: str = "file",
+    rerun: str = "none",
 ) -> tuple[FlightSummary, Path]:
     """Connect, prepare, fly `make_controller(companion)` until done, land; returns the summary."""
     recorder = Recorder(log_path, sinks=rerun_sinks(rerun, log_path, say))
@@ -90,16 +90,22 @@ async def fly_once(
         if vehicle is not None:
             await vehicle.close()
         recorder.close()
-        say(f"log: {log_path} ({recorder.written} messages, {recorder.dropped} dropped)")
-        for sink in recorder.sinks:
-            if getattr(sink, "dropped", 0):
-                say(f"rerun: {sink.dropped} messages dropped by the live recording (the MCAP log has them)")
+        if vehicle is None:  # never connected: nothing was recorded, leave no empty files behind
+            for path in [log_path] + [Path(k.path) for k in recorder.sinks if getattr(k, "path", None)]:
+                path.unlink(missing_ok=True)
+            say(f"no log written (not connected to {connect})")
+        else:
+            say(f"log: {log_path} ({recorder.written} messages, {recorder.dropped} dropped)")
+            for sink in recorder.sinks:
+                if getattr(sink, "dropped", 0):
+                    say(f"rerun: {sink.dropped} messages dropped by the live recording (the MCAP log has them)")
     return summary, log_path
 
 
 def rerun_sinks(target: str, log_path: Path, say=print) -> list:
-    """The live Rerun sink for `--rerun`: file (FLIGHT.rrd beside the MCAP log, the default), none,
-    spawn (a local viewer), connect[:URL] (a running viewer) or a path ending in .rrd."""
+    """The live Rerun sink for `--rerun`: none (the default), file (FLIGHT.rrd beside the MCAP log),
+    spawn (a local viewer), connect[:URL] (a running viewer) or a path ending in .rrd (never an
+    existing file: ValueError). `autopilot logs rerun LOG` builds the recording afterwards."""
     if target == "none":
         return []
     from logs.rerun_export import RerunSink
@@ -107,6 +113,8 @@ def rerun_sinks(target: str, log_path: Path, say=print) -> list:
     where = str(log_path.with_suffix(".rrd")) if target == "file" else target
     if not (where == "spawn" or where.startswith("connect") or where.endswith(".rrd")):
         raise ValueError(f"--rerun takes file, none, spawn, connect[:URL] or a .rrd path, got {target!r}")
+    if where.endswith(".rrd") and Path(where).exists():
+        raise ValueError(f"{where} exists: not overwriting it (give another --rerun PATH.rrd, or remove it)")
     try:
         sink = RerunSink(where, str(log_path))
     except Exception as e:  # no viewer to spawn or connect to: fly anyway, the MCAP log has everything
@@ -123,10 +131,17 @@ def collect(
     log_path: Path,
     seed: int = 0,
     say=print,
-    rerun: str = "file",
+    rerun: str = "none",
+    progress=None,
 ):
-    """Fly the excitation pattern for `duration_s` of vehicle time; returns (summary, log path)."""
-    make = lambda c: ExcitationPilot(duration_s, settings.altitude_m, seed, settings.period_s)  # noqa: E731
+    """Fly the excitation pattern for `duration_s` of vehicle time; returns (summary, log path).
+    `progress(seconds flown, samples)` is called every control cycle."""
+
+    def make(companion):
+        pilot = ExcitationPilot(duration_s, settings.altitude_m, seed, settings.period_s)
+        pilot.on_step = progress
+        return pilot
+
     return asyncio.run(fly_once(connect, settings, log_path, make, say, rerun=rerun))
 
 
@@ -143,7 +158,7 @@ def fly(
     companion_ready=None,
     episodes: int = 1,
     training_logs: tuple = (),
-    rerun: str = "file",
+    rerun: str = "none",
     force: bool = False,
     model_name: str = "the model",
     max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M,

@@ -1,32 +1,32 @@
-"""A minimal progress line on stderr for long work (no dependency, silent when not a TTY)."""
+"""Progress lines for long work, drawn by tqdm on stderr; quiet when stderr is not a terminal
+(a log file or CI gets the one-line summaries the commands print, not a redrawn bar)."""
 
 from __future__ import annotations
 
 import sys
-import time
+
+from tqdm import tqdm
+
+
+def progress_bar(total: float, desc: str, unit: str = "it", force: bool = False, stream=None, **kw) -> tqdm:
+    """A tqdm bar over `total` `unit`s; `force` draws it off a terminal too."""
+    stream = sys.stderr if stream is None else stream
+    return tqdm(total=total, desc=desc, unit=unit, file=stream, disable=not (force or stream.isatty()), **kw)
 
 
 class Progress:
-    """`with Progress(total, "training") as bar: bar.update(label)` draws `[3/10] training label`."""
+    """`with Progress(total, "training") as bar: bar.update(label)`: one step per call, with a label."""
 
-    def __init__(self, total: int, title: str, stream=sys.stderr, force: bool = False) -> None:
-        self.total, self.title, self.stream = total, title, stream
-        self.enabled = force or stream.isatty()
-        self.done = 0
-        self.t0 = time.perf_counter()
+    def __init__(self, total: int, title: str, stream=None, force: bool = False) -> None:
+        self.bar = progress_bar(total, title, force=force, stream=stream)
+        self.enabled = not self.bar.disable
 
     def update(self, label: str = "", advance: int = 1) -> None:
-        self.done += advance
-        if self.enabled:
-            elapsed = time.perf_counter() - self.t0
-            eta = elapsed / self.done * (self.total - self.done) if self.done else 0.0
-            self.stream.write(f"\r[{self.done}/{self.total}] {self.title} {label}  {elapsed:.0f}s, ~{eta:.0f}s left   ")
-            self.stream.flush()
+        self.bar.set_postfix_str(label, refresh=False)
+        self.bar.update(advance)
 
     def __enter__(self) -> Progress:
         return self
 
     def __exit__(self, *exc) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.bar.close()

@@ -62,6 +62,8 @@ def _read_csv(path: Path) -> dict[str, NDArray]:
             values.append([float(v) for v in row])
         except ValueError as e:
             raise ValueError(f"{path}:{line_no}: {e}") from None
+    if not values:
+        raise ValueError(f"{path}: the CSV has a header ({', '.join(header)}) but no data rows")
     arr = np.array(values, dtype=float).reshape(-1, len(header))
     return {name: arr[:, i] for i, name in enumerate(header)}
 
@@ -105,7 +107,11 @@ def transitions(table: dict[str, NDArray], layout: DynamicsLayout) -> tuple[NDAr
     """
     missing = [n for n in layout.state_names + layout.action_names if n not in table]
     if missing:
-        raise ValueError(f"data has no column(s) {missing}; it has {sorted(table)}")
+        has = sorted(n for n in table if n != EPISODE_COLUMN)  # `episode` is added when tables are joined
+        raise ValueError(
+            f"the data has no column(s) {', '.join(missing)}; it has {', '.join(has) or 'none'}. The model needs "
+            f"{', '.join(layout.state_names + layout.action_names)}"
+        )
     S = np.column_stack([table[n] for n in layout.state_names])
     U = np.column_stack([table[n] for n in layout.action_names])
     bad = ~np.isfinite(np.concatenate([S, U], axis=1))

@@ -64,8 +64,17 @@ def load_model(path: str | Path) -> DynamicsModel:
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
-        raise ModelFileError(f"{path}: not a model file (.npz): {e}") from None
+    except ValueError as e:
+        if "pickle" in str(e):  # numpy's own words suggest allow_pickle=True, which would run the file's code
+            raise ModelFileError(
+                f"{path}: not a model file written by `autopilot train` (it holds Python objects, which are never "
+                "loaded)"
+            ) from None
+        raise ModelFileError(f"{path}: not a model file written by `autopilot train`: {e}") from None
+    except (zipfile.BadZipFile, OSError, EOFError) as e:
+        raise ModelFileError(
+            f"{path}: not a model file written by `autopilot train` (not a readable .npz: {e})"
+        ) from None
     if "header" not in data:
         raise ModelFileError(f"{path}: not an autopilot model file (no header)")
     try:

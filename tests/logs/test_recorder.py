@@ -41,7 +41,11 @@ def test_round_trip_with_numpy_values_and_inspect(tmp_path, capsys):
     assert msgs[-1].topic == "/recorder" and msgs[-1].data["dropped"] == 0
     assert main(["logs", "inspect", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "/planner/cycle" in out and "max horizontal speed |v| (estimate) 1.00 m/s" in out and "waypoint 0" in out
+    assert (
+        "/planner/cycle" in out
+        and "max horizontal speed |v| (estimate) 1.00 m/s" in out
+        and "waypoint 1 (index 0)" in out
+    )
 
 
 def test_full_queue_drops_are_counted(tmp_path):
@@ -50,7 +54,10 @@ def test_full_queue_drops_are_counted(tmp_path):
     ok = sum(rec.record("/log", {"t_vehicle_s": 0.0, "level": "info", "text": "x" * 100}) for _ in range(sent))
     rec.close()
     assert rec.dropped == sent - ok and rec.dropped > 0
-    assert rec.written == ok + 1  # + the closing counters
+    from logs.reader import read_log
+
+    assert rec.written == 2 * ok + 1  # each /log also as /foxglove/log, + the closing counters
+    assert rec.written == sum(1 for _ in read_log(tmp_path / "f.mcap"))  # one count: what the file holds
 
 
 @pytest.mark.slow
