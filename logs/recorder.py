@@ -3,9 +3,9 @@
 `record(topic, message)` puts the message on a bounded queue and returns at once; a background
 thread writes it to the MCAP file. If the disk cannot keep up and the queue is full, the message
 is dropped and counted (`dropped`), never silently. `close()` (or leaving the `with` block, Ctrl-C
-included) drains the queue and finishes the file. The MCAP file is written without chunks and
-flushed every `flush_s` seconds, so a SIGKILL loses at most about that much data; `logs.reader`
-reads such a truncated file.
+included) drains the queue and finishes the file. The MCAP file is written in zstd-compressed
+chunks, each closed and flushed at the latest every `flush_s` seconds, so a SIGKILL loses at most
+about that much data; `logs.reader` reads such a truncated file.
 """
 
 from __future__ import annotations
@@ -16,11 +16,13 @@ import threading
 import time
 from pathlib import Path
 
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 from logs.foxglove import SCHEMAS, FoxgloveDerivation
 from logs.mavlink_log import mavlink_record
 from logs.topics import TOPICS
+
+CHUNK_BYTES = 256 * 1024  # uncompressed bytes per MCAP chunk (a chunk also closes at every flush)
 
 
 class Recorder:
@@ -30,7 +32,9 @@ class Recorder:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, use_chunking=False)
+        # zstd chunks, each closed at the latest on the next flush (every `flush_s`): a SIGKILL loses
+        # the open chunk only; uncompressed JSON was 1 MB per second of flight
+        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="rlrco-autopilot")
         self._channels: dict[str, int] = {}
         for topic, schema in TOPICS.items():
@@ -123,6 +127,11 @@ class Recorder:
 
     def _flush(self) -> None:
         try:
+            # mcap's Writer closes a chunk only when it is full; its (private) finalizer closes the open
+            # one now, so what a crash loses is bounded in time, not in bytes (mcap is pinned below 2)
+            finalize = getattr(self._writer, "_Writer__finalize_chunk", None)
+            if finalize is not None:
+                finalize()
             self._file.flush()
         except OSError as e:
             self.error = e

@@ -6,6 +6,9 @@
   1 SET_ATTITUDE_TARGET out), /state, /command and a /planner/cycle with the full horizon
   (101 x 8 states, 100 x 2 actions, 100 x 8 std). Median and p99 over cycles (target <= 200 us),
   cycles fed at 10 times real time.
+- bytes_per_flight_second: the log's size per second of flight (target <= 100 000; zstd chunks,
+  the plan's trajectories every 5th cycle, `service.planner_cycle_record`). The bench's plans are
+  random numbers, which compress worse than a flight's.
 - max_sustained_msgs_per_s: messages per second the writer thread turns into MCAP records when
   fed /mavlink/in messages as fast as possible (the queue never empties), over `--seconds`.
 """
@@ -20,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.companion.service import planner_cycle_record
 from autopilot.link import mavlink
 from logs.recorder import Recorder
 
@@ -72,7 +76,7 @@ def main() -> None:
     (att, pos, sim), target = messages()
     rng = np.random.default_rng(0)
     states, actions, std = rng.normal(size=(101, 8)), rng.normal(size=(100, 2)), rng.random((100, 8))
-    per_cycle, drops = [], 0
+    per_cycle, drops, sizes = [], 0, []
     with tempfile.TemporaryDirectory() as tmp:
         for run in range(args.runs):
             with Recorder(Path(tmp) / f"cycle{run}.mcap") as rec:
@@ -106,20 +110,11 @@ def main() -> None:
                         },
                         t,
                     )
-                    rec.record(
-                        "/planner/cycle",
-                        {
-                            "t_vehicle_s": t,
-                            "cycle": k,
-                            "status": "optimal",
-                            "states": states.copy(),
-                            "actions": actions.copy(),
-                            "std": std.copy(),
-                        },
-                        t,
-                    )
+                    info = {"status": "optimal", "states": states.copy(), "actions": actions.copy(), "std": std.copy()}
+                    rec.record("/planner/cycle", planner_cycle_record(t, k, 10.0, info), t)
                     per_cycle.append(time.perf_counter() - t0)
                 drops += rec.dropped
+            sizes.append((Path(tmp) / f"cycle{run}.mcap").stat().st_size / (args.cycles * 0.04))
         us = np.asarray(per_cycle) * 1e6
         # throughput: keep the queue full for `seconds`
         with Recorder(Path(tmp) / "throughput.mcap", queue_size=50_000) as rec:
@@ -135,6 +130,7 @@ def main() -> None:
         json.dumps(
             {
                 "record_us_per_cycle": float(np.median(us)),
+                "bytes_per_flight_second": float(np.median(sizes)),
                 "record_us_per_cycle_p99": float(np.percentile(us, 99)),
                 "cycles": len(us),
                 "messages_per_cycle": 9,

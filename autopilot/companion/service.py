@@ -21,6 +21,8 @@ import asyncio
 import math
 import time
 
+import numpy as np
+
 from autopilot.companion.altitude import climb_thrust
 from autopilot.companion.controllers import Controller
 from autopilot.companion.estimate import QuadState, StateEstimator
@@ -31,6 +33,32 @@ from autopilot.companion.settings import FlightSettings, FlightSummary
 from autopilot.companion.status import VehicleStatus
 from autopilot.companion.streams import StreamKeeper
 from autopilot.vehicle import CommandRefused, CommandTimeout, Vehicle
+
+# /planner/cycle: the plan's trajectories (101 x 8 states, 100 x 2 actions, 100 x 8 std: 90 % of a
+# log) every PLAN_LOG_EVERY cycles and on every fallback; the action flown and the scalars every cycle
+PLAN_LOG_EVERY = 5
+TRAJECTORY_FIELDS = ("states", "actions", "std")
+
+
+def planner_cycle_record(t_s: float, cycle: int, compute_ms: float, info: dict) -> dict:
+    """The /planner/cycle message of one cycle: the controller's info, the trajectories only every
+    PLAN_LOG_EVERY cycles (and on a fallback), rounded to 0.1 mm / 0.1 mrad (std: 3 digits)."""
+    body = {k: v for k, v in info.items() if k not in TRAJECTORY_FIELDS}
+    actions = info.get("actions")
+    if actions is not None:
+        body["action"] = np.round(np.asarray(actions)[0], 5)  # what this cycle flew
+    if cycle % PLAN_LOG_EVERY == 0 or info.get("status") == "fallback":
+        for k in TRAJECTORY_FIELDS:
+            if info.get(k) is not None:
+                body[k] = np.round(info[k], 4) if k != "std" else _significant(info[k], 3)
+    return {"t_vehicle_s": t_s, "cycle": cycle, "compute_ms": compute_ms, **body}
+
+
+def _significant(values, digits: int):
+    """An array rounded to `digits` significant digits (for small numbers such as the GP's std)."""
+    a = np.asarray(values, dtype=float)
+    scale = 10.0 ** (digits - 1 - np.floor(np.log10(np.where(a == 0, 1.0, np.abs(a)))))
+    return np.round(a * scale) / scale
 
 
 class Companion:
@@ -293,11 +321,7 @@ class Companion:
             state.t_s,
         )
         if info is not None:
-            rec.record(
-                "/planner/cycle",
-                {"t_vehicle_s": state.t_s, "cycle": cycle, "compute_ms": compute_ms, **info},
-                state.t_s,
-            )
+            rec.record("/planner/cycle", planner_cycle_record(state.t_s, cycle, compute_ms, info), state.t_s)
 
     # -- after the flight ---------------------------------------------------------------------
     async def land_and_disarm(self, timeout_s: float = 90.0) -> None:

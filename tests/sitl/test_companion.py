@@ -19,6 +19,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from autopilot.companion.flight import fly  # noqa: E402
 from autopilot.companion.missions import Waypoint  # noqa: E402
+from autopilot.companion.service import PLAN_LOG_EVERY  # noqa: E402
 from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.experiments.pipeline import run_pipeline  # noqa: E402
 from autopilot.geometry import offset_latlon  # noqa: E402
@@ -50,6 +51,14 @@ def test_pipeline_flies_the_rectangle_inside_the_box(pipeline):
     assert max(m["waypoint_distance_m"]) <= 0.10 + 0.02  # true distance when the estimate said 10 cm
     assert m["max_speed_mps"] <= 1.05
     assert m["leg_time_ratio_max"] < 2.0
+    # a log a companion computer's SD card can keep: <= 100 kB per second of flight, with what the
+    # figures and training need (every /state and /command, the plan 5 times a second)
+    fly_log = Path(r["logs"]["fly"])
+    s = summarize(fly_log)
+    assert fly_log.stat().st_size / s["vehicle_duration_s"] <= 100_000
+    plans = [m.data for m in read_log(fly_log, topics=["/planner/cycle"])]
+    full = [d for d in plans if "states" in d]
+    assert all("action" in d for d in plans) and len(plans) / 5 - 1 <= len(full) <= len(plans) / 5 + 1
 
 
 def _fly(url, model, waypoints, log, companion_ready=None, **settings):
@@ -88,8 +97,10 @@ def test_waypoint_changed_mid_leg_is_taken_in_the_next_cycle(pipeline, tmp_path)
         summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "change.mcap", ready)
     assert summary.result == "complete"
     cycles = {m.data["cycle"]: m.data for m in read_log(log, topics=["/planner/cycle"])}
-    nxt = cycles[changed["cycle"] + 1]
-    # the very next plan ends at the new waypoint, not the old one
+    # the first plan logged in full after the change (the log keeps every PLAN_LOG_EVERY-th) ends at the
+    # new waypoint, not the old one
+    after = [k for k in range(changed["cycle"] + 1, changed["cycle"] + 1 + PLAN_LOG_EVERY) if "states" in cycles[k]]
+    nxt = cycles[after[0]]
     x_T, y_T = nxt["states"][-1][6], nxt["states"][-1][7]
     assert abs(x_T - 0.0) < 0.5 and abs(y_T - 1.5) < 0.5
     reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
