@@ -119,7 +119,8 @@ def format_summary(s: dict) -> str:
         lines.append(
             f"mission: {f['waypoints_reached']}/{f['waypoints_total']} waypoints reached; max |vx|, |vy| "
             f"{_num(f['max_speed_mps'], '.3f')} m/s ({f['truth_source']}); max overshoot "
-            f"{_num(f.get('max_overshoot_m'), '.3f')} m; worst leg time / minimum "
+            f"{_num(f.get('max_overshoot_m'), '.3f')} m (past the corner's bisector); max cross-track "
+            f"{_num(f.get('max_cross_track_m'), '.3f')} m; worst leg time / minimum "
             + (_num(ratio) if f["waypoints_reached"] == f["waypoints_total"] else f"{_num(ratio)} (legs flown)")
         )
     if f.get("cycles"):

@@ -160,25 +160,16 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     tilt = float(limits.get("tilt_limit_rad", 0.35))
     start = xy[np.argmin(np.abs(t - t0))]
     reached_t = dict(reached)
-    legs, overshoots = [], []
-    prev_point, prev_t = start, t0
-    for i, w in enumerate(wps):
-        if i not in reached_t:
-            break
-        r_t = reached_t[i]
-        dist = float(np.linalg.norm(w - prev_point))
-        t_min = dist / v_max + v_max / (GRAVITY_MPS2 * math.tan(tilt))
-        legs.append({"leg": i, "time_s": r_t - prev_t, "min_time_s": t_min, "ratio": (r_t - prev_t) / t_min})
-        u = (w - prev_point) / max(dist, 1e-9)
-        until = reached_t.get(i + 1, t[-1])
-        after = (t >= r_t) & (t <= until)
-        overshoots.append(float(max(0.0, ((xy[after] - w) @ u).max())) if after.any() else 0.0)
-        prev_point, prev_t = w, r_t
+    legs, overshoots, cross = leg_metrics(t, xy, wps, start, t0, reached_t, v_max, tilt)
+    out["overshoot_along_leg_m"] = [leg["past_along_leg_m"] for leg in legs]  # the definition before 2026-12-16
     out["leg_times_s"] = [leg["time_s"] for leg in legs]
     out["leg_min_times_s"] = [leg["min_time_s"] for leg in legs]
     out["leg_time_ratio_max"] = max((leg["ratio"] for leg in legs), default=None)
     out["overshoot_m"] = overshoots
     out["max_overshoot_m"] = max(overshoots, default=None)
+    out["cross_track_max_m"] = [c[0] for c in cross]
+    out["cross_track_rms_m"] = [c[1] for c in cross]
+    out["max_cross_track_m"] = max((c[0] for c in cross), default=None)
     out["waypoint_distance_m"] = [
         float(
             np.min(
@@ -213,3 +204,51 @@ def command_ripple(t_cmd, targets, t_est, v_est, t0: float, t1: float) -> tuple[
             w = targets[i : i + n]
             p2p.append(float((w.max(axis=0) - w.min(axis=0)).max()))
     return (float(np.median(p2p)) if p2p else None), len(p2p)
+
+
+def leg_metrics(t, xy, wps, start, t0: float, reached_t: dict, v_max: float, tilt_rad: float):
+    """Per leg (up to the first waypoint not reached): time against the minimum, the overshoot past
+    its waypoint, and the cross-track error (max, RMS) while flying it. Positions [n, 2] in any
+    consistent frame.
+
+    Overshoot: how far the vehicle went beyond the waypoint, after reaching it and before the next
+    one, along the corner's outward bisector n = (u - o) / |u - o| (u the leg's direction, o the
+    next leg's; n = u at the last waypoint or a reversal). Moving on along the next leg is never
+    counted, whatever the turn angle (along u alone, a pentagon's 108 degree turns counted the next
+    leg's progress as 0.85 m of overshoot).
+    Cross-track: the distance from the leg's line between its two ends, from leaving the previous
+    waypoint to reaching this one."""
+    legs, overshoots, cross = [], [], []
+    prev_point, prev_t = np.asarray(start, float), t0
+    for i, w in enumerate(wps):
+        if i not in reached_t:
+            break
+        r_t = reached_t[i]
+        d = w - prev_point
+        dist = float(np.linalg.norm(d))
+        t_min = dist / v_max + v_max / (GRAVITY_MPS2 * math.tan(tilt_rad))
+        legs.append({"leg": i, "time_s": r_t - prev_t, "min_time_s": t_min, "ratio": (r_t - prev_t) / t_min})
+        u = d / max(dist, 1e-9)
+        n = u
+        if i + 1 < len(wps):
+            o = wps[i + 1] - w
+            o = o / max(float(np.linalg.norm(o)), 1e-9)
+            b = u - o
+            if np.linalg.norm(b) > 1e-6 and abs(float(u @ o)) < 1.0 - 1e-9:  # a turn (not straight on, not back)
+                n = b / np.linalg.norm(b)
+            elif float(u @ o) > 0:  # straight on: passing the waypoint is progress, not overshoot
+                n = None
+        until = reached_t.get(i + 1, t[-1])
+        after = (t >= r_t) & (t <= until)
+        past = 0.0 if n is None or not after.any() else float(max(0.0, ((xy[after] - w) @ n).max()))
+        overshoots.append(past)
+        legs[-1]["past_along_leg_m"] = float(max(0.0, ((xy[after] - w) @ u).max())) if after.any() else 0.0
+        during = (t >= prev_t) & (t <= r_t)
+        if during.any() and dist > 1e-9:
+            rel = xy[during] - prev_point
+            off = np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0])
+            cross.append((float(off.max()), float(np.sqrt(np.mean(off**2)))))
+        else:
+            cross.append((0.0, 0.0))
+        prev_point, prev_t = w, r_t
+    return legs, overshoots, cross

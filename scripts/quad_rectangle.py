@@ -8,7 +8,9 @@ simulator's ground truth (SIM_STATE):
 
   waypoints_reached / waypoints_total   within 10 cm
   max_speed_mps        largest true |v_x| or |v_y| during the mission        (target <= 1.05)
-  max_overshoot_m      largest distance past a waypoint along its leg        (target <= 0.10)
+  max_overshoot_m      largest distance past a waypoint along the corner's outward bisector (<= 0.10)
+  overshoot_along_leg_m  the same along the leg's own direction (the definition before 2026-12-16)
+  max_cross_track_m    largest distance from a leg's line while flying it
   leg_times_s, leg_time_ratio_max   leg time over distance / 1 m/s + 1 m/s / (g tan(max tilt)) (<= 1.5)
   cycle_ms_median, cycle_ms_p99     the control cycle's compute, wall time     (p99 < 40)
   deadline_misses      cycles whose compute exceeded the 40 ms period          (target 0)
@@ -68,6 +70,8 @@ def main() -> int:
         "max_speed_mps",
         "max_overshoot_m",
         "overshoot_m",
+        "overshoot_along_leg_m",
+        "max_cross_track_m",
         "leg_times_s",
         "leg_min_times_s",
         "leg_time_ratio_max",

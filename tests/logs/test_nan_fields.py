@@ -51,3 +51,42 @@ def test_command_ripple_is_the_peak_to_peak_at_constant_speed_only():
     assert command_ripple(t, targets, t, accelerating, 0.0, 10.0) == (None, 0)
     hovering = np.zeros_like(cruise)
     assert command_ripple(t, targets, t, hovering, 0.0, 10.0) == (None, 0)
+
+
+def _path(points, step=0.01):
+    """A path through `points` at constant speed (1 m/s), sampled every `step` s."""
+    import numpy as np
+
+    xy, t = [np.asarray(points[0], float)], [0.0]
+    for a, b in zip(points[:-1], points[1:]):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        n = max(1, int(np.linalg.norm(b - a) / step))
+        for k in range(1, n + 1):
+            xy.append(a + (b - a) * k / n)
+            t.append(t[-1] + np.linalg.norm(b - a) / n)
+    return np.asarray(t), np.asarray(xy)
+
+
+def test_overshoot_is_right_for_any_turn_angle_and_cross_track_is_measured():
+    import numpy as np
+
+    from logs.metrics import leg_metrics
+
+    # a pentagon flown exactly through its corners: no overshoot although every turn is 72 degrees sharp
+    # of a reversal (along the previous leg alone this counted the next leg's progress)
+    angles = np.deg2rad(90 + 72 * np.arange(5))
+    pent = [np.array([2 * np.cos(a), 2 * np.sin(a)]) for a in angles]
+    t, xy = _path([pent[-1]] + pent)
+    reached = {i: float(t[1:][np.argmin(np.linalg.norm(xy[1:] - w, axis=1))]) for i, w in enumerate(pent)}
+    legs, over, cross = leg_metrics(t, xy, np.array(pent), pent[-1], 0.0, reached, 1.0, 0.35)
+    assert max(over) < 1e-9 and max(c[0] for c in cross) < 1e-9
+    assert max(leg["past_along_leg_m"] for leg in legs) > 0.5  # the old definition's false overshoot
+    # a rectangle corner overshot by 0.2 m straight on, then a return to the corner and the next leg;
+    # the first leg flown 0.1 m to the side of its line
+    wps = np.array([[2.0, 0.0], [2.0, 3.0]])
+    t, xy = _path([[0.0, 0.0], [1.0, 0.1], [2.0, 0.0], [2.2, 0.0], [2.0, 0.0], [2.0, 3.0]])
+    reached = {0: float(t[np.argmin(np.linalg.norm(xy - wps[0], axis=1))]), 1: float(t[-1])}
+    legs, over, cross = leg_metrics(t, xy, wps, np.zeros(2), 0.0, reached, 1.0, 0.35)
+    assert over[0] == pytest.approx(0.2 / np.sqrt(2), abs=0.01)  # along the corner's outward bisector
+    assert legs[0]["past_along_leg_m"] == pytest.approx(0.2, abs=0.01)
+    assert cross[0][0] == pytest.approx(0.1, abs=0.005) and 0.0 < cross[0][1] < 0.1
