@@ -73,10 +73,17 @@ def plot_cartpole(records: list[dict], out_dir: Path) -> list[Path]:
     return paths
 
 
-def flight_series(records) -> dict[str, np.ndarray]:
-    """Vehicle time and x, y, vx, vy (m, m/s) from /state messages (x_m/north_m, vx_mps/vn_mps names)."""
-    t, x, y, vx, vy = [], [], [], [], []
+def flight_series(records) -> dict:
+    """Vehicle time, x, y, vx, vy (heading frame, m, m/s) and north, east (m) from /state messages
+    (x_m/north_m, vx_mps/vn_mps names); `t0` the mission's start (else the first sample), `fence`
+    the mission's fence vertices [k, 2] (north, east) or None."""
+    t, x, y, vx, vy, heading = [], [], [], [], [], []
+    t0, fence = None, None
     for m in records:
+        if m.topic == "/mission" and m.data.get("event") == "mission" and t0 is None:
+            t0 = m.data.get("t_vehicle_s")
+        if m.topic == "/mission" and m.data.get("event") == "fence" and m.data.get("vertices_ne"):
+            fence = np.asarray(m.data["vertices_ne"], dtype=float)
         if m.topic != "/state" or m.data.get("t_vehicle_s") is None:
             continue
         v = dict(zip(m.data.get("names", []), m.data.get("values", [])))
@@ -89,7 +96,14 @@ def flight_series(records) -> dict[str, np.ndarray]:
         y.append(py)
         vx.append(ux)
         vy.append(uy)
-    return {k: np.asarray(v, dtype=float) for k, v in (("t", t), ("x", x), ("y", y), ("vx", vx), ("vy", vy))}
+        heading.append(m.data.get("heading_rad", 0.0) if "x_m" in v else 0.0)
+    out = {k: np.asarray(v, dtype=float) for k, v in (("t", t), ("x", x), ("y", y), ("vx", vx), ("vy", vy))}
+    h = np.asarray(heading, dtype=float)
+    out["north"] = np.cos(h) * out["x"] - np.sin(h) * out["y"]  # heading frame -> north, east
+    out["east"] = np.sin(h) * out["x"] + np.cos(h) * out["y"]
+    out["t0"] = t0 if t0 is not None else (t[0] if t else 0.0)
+    out["fence"] = fence
+    return out
 
 
 def waypoints_of(records) -> list[tuple[float, float]] | None:
@@ -106,12 +120,19 @@ def waypoints_of(records) -> list[tuple[float, float]] | None:
     return legacy or None
 
 
-def plot_flight(s: dict[str, np.ndarray], out_dir: Path, speed_limit_mps: float = 1.0, waypoints=None) -> list[Path]:
-    """Figure 4 (x-y path: blue accelerating, red decelerating, green constant speed) and Figure 5
-    (x, y position and velocity over time, the velocity constraint dotted)."""
+PHASE_COLOURS = (("tab:blue", "accelerating"), ("tab:red", "decelerating"), ("tab:green", "constant speed"))
+
+
+def plot_flight(s: dict, out_dir: Path, speed_limit_mps: float = 1.0, waypoints=None) -> list[Path]:
+    """Figure 4 (the path seen from above, north up, east right, in metres from home, coloured by
+    accelerating / decelerating / constant speed, with the waypoints and the fence) and Figure 5
+    (position north, east and velocity vx, vy over the time since the mission started, the
+    velocity box dotted)."""
     if len(s["t"]) < 3:
         raise ValueError("the log has fewer than 3 state messages with positions and velocities")
     out_dir.mkdir(parents=True, exist_ok=True)
+    north = s.get("north", s["x"])
+    east = s.get("east", s["y"])
     speed = np.hypot(s["vx"], s["vy"])
     k = min(7, len(speed))  # smooth over ~0.3 s at 25 Hz: the colour shows the trend, not sensor noise
     smooth = np.convolve(np.pad(speed, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
@@ -119,31 +140,40 @@ def plot_flight(s: dict[str, np.ndarray], out_dir: Path, speed_limit_mps: float 
     colour = np.where(accel > 0.1, "tab:blue", np.where(accel < -0.1, "tab:red", "tab:green"))
     fig, ax = plt.subplots(figsize=(6, 6))
     for k in range(len(s["t"]) - 1):
-        ax.plot(s["x"][k : k + 2], s["y"][k : k + 2], color=colour[k], lw=2)
+        ax.plot(east[k : k + 2], north[k : k + 2], color=colour[k], lw=2)
+    for c, label in PHASE_COLOURS:
+        ax.plot([], [], color=c, lw=2, label=label)
+    if s.get("fence") is not None:
+        f = np.vstack([s["fence"], s["fence"][:1]])
+        ax.plot(f[:, 1], f[:, 0], color="k", ls="--", lw=1, label="fence")
     if waypoints:
         w = np.asarray(waypoints, dtype=float)
-        ax.plot(w[:, 0], w[:, 1], "ks", ms=8, label="waypoints")
-        ax.legend()
-    ax.set(xlabel="x (m)", ylabel="y (m)", title="Path: blue accelerating, red decelerating, green constant")
+        ax.plot(w[:, 1], w[:, 0], "ks", ms=8, label="waypoints")
+        for i, (n, e) in enumerate(w, start=1):
+            ax.annotate(str(i), (e, n), textcoords="offset points", xytext=(6, 6))
+    ax.plot([0], [0], "k^", ms=8, label="home")
+    ax.set(xlabel="east (m)", ylabel="north (m)", title="Path from above (north up)")
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
     paths = [out_dir / "fig4_path.png"]
     fig.tight_layout()
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
 
+    t = s["t"] - s.get("t0", s["t"][0])
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    a1.plot(s["t"], s["x"], label="x")
-    a1.plot(s["t"], s["y"], label="y")
-    a1.set(ylabel="position (m)")
-    a2.plot(s["t"], s["vx"], label="vx")
-    a2.plot(s["t"], s["vy"], label="vy")
+    a1.plot(t, north, label="north")
+    a1.plot(t, east, label="east")
+    a1.set(ylabel="position from home (m)")
+    a2.plot(t, s["vx"], label="vx (forward)")
+    a2.plot(t, s["vy"], label="vy (right)")
     for lim in (speed_limit_mps, -speed_limit_mps):
-        a2.axhline(lim, color="k", ls=":", lw=1)
-    a2.set(xlabel="vehicle time (s)", ylabel="velocity (m/s)")
+        a2.axhline(lim, color="k", ls=":", lw=1, label="velocity box" if lim > 0 else None)
+    a2.set(xlabel="time since the mission started (s)", ylabel="velocity, heading frame (m/s)")
     for a in (a1, a2):
         a.grid(alpha=0.3)
-        a.legend(loc="upper right")
+        a.legend(loc="upper right", fontsize=8)
     paths.append(out_dir / "fig5_position_velocity.png")
     fig.tight_layout()
     fig.savefig(paths[-1], dpi=120)
