@@ -7,7 +7,9 @@ trained on data from it (unprefixed keys: the real case). The truth is always th
 - quadrotor: the reference problem's attitude response, tilt-to-acceleration and drag,
   integrated at 0.004 s (the planner's model steps 0.04 s), flying the rectangle (+-2, +-3) m,
   next waypoint within 10 cm, under the velocity box |v| <= 1 m/s.
-Cycle times are wall times of `plan()` on one pinned core and one BLAS thread, pooled over runs.
+Cycle times are wall times of `plan()` on one pinned core and one BLAS thread, pooled over runs;
+`companion_quad_*` is the GP quadrotor as `autopilot fly` plans it (its weights, the offset-free
+disturbance estimate and the uncertainty tightening, all timed in the cycle).
 Each cycle gets a planning budget (`deadline_s`) of `--budget` times the control period (default
 0.5: 20 ms of the quadrotor's 40 ms, 10 ms of the cart pole's 20 ms), leaving the rest of the
 period to the control loop; `deadline_misses` counts cycles longer than the whole period.
@@ -32,6 +34,8 @@ from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.fitc import FitcSettings  # noqa: E402
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa: E402
 from autopilot.vocabulary import POSITION, VX, VY, X, Y  # noqa: E402
+
+X_ = X  # the x-position index (X is also a trajectory's name below)
 from sim.cartpole import CartPoleEnv  # noqa: E402
 from sim.reference_models import CartPoleModel, QuadLateralModel  # noqa: E402
 
@@ -146,6 +150,59 @@ def bench_quad(args, prefix, model, truth, problem):
     return summarize(f"{prefix}quad_", plans, X, A, problem, 0.04, extra)
 
 
+def bench_quad_companion(args, model, truth, problem):
+    """The quadrotor as `autopilot fly` plans it: the companion's objective weights, the offset-free
+    disturbance estimate and the uncertainty tightening each cycle (their time counts in the cycle)."""
+    from autopilot.companion.controllers import (
+        DISTURBANCE_BOUND_MPS2,
+        DISTURBANCE_TIME_CONSTANT_S,
+        RATE_WEIGHT,
+        VELOCITY_WEIGHT_S2,
+    )
+    from autopilot.control.disturbance import DisturbanceEstimator, UncertaintyMargins, uncertainty_margins
+    from autopilot.vocabulary import VELOCITY
+
+    objs = [waypoint_objective(x, y, VELOCITY_WEIGHT_S2, RATE_WEIGHT) for x, y in WAYPOINTS]
+    cycle_s, plans, Xs, reached = [], [], [], 0
+    for r in range(args.runs):
+        planner = SqpPlanner(problem, model)
+        est = DisturbanceEstimator(8, [VX, VY], 0.04, DISTURBANCE_TIME_CONSTANT_S, DISTURBANCE_BOUND_MPS2 * 0.04)
+        x, i, sigma, X = np.zeros(8), 0, None, [np.zeros(8)]
+        for _ in range(args.quad_cycles):
+            wx, wy = WAYPOINTS[i % len(WAYPOINTS)]
+            if np.hypot(x[X_] - wx, x[Y] - wy) < 0.1:
+                i, reached = i + 1, reached + 1
+            t0 = time.perf_counter()
+            d = est.update(x)
+            margins = (
+                (None, None)
+                if sigma is None
+                else uncertainty_margins(sigma, VELOCITY, 0.04, None, None, UncertaintyMargins())
+            )
+            plan = planner.plan(x, objs[i % len(WAYPOINTS)], args.budget * 0.04, d, margins[0], margins[1])
+            std = model.std(plan.states[:-1], plan.actions, include_noise=False)
+            sigma = np.vstack([std[1:], std[-1:]])
+            est.predicted(model.predict(x[None], plan.action[None])[0])
+            cycle_s.append(time.perf_counter() - t0)
+            plans.append(plan)
+            x = truth.predict(x[None], plan.action[None])[0]
+            X.append(x.copy())
+        Xs.append(np.array(X))
+        log(f"companion quad run {r}: {i} waypoints reached")
+    c = np.asarray(cycle_s) * 1e3
+    X = np.concatenate(Xs)
+    return {
+        "companion_quad_cycle_ms_median": float(np.median(c)),
+        "companion_quad_cycle_ms_p99": float(np.percentile(c, 99)),
+        "companion_quad_deadline_misses": int(np.sum(c > 40.0)),
+        "companion_quad_waypoints_reached_per_run": reached / args.runs,
+        "companion_quad_max_speed_mps": float(np.abs(X[:, 4:6]).max()),
+        "companion_quad_status_counts": {
+            s: sum(p.status == s for p in plans) for s in ("optimal", "relaxed", "fallback")
+        },
+    }
+
+
 def bench_cartpole(args, prefix, model, problem):
     truth = CartPoleModel()
     rng = np.random.default_rng(args.seed)
@@ -216,6 +273,7 @@ def main() -> None:
     result["quad_gp_train_samples"] = len(X)
     result["quad_gp_train_s"] = time.perf_counter() - t_train
     result.update(bench_quad(args, "", quad_gp, quad_truth, quad_problem))
+    result.update(bench_quad_companion(args, quad_gp, quad_truth, quad_problem))
     log(f"quadrotor done in {time.perf_counter() - t:.0f} s")
     print(json.dumps(result))
 
