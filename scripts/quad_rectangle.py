@@ -41,8 +41,16 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--wind", default=None, metavar="N,E", help="steady wind, m/s (default none)")
     ap.add_argument("--gust", type=float, default=0.0, help="gust standard deviation, m/s (default 0)")
-    ap.add_argument("--loss", type=float, default=0.0, help="message loss both ways, 0..1 (default 0)")
-    ap.add_argument("--latency", type=float, default=0.0, help="latency of the vehicle's messages, s (default 0)")
+    ap.add_argument(
+        "--loss",
+        type=float,
+        default=0.0,
+        help="message loss both ways during the flight, 0..1 (default 0; the flight "
+        "then runs free at real time on a fresh simulator, after the clean lockstep collection)",
+    )
+    ap.add_argument(
+        "--latency", type=float, default=0.0, help="latency of the vehicle's messages in flight, s (default 0)"
+    )
     ap.add_argument("--out", type=Path, default=Path("runs/quad_rectangle"), help="output folder")
     ap.add_argument("--objective", choices=("fitc", "vfe"), default=None, help="GP objective (default: the preset's)")
     ap.add_argument(
@@ -54,13 +62,16 @@ def main() -> int:
         sim_args += ["--wind", args.wind]
     if args.gust:
         sim_args += ["--gust", str(args.gust)]
-    if args.loss:  # a lost target must not stall the lockstep for the companion's whole link timeout
-        sim_args += ["--loss", str(args.loss), "--lockstep-timeout", "0.15"]
+    faults = []  # for the flight only (see run_pipeline)
+    if args.loss:
+        faults += ["--loss", str(args.loss)]
     if args.latency:
-        sim_args += ["--latency", str(args.latency)]
+        faults += ["--latency", str(args.latency)]
     say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     training = {k: v for k, v in (("objective", args.objective), ("prior_mean", args.prior_mean)) if v is not None}
-    r = run_pipeline(args.out, args.collect, args.restarts, args.seed, sim_args, say=say, training=training)
+    r = run_pipeline(
+        args.out, args.collect, args.restarts, args.seed, sim_args, say=say, training=training, link_faults=faults
+    )
     m = r["metrics"]
     wps = [(w.north_m, w.east_m) for w in RECTANGLE]
     figures = plot_flight(flight_series(read_log(r["logs"]["fly"])), args.out, 1.0, wps)

@@ -33,9 +33,13 @@ def run_pipeline(
     waypoints=RECTANGLE,
     say=print,
     training: dict | None = None,
+    link_faults=(),
 ) -> dict:
     """Collect, train, fly; returns the flight summary, the metrics and where everything went.
-    `training`: FitcSettings fields that override the quadrotor preset's (e.g. objective="fitc")."""
+    `training`: FitcSettings fields that override the quadrotor preset's (e.g. objective="fitc").
+    `link_faults`: extra simulator arguments for the flight only (e.g. --loss 0.05 --latency 0.04):
+    the rectangle is then flown on a fresh simulator free-running at real time (in lockstep a lost
+    or late message stalls every frame), after a clean collection in lockstep."""
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = FlightSettings()
     t0 = time.perf_counter()
@@ -53,9 +57,16 @@ def run_pipeline(
         t2 = time.perf_counter()
         say("[3/3] flying the rectangle with the learned-GP MPC")
         # judged by what the vehicle does; the model check's verdict is in the model file and the log
-        summary, fly_log = fly(
-            url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say, rerun="none", force=True
-        )
+        if not link_faults:
+            summary, fly_log = fly(
+                url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say, rerun="none", force=True
+            )
+    if link_faults:
+        flight_args = [*sim_args, *link_faults]
+        with sitl_process(flight_args, speedup=1.0, lockstep=False, log_path=out_dir / "sitl_fly.log") as sitl:
+            summary, fly_log = fly(
+                sitl.url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say, rerun="none", force=True
+            )
     t3 = time.perf_counter()
     export_rerun(fly_log, fly_log.with_suffix(".rrd"))
     metrics = flight_metrics(fly_log)
