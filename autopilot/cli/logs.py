@@ -25,6 +25,7 @@ def add_parser(sub) -> list[str]:
     rerun_p.add_argument("file", type=Path, help="an MCAP flight log")
     rerun_p.add_argument("-o", "--out", type=Path, default=None, help="the .rrd to write (default: beside the log)")
     rerun_p.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead of writing a file")
+    rerun_p.add_argument("--overwrite", action="store_true", help="replace an existing .rrd (default: refuse)")
     plot_p = logs_sub.add_parser("plot", help="the paper's Figure 4 and 5 style PNGs of a flight")
     plot_p.add_argument("file", type=Path, help="an MCAP flight log")
     plot_p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: beside the log)")
@@ -56,6 +57,9 @@ def run(args) -> int:
     elif args.logs_command == "rerun":
         from logs.rerun_export import export_rerun
 
+        target = args.out or args.file.with_suffix(".rrd")
+        if not args.spawn and target.exists() and not args.overwrite:
+            raise ValueError(f"{target} exists: not overwriting it (give another -o, or --overwrite)")
         n = export_rerun(args.file, args.out, spawn=args.spawn)
         print(f"converted {n} messages" + ("" if args.spawn else f" to {args.out or args.file.with_suffix('.rrd')}"))
     elif args.logs_command == "plot":
