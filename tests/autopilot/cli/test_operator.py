@@ -133,3 +133,17 @@ def test_help_texts_say_what_the_commands_need(capsys):
     assert "required, here or in --config" in texts["fly"]
     assert "Tools for the companion" in texts["logs"]
     assert "(default 0.2)" in texts["train"]
+
+
+def test_logs_rerun_does_not_overwrite_without_being_asked(tmp_path, capsys):
+    from logs.recorder import Recorder
+
+    log = tmp_path / "fly.mcap"
+    with Recorder(log) as rec:
+        rec.record("/log", {"t_vehicle_s": 0.0, "level": "info", "text": "hello"})
+    out = tmp_path / "fly.rrd"
+    out.write_bytes(b"kept")
+    err = error_of(["logs", "rerun", str(log), "-o", str(out)], capsys)
+    assert "fly.rrd exists" in err and out.read_bytes() == b"kept"
+    assert main(["logs", "rerun", str(log), "-o", str(out), "--overwrite"]) == 0
+    assert out.read_bytes() != b"kept"
