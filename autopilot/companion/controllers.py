@@ -111,7 +111,7 @@ VELOCITY_WEIGHT_S2 = 1.0
 # approach (the closed loop's bandwidth), which the offset-free estimate keeps from stalling
 # short of the waypoint. Measurements: docs/quadrotor.md, "Smooth commands"
 RATE_WEIGHT = 1.0e5
-DISTURBANCE_TIME_CONSTANT_S = 0.5  # the offset-free estimate's filter: gusts shorter than this average out
+DISTURBANCE_TIME_CONSTANT_S = 0.25  # the offset-free filter (0.5 s: slower to take up the wind near waypoints)
 DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degrees of tilt)
 
 
