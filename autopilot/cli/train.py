@@ -107,8 +107,12 @@ def run(args) -> int:
         f"{settings.prior_mean} prior mean); {held_rows} rows held out"
     )
     t0 = time.perf_counter()
-    with Progress(len(layout.learned), "training GP for") as bar:
-        model, held = train_and_check(table, layout, settings, args.holdout, progress=lambda i, n, s: bar.update(s))
+    with Progress(len(layout.learned) * settings.num_restarts, "training") as bar:
+
+        def restart(state: str, k: int, n: int, nlml: float) -> None:
+            bar.update(f"d({state})/dt restart {k}/{n}, -log likelihood per point {nlml:.3f}")
+
+        model, held = train_and_check(table, layout, settings, args.holdout, restart_progress=restart)
     path = save_model(model, args.out)
     print(f"trained and checked in {time.perf_counter() - t0:.1f} s; wrote {path}")
     for r, gp in zip(layout.learned, model.gps):

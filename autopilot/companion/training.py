@@ -44,7 +44,12 @@ def settings_for(preset: str | None, **overrides) -> FitcSettings:
 
 
 def train_and_check(
-    table: dict, layout: DynamicsLayout, settings: FitcSettings, holdout: float = 0.2, progress=None
+    table: dict,
+    layout: DynamicsLayout,
+    settings: FitcSettings,
+    holdout: float = 0.2,
+    progress=None,
+    restart_progress=None,
 ) -> tuple[DynamicsModel, dict]:
     """Train on the first 1 - `holdout` of the rows, run the model check (held-out error on the
     rest) and return the model carrying its check report, and the held-out (states, actions)."""
@@ -55,7 +60,7 @@ def train_and_check(
     train_part = {k: v[:cut] for k, v in table.items()}
     held_part = {k: v[cut:] for k, v in table.items()}
     X, A, Xn = transitions(train_part, layout)
-    model = train_dynamics(layout, X, A, Xn, settings, progress=progress)
+    model = train_dynamics(layout, X, A, Xn, settings, progress=progress, restart_progress=restart_progress)
     held = split_episodes(held_part, layout.state_names, layout.action_names) if n_rows - cut >= 2 else ([], [])
     report = check_model(model, X, A, *held)
     report["training"] = {"objective": settings.objective, "prior_mean": settings.prior_mean, "transitions": len(X)}

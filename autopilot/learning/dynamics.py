@@ -251,10 +251,12 @@ def train_dynamics(
     X_next: NDArray,
     settings: FitcSettings = FitcSettings(),
     progress=None,
+    restart_progress=None,
 ) -> DynamicsModel:
     """Fit one FITC GP per learned rate on transitions (x_t, a_t) -> x_{t+1}.
 
-    X [n, p], A [n, q], X_next [n, p]. `progress(i, total, state_name)` is called before each GP.
+    X [n, p], A [n, q], X_next [n, p]. `progress(i, total, state_name)` is called before each GP,
+    `restart_progress(state_name, k, restarts, nlml_per_point)` after each of its restarts.
     Raises ValueError on bad input.
     """
     X_next = np.asarray(X_next, dtype=float)
@@ -272,5 +274,6 @@ def train_dynamics(
         i = layout.index(r.state)
         rate = (X_next[:, i] - Z[:, i]) / layout.dt_s
         cols = [layout.index(n) for n in r.inputs]
-        gps.append(fit_fitc(Z[:, cols], rate, settings))
+        hook = None if restart_progress is None else (lambda k, n, nlml, s=r.state: restart_progress(s, k, n, nlml))
+        gps.append(fit_fitc(Z[:, cols], rate, settings, hook))
     return DynamicsModel(layout, tuple(gps), Z.min(0), Z.max(0))

@@ -21,6 +21,7 @@ one wins. `scripts/bench_gp.py` checks this against R full restarts.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -375,18 +376,19 @@ def spread_subset(Z: NDArray, m: int, rng: np.random.Generator) -> NDArray:
     return np.asarray(idx)
 
 
-def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings()) -> FitcPredictor:
-    """Learn a FITC GP from X [n, d], y [n] by maximizing (6) with random restarts.
+def fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings = FitcSettings(), progress=None) -> FitcPredictor:
+    """Learn a FITC GP from X [n, d], y [n] by maximizing (6) with random restarts;
+    `progress(k, restarts, nlml_per_point)` after each restart's screening (nan if it failed).
 
     BLAS runs on one thread meanwhile: its [n, m] products are small enough that threads only
     contend for the cores (on 2 shared cores the restarts ran 10-25x slower threaded).
     Raises ValueError on bad data, RuntimeError if every restart failed.
     """
     with threadpool_limits(1, user_api="blas"):
-        return _fit_fitc(X, y, settings)
+        return _fit_fitc(X, y, settings, progress)
 
 
-def _fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings) -> FitcPredictor:
+def _fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings, progress=None) -> FitcPredictor:
     X, y = check_data(X, y)
     n, d = X.shape
     m = min(40, n) if settings.num_inducing is None else settings.num_inducing
@@ -448,7 +450,13 @@ def _fit_fitc(X: NDArray, y: NDArray, settings: FitcSettings) -> FitcPredictor:
         return float(res.fun) / len(ts), res.x, jitter
 
     t0 = time.perf_counter()
-    screened = [r for r in (optimize(s, Z[sub], t[sub], settings.max_iter_screen) for s in starts) if r is not None]
+    screened = []
+    for k, start in enumerate(starts):
+        r = optimize(start, Z[sub], t[sub], settings.max_iter_screen)
+        if r is not None:
+            screened.append(r)
+        if progress is not None:
+            progress(k + 1, len(starts), math.nan if r is None else r[0])
     if not screened:
         raise RuntimeError(f"all {settings.num_restarts} FITC restarts failed")
     screened.sort(key=lambda r: r[0])

@@ -147,3 +147,15 @@ def test_logs_rerun_does_not_overwrite_without_being_asked(tmp_path, capsys):
     assert "fly.rrd exists" in err and out.read_bytes() == b"kept"
     assert main(["logs", "rerun", str(log), "-o", str(out), "--overwrite"]) == 0
     assert out.read_bytes() != b"kept"
+
+
+def test_train_shows_each_restart_with_its_likelihood_on_a_terminal(tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    rng = np.random.default_rng(0)
+    cols = {n: rng.normal(size=400) for n in ("x_m", "xdot_mps", "theta_rad", "thetadot_radps", "force_n")}
+    f = save_table(cols, tmp_path / "d.csv")
+    assert main(["train", str(f), "--preset", "cartpole", "--out", str(tmp_path / "m.npz"), "--restarts", "2"]) == 0
+    err = capsys.readouterr().err
+    assert "restart 2/2" in err and "-log likelihood per point" in err and "4/4" in err  # 2 GPs x 2 restarts
