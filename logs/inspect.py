@@ -87,7 +87,7 @@ def summarize(path: str | Path) -> dict:
     return out
 
 
-def _num(v, fmt: str = ".2f", missing: str = "n/a") -> str:
+def number_text(v, fmt: str = ".2f", missing: str = "n/a") -> str:
     """A number for people: never 'nan'."""
     return missing if v is None or not np.isfinite(v) else format(v, fmt)
 
@@ -118,10 +118,14 @@ def format_summary(s: dict) -> str:
         ratio = f.get("leg_time_ratio_max")
         lines.append(
             f"mission: {f['waypoints_reached']}/{f['waypoints_total']} waypoints reached; max |vx|, |vy| "
-            f"{_num(f['max_speed_mps'], '.3f')} m/s ({f['truth_source']}); max overshoot "
-            f"{_num(f.get('max_overshoot_m'), '.3f')} m (past the corner's bisector); max cross-track "
-            f"{_num(f.get('max_cross_track_m'), '.3f')} m; worst leg time / minimum "
-            + (_num(ratio) if f["waypoints_reached"] == f["waypoints_total"] else f"{_num(ratio)} (legs flown)")
+            f"{number_text(f['max_speed_mps'], '.3f')} m/s ({f['truth_source']}); max overshoot "
+            f"{number_text(f.get('max_overshoot_m'), '.3f')} m (past the corner's bisector); max cross-track "
+            f"{number_text(f.get('max_cross_track_m'), '.3f')} m; worst leg time / minimum "
+            + (
+                number_text(ratio)
+                if f["waypoints_reached"] == f["waypoints_total"]
+                else f"{number_text(ratio)} (legs flown)"
+            )
         )
     if f.get("cycles"):
         lines.append(

@@ -84,9 +84,12 @@ def run_quad_demo(out_dir: Path, collect_s: float = 150.0, seed: int = 0, as_jso
     figures = plot_flight(flight_series(records), out_dir, 1.0, [(w.north_m, w.east_m) for w in RECTANGLE])
     print()
     print(f"waypoints reached: {m.get('waypoints_reached')}/{m.get('waypoints_total')} (within 10 cm)")
-    print(f"max speed (true, |vx| or |vy|): {m.get('max_speed_mps', float('nan')):.3f} m/s (box 1 m/s)")
-    print(f"max overshoot past a waypoint: {m.get('max_overshoot_m', float('nan')):.3f} m")
-    print(f"leg time / minimum, worst leg: {m.get('leg_time_ratio_max') or float('nan'):.2f}")
+    from logs.inspect import number_text
+
+    print(f"max speed (true, |vx| or |vy|): {number_text(m.get('max_speed_mps'), '.3f')} m/s (box 1 m/s)")
+    print(f"max overshoot past a waypoint: {number_text(m.get('max_overshoot_m'), '.3f')} m")
+    print(f"leg time / minimum, worst leg: {number_text(m.get('leg_time_ratio_max'))}")
+    print(f"attitude targets at constant speed: {number_text(m.get('command_ripple_rad'), '.4f')} rad peak to peak")
     print(
         f"cycle time median {m['cycle_ms_median']:.1f} ms, p99 {m['cycle_ms_p99']:.1f} ms; "
         f"{m['deadline_misses']} deadline misses, {m['relaxations']} relaxed plans, {m['fallbacks']} fallbacks"
