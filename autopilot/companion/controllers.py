@@ -111,6 +111,11 @@ VELOCITY_WEIGHT_S2 = 1.0
 # approach (the closed loop's bandwidth), which the offset-free estimate keeps from stalling
 # short of the waypoint. Measurements: docs/quadrotor.md, "Smooth commands"
 RATE_WEIGHT = 1.0e5
+# within NEAR_M of a waypoint the distance weighs NEAR_WEIGHT times more: with the rate weight above,
+# the last few centimetres were not worth a target change, and the vehicle hovered at the 10 cm
+# tolerance for seconds (one objective switch per waypoint, like reaching it)
+NEAR_M = 0.5
+NEAR_WEIGHT = 20.0
 DISTURBANCE_TIME_CONSTANT_S = 0.25  # the offset-free filter (0.5 s: slower to take up the wind near waypoints)
 DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degrees of tilt)
 
@@ -137,6 +142,7 @@ class WaypointController:
         max_leg_s: float = 120.0,
         velocity_weight: float = VELOCITY_WEIGHT_S2,
         rate_weight: float = RATE_WEIGHT,
+        near_weight: float = NEAR_WEIGHT,
         offset_free: bool = True,
         margins: UncertaintyMargins | None = UncertaintyMargins(),
     ) -> None:
@@ -151,6 +157,7 @@ class WaypointController:
         self.max_stale_cycles = max_stale_cycles
         self.max_leg_s = max_leg_s  # vehicle seconds to reach a waypoint before the flight is ended
         self.velocity_weight, self.rate_weight = velocity_weight, rate_weight
+        self.near_weight = near_weight
         self.fallbacks_in_row = 0
         dt = self.problem.dt_s
         self.disturbance = (
@@ -169,6 +176,10 @@ class WaypointController:
         self.waypoints = list(waypoints)
         self.targets = [to_heading_frame(w.north_m, w.east_m, self.heading_rad) for w in self.waypoints]
         self.objectives = [waypoint_objective(x, y, self.velocity_weight, self.rate_weight) for x, y in self.targets]
+        self.near_objectives = [
+            waypoint_objective(x, y, self.velocity_weight, self.rate_weight, position_weight=self.near_weight)
+            for x, y in self.targets
+        ]
         self.index = 0
         self.finished = False
         self.done = False
@@ -245,10 +256,12 @@ class WaypointController:
             pr = self.problem
             rows = pr.G_x[:, POSITION] if len(pr.g) else None
             state_margin, row_margin = uncertainty_margins(self._sigma, VELOCITY, pr.dt_s, rows, POSITION, self.margins)
+        tx, ty = self.targets[self.index]
+        near = math.hypot(x[X] - tx, x[Y] - ty) < NEAR_M
         try:
             plan = self.planner.plan(
                 x,
-                self.objectives[self.index],
+                (self.near_objectives if near else self.objectives)[self.index],
                 deadline_s=self.budget_s,
                 disturbance=d,
                 state_margin=state_margin,

@@ -84,16 +84,18 @@ def quadrotor_problem(
     )
 
 
-def waypoint_objective(x_m: float, y_m: float, velocity_weight: float = 0.0, rate_weight: float = 1.0) -> Objective:
+def waypoint_objective(
+    x_m: float, y_m: float, velocity_weight: float = 0.0, rate_weight: float = 1.0, position_weight: float = 1.0
+) -> Objective:
     """Reward proportional to minus the squared distance to a target point (x forward, y right).
 
     `velocity_weight` (s^2) adds -|v|^2 times it: damping that makes the plan arrive slower
     (less overshoot when the next waypoint turns the path); `rate_weight` penalizes changes of
-    the attitude targets between steps (smoothness)."""
+    the attitude targets between steps (smoothness); `position_weight` scales the distance term."""
     w = velocity_weight
     return Objective(
         target_state=[0, 0, 0, 0, 0, 0, x_m, y_m],
-        state_weights=[0, 0, 0, 0, w, w, 1.0, 1.0],
+        state_weights=[0, 0, 0, 0, w, w, position_weight, position_weight],
         action_weights=[0.1, 0.1],
         rate_weights=[rate_weight, rate_weight],
     )
