@@ -181,6 +181,7 @@ class WaypointController:
             for x, y in self.targets
         ]
         self.index = 0
+        self._near_index: int | None = None  # the waypoint whose near objective is flown
         self.finished = False
         self.done = False
         self.result = "complete"
@@ -257,7 +258,9 @@ class WaypointController:
             rows = pr.G_x[:, POSITION] if len(pr.g) else None
             state_margin, row_margin = uncertainty_margins(self._sigma, VELOCITY, pr.dt_s, rows, POSITION, self.margins)
         tx, ty = self.targets[self.index]
-        near = math.hypot(x[X] - tx, x[Y] - ty) < NEAR_M
+        if math.hypot(x[X] - tx, x[Y] - ty) < NEAR_M:
+            self._near_index = self.index  # stays near until the next waypoint (no switching back and forth)
+        near = self._near_index == self.index
         try:
             plan = self.planner.plan(
                 x,
