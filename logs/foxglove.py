@@ -136,7 +136,9 @@ class FoxgloveDerivation:
             ]
         if topic == "/mission" and d.get("event") == "mission":
             self.waypoints = d.get("waypoints", [])
-        if topic == "/mission" or (topic == "/planner/cycle" and t >= self._next_scene_s):
+        # a plan cycle updates the scene only when it carries the plan (every 5th cycle is logged in full)
+        plan = topic == "/planner/cycle" and d.get("states") is not None
+        if topic == "/mission" or (plan and t + 1e-3 >= self._next_scene_s):  # 1 ms: clock rounding
             self._next_scene_s = t + self.scene_period_s
             return [("/foxglove/scene", self._scene(t, d.get("states") if topic == "/planner/cycle" else None))]
         return []

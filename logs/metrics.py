@@ -232,12 +232,9 @@ def leg_metrics(t, xy, wps, start, t0: float, reached_t: dict, v_max: float, til
         n = u
         if i + 1 < len(wps):
             o = wps[i + 1] - w
-            o = o / max(float(np.linalg.norm(o)), 1e-9)
-            b = u - o
-            if np.linalg.norm(b) > 1e-6 and abs(float(u @ o)) < 1.0 - 1e-9:  # a turn (not straight on, not back)
-                n = b / np.linalg.norm(b)
-            elif float(u @ o) > 0:  # straight on: passing the waypoint is progress, not overshoot
-                n = None
+            b = u - o / max(float(np.linalg.norm(o)), 1e-9)
+            # straight on (b = 0): passing the waypoint is progress, not overshoot; a reversal gives n = u
+            n = b / np.linalg.norm(b) if np.linalg.norm(b) > 1e-6 else None
         until = reached_t.get(i + 1, t[-1])
         after = (t >= r_t) & (t <= until)
         past = 0.0 if n is None or not after.any() else float(max(0.0, ((xy[after] - w) @ n).max()))

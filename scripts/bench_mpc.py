@@ -34,8 +34,6 @@ from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.fitc import FitcSettings  # noqa: E402
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa: E402
 from autopilot.vocabulary import POSITION, VX, VY, X, Y  # noqa: E402
-
-X_ = X  # the x-position index (X is also a trajectory's name below)
 from sim.cartpole import CartPoleEnv  # noqa: E402
 from sim.reference_models import CartPoleModel, QuadLateralModel  # noqa: E402
 
@@ -151,44 +149,30 @@ def bench_quad(args, prefix, model, truth, problem):
 
 
 def bench_quad_companion(args, model, truth, problem):
-    """The quadrotor as `autopilot fly` plans it: the companion's objective weights, the offset-free
-    disturbance estimate and the uncertainty tightening each cycle (their time counts in the cycle)."""
-    from autopilot.companion.controllers import (
-        DISTURBANCE_BOUND_MPS2,
-        DISTURBANCE_TIME_CONSTANT_S,
-        RATE_WEIGHT,
-        VELOCITY_WEIGHT_S2,
-    )
-    from autopilot.control.disturbance import DisturbanceEstimator, UncertaintyMargins, uncertainty_margins
-    from autopilot.vocabulary import VELOCITY
+    """The quadrotor as `autopilot fly` flies it: `companion.controllers.WaypointController.step`
+    (its weights, the near-waypoint objective, the offset-free estimate and the uncertainty
+    tightening), timed per cycle, against the analytic truth, on the bench's problem (no fence); the
+    mission repeats the rectangle."""
+    from autopilot.companion.controllers import WaypointController
+    from autopilot.companion.estimate import QuadState
+    from autopilot.companion.missions import Waypoint
 
-    objs = [waypoint_objective(x, y, VELOCITY_WEIGHT_S2, RATE_WEIGHT) for x, y in WAYPOINTS]
-    cycle_s, plans, Xs, reached = [], [], [], 0
+    cycle_s, statuses, Xs, reached = [], [], [], 0
     for r in range(args.runs):
+        mission = [Waypoint(n, e) for n, e in WAYPOINTS] * 10  # heading 0: x north, y east
         planner = SqpPlanner(problem, model)
-        est = DisturbanceEstimator(8, [VX, VY], 0.04, DISTURBANCE_TIME_CONSTANT_S, DISTURBANCE_BOUND_MPS2 * 0.04)
-        x, i, sigma, X = np.zeros(8), 0, None, [np.zeros(8)]
-        for _ in range(args.quad_cycles):
-            wx, wy = WAYPOINTS[i % len(WAYPOINTS)]
-            if np.hypot(x[X_] - wx, x[Y] - wy) < 0.1:
-                i, reached = i + 1, reached + 1
+        controller = WaypointController(planner, mission, 0.0, 2.0, "hover", budget_s=args.budget * 0.04, model=model)
+        x, traj = np.zeros(8), [np.zeros(8)]
+        for k in range(args.quad_cycles):
             t0 = time.perf_counter()
-            d = est.update(x)
-            margins = (
-                (None, None)
-                if sigma is None
-                else uncertainty_margins(sigma, VELOCITY, 0.04, None, None, UncertaintyMargins())
-            )
-            plan = planner.plan(x, objs[i % len(WAYPOINTS)], args.budget * 0.04, d, margins[0], margins[1])
-            std = model.std(plan.states[:-1], plan.actions, include_noise=False)
-            sigma = np.vstack([std[1:], std[-1:]])
-            est.predicted(model.predict(x[None], plan.action[None])[0])
+            (roll, pitch), info = controller.step(QuadState(0.04 * k, x, 2.0, 0.0, 0.0), k)
             cycle_s.append(time.perf_counter() - t0)
-            plans.append(plan)
-            x = truth.predict(x[None], plan.action[None])[0]
-            X.append(x.copy())
-        Xs.append(np.array(X))
-        log(f"companion quad run {r}: {i} waypoints reached")
+            statuses.append(info["status"])
+            x = truth.predict(x[None], np.array([[roll, pitch]]))[0]
+            traj.append(x.copy())
+        reached += controller.index
+        Xs.append(np.array(traj))
+        log(f"companion quad run {r}: {controller.index} waypoints reached")
     c = np.asarray(cycle_s) * 1e3
     X = np.concatenate(Xs)
     return {
@@ -197,9 +181,7 @@ def bench_quad_companion(args, model, truth, problem):
         "companion_quad_deadline_misses": int(np.sum(c > 40.0)),
         "companion_quad_waypoints_reached_per_run": reached / args.runs,
         "companion_quad_max_speed_mps": float(np.abs(X[:, 4:6]).max()),
-        "companion_quad_status_counts": {
-            s: sum(p.status == s for p in plans) for s in ("optimal", "relaxed", "fallback")
-        },
+        "companion_quad_status_counts": {s: statuses.count(s) for s in ("optimal", "relaxed", "fallback")},
     }
 
 

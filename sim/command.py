@@ -41,14 +41,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         action="store_true",
         help="in guided modes, advance 0.04 s per SET_ATTITUDE_TARGET (deterministic flight tests)",
     )
-    add(
-        "--lockstep-timeout",
-        type=float,
-        default=1.0,
-        metavar="S",
-        help="with --lockstep, wall seconds a frame waits for its target before it runs anyway (default 1; "
-        "with --loss, below the companion's 1 s link timeout, e.g. 0.15, or every lost target looks like a lost link)",
-    )
     add("--seed", type=int, default=0, help="seed of gusts, noise and packet loss (default 0)")
     add(
         "--position-delay",
@@ -122,7 +114,6 @@ def settings_from_args(args):
         wind=WindSettings(north_mps=north, east_mps=east, gust_std_mps=args.gust),
         controller_rate_hz=args.controller_hz,
         lockstep=args.lockstep,
-        lockstep_timeout_s=args.lockstep_timeout,
         signing_key=None if args.signing_passphrase is None else signing_key(args.signing_passphrase),
     )
 

@@ -62,6 +62,7 @@ class ExcitationPilot:
         tau_s: float = 1.0,
         sigma: float = 0.12,
         pull_per_s: float = 0.4,
+        on_step=None,
     ) -> None:
         if duration_s <= 0:
             raise ValueError(f"collection duration must be positive, got {duration_s}")
@@ -74,7 +75,7 @@ class ExcitationPilot:
         self.done = False
         self.result = "complete"
         self.samples = 0
-        self.on_step = None  # called as on_step(vehicle seconds flown, samples) every cycle (progress)
+        self.on_step = on_step  # called as on_step(vehicle seconds flown, samples) every cycle (progress)
 
     def resume(self) -> None:
         self.ou[:] = 0.0
@@ -256,7 +257,7 @@ class WaypointController:
         if self.margins is not None and self._sigma is not None:
             pr = self.problem
             rows = pr.G_x[:, POSITION] if len(pr.g) else None
-            state_margin, row_margin = uncertainty_margins(self._sigma, VELOCITY, pr.dt_s, rows, POSITION, self.margins)
+            state_margin, row_margin = uncertainty_margins(self._sigma, VELOCITY, pr.dt_s, rows, self.margins)
         tx, ty = self.targets[self.index]
         if math.hypot(x[X] - tx, x[Y] - ty) < NEAR_M:
             self._near_index = self.index  # stays near until the next waypoint (no switching back and forth)

@@ -137,11 +137,7 @@ def collect(
     """Fly the excitation pattern for `duration_s` of vehicle time; returns (summary, log path).
     `progress(seconds flown, samples)` is called every control cycle."""
 
-    def make(companion):
-        pilot = ExcitationPilot(duration_s, settings.altitude_m, seed, settings.period_s)
-        pilot.on_step = progress
-        return pilot
-
+    make = lambda c: ExcitationPilot(duration_s, settings.altitude_m, seed, settings.period_s, on_step=progress)  # noqa: E731
     return asyncio.run(fly_once(connect, settings, log_path, make, say, rerun=rerun))
 
 

@@ -74,7 +74,6 @@ def uncertainty_margins(
     velocity: slice,
     dt_s: float,
     fence_rows: NDArray | None = None,
-    position: slice | None = None,
     rules: UncertaintyMargins = UncertaintyMargins(),
 ) -> tuple[NDArray, NDArray | None]:
     """(state margin [T, p], fence-row margin [T, ng] or None) beyond the planner's fixed margins.

@@ -185,3 +185,19 @@ def test_close_does_not_block_when_the_writer_thread_died(tmp_path):
     assert time.monotonic() - t0 < 3.0
     assert isinstance(rec.error, KeyboardInterrupt)
     assert [m.data["text"] for m in read_log(tmp_path / "dead.mcap", topics=["/log"])] == ["first"]
+
+
+def test_the_scene_follows_the_plans_the_log_carries():
+    """The service logs the plan every 5th cycle: each of those updates the Foxglove scene, the others
+    do not (the scene keeps the last plan)."""
+    from autopilot.companion.service import PLAN_LOG_EVERY
+    from logs.foxglove import FoxgloveDerivation
+
+    fox = FoxgloveDerivation()
+    scenes = []
+    for k in range(100):
+        d = {"t_vehicle_s": 10.0 + 0.04 * k, "status": "optimal"}
+        if k % PLAN_LOG_EVERY == 0:
+            d["states"] = np.zeros((101, 8))
+        scenes += [k for topic, _ in fox.derive("/planner/cycle", d) if topic == "/foxglove/scene"]
+    assert scenes == list(range(0, 100, PLAN_LOG_EVERY))

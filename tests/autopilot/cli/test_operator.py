@@ -86,9 +86,8 @@ def test_progress_is_drawn_on_a_terminal_only():
 
 
 def test_the_collection_reports_its_progress_in_vehicle_time():
-    pilot = ExcitationPilot(duration_s=1.0, altitude_m=2.0)
     seen = []
-    pilot.on_step = lambda flown_s, samples: seen.append((round(flown_s, 2), samples))
+    pilot = ExcitationPilot(1.0, 2.0, on_step=lambda flown_s, samples: seen.append((round(flown_s, 2), samples)))
     for k in range(30):
         pilot.step(QuadState(t_s=10.0 + 0.04 * k, values=np.zeros(8), altitude_m=2.0, climb_mps=0.0, yaw_rad=0.0), k)
     assert seen[0] == (0.0, 1) and seen[25] == (1.0, 26) and pilot.done

@@ -104,11 +104,11 @@ def test_margins_are_the_floor_where_the_model_is_sure_and_widen_where_it_is_not
     T = 50
     rules = UncertaintyMargins(k_sigma=2.0, speed_floor_mps=0.08, speed_cap_mps=0.3, fence_floor_m=0.1)
     sure = np.zeros((T, 2))
-    m, rows = uncertainty_margins(sure, VEL, DT, np.array([[1.0]]), slice(0, 1), rules)
+    m, rows = uncertainty_margins(sure, VEL, DT, np.array([[1.0]]), rules)
     assert not m.any() and not rows.any()  # within the data: the paper's fixed margins only
     unsure = np.zeros((T, 2))
     unsure[:, 1] = 0.02  # per step
-    m, rows = uncertainty_margins(unsure, VEL, DT, np.array([[1.0]]), slice(0, 1), rules)
+    m, rows = uncertainty_margins(unsure, VEL, DT, np.array([[1.0]]), rules)
     expect = np.clip(2.0 * 0.02 * np.sqrt(np.arange(1, T + 1)) - 0.08, 0.0, 0.3)
     np.testing.assert_allclose(m[:, 1], expect)
     assert m[0, 1] == 0.0 and m[-1, 1] > 0.0 and np.all(np.diff(m[:, 1]) >= 0)  # grows along the horizon
