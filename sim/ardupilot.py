@@ -13,6 +13,7 @@ free (not lockstep) at `speedup`: the companion has to keep up in wall time.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import socket
 import subprocess
@@ -96,6 +97,28 @@ def arducopter_process(
                 yield ArduCopterProcess(f"tcp:127.0.0.1:{port}", proc, workdir)
             finally:
                 stop_process(proc, STOP_TIMEOUT_S)
+
+
+@contextlib.contextmanager
+def reserve_instance(first: int = 10, count: int = 32) -> Iterator[int]:
+    """An instance number no other job on this machine holds (a lock file in the temp folder, held
+    until the block ends) whose TCP port is free: concurrent sweep jobs each get their own."""
+    for instance in range(first, first + count):
+        lock = open(Path(tempfile.gettempdir()) / f"rlrco-arducopter-{instance}.lock", "w")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        if _listening(5760 + 10 * instance):
+            lock.close()
+            continue
+        try:
+            yield instance
+            return
+        finally:
+            lock.close()  # releases the lock
+    raise RuntimeError(f"no free ArduCopter SITL instance among {first}..{first + count - 1}")
 
 
 def _listening(port: int) -> bool:

@@ -60,6 +60,7 @@ def run_ardupilot_rectangle(
     collect_s: float = 300.0,
     episodes: int = 1,
     wind: tuple[float, float] | None = None,
+    turbulence_mps: float = 0.0,
     instance: int = 0,
     collect_speedup: float = 2.0,
     fly_speedup: float = 1.0,
@@ -67,13 +68,17 @@ def run_ardupilot_rectangle(
     model: Path | None = None,
     training_logs: tuple[Path, ...] = (),
     say=print,
+    waypoints=RECTANGLE,
+    fence: Fence | None = None,
 ) -> dict:
     """One seed: collect (unless `model` is given, trained on `training_logs`), train, fly; returns
     {"passes": [...], ...}. With `episodes` > 1 the models are re-learned after each pass from the
-    collection (or `training_logs`) plus the flight so far (Algorithm 1)."""
+    collection (or `training_logs`) plus the flight so far (Algorithm 1). `fence`: default the box
+    FENCE_BOX_M around the rectangle; `turbulence_mps`: SIM_WIND_TURB."""
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = FlightSettings()
-    params = wind_params(wind)
+    params = wind_params(wind, turbulence_mps)
+    fence = Fence.box(*FENCE_BOX_M) if fence is None else fence
     t0 = time.perf_counter()
     if model is None:
         say(f"[seed {seed}] collecting {collect_s:.0f} s on ArduCopter SITL (speedup {collect_speedup:g})")
@@ -97,9 +102,9 @@ def run_ardupilot_rectangle(
             ac.url,
             settings,
             first,
-            list(RECTANGLE),
+            list(waypoints),
             out_dir / "fly.mcap",
-            Fence.box(*FENCE_BOX_M),
+            fence,
             say=lambda m: None,
             episodes=episodes,
             training_logs=tuple(logs),

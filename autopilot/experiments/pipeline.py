@@ -34,12 +34,14 @@ def run_pipeline(
     say=print,
     training: dict | None = None,
     link_faults=(),
+    fence=None,
 ) -> dict:
     """Collect, train, fly; returns the flight summary, the metrics and where everything went.
     `training`: FitcSettings fields that override the quadrotor preset's (e.g. objective="fitc").
     `link_faults`: extra simulator arguments for the flight only (e.g. --loss 0.05 --latency 0.04):
     the rectangle is then flown on a fresh simulator free-running at real time (in lockstep a lost
-    or late message stalls every frame), after a clean collection in lockstep."""
+    or late message stalls every frame), after a clean collection in lockstep.
+    `fence`: the mission's fence (a `missions.Fence`; default: the default fence around the waypoints)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = FlightSettings()
     t0 = time.perf_counter()
@@ -59,13 +61,21 @@ def run_pipeline(
         # judged by what the vehicle does; the model check's verdict is in the model file and the log
         if not link_faults:
             summary, fly_log = fly(
-                url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say, rerun="none", force=True
+                url, settings, model, list(waypoints), out_dir / "fly.mcap", fence, say=say, rerun="none", force=True
             )
     if link_faults:
         flight_args = [*sim_args, *link_faults]
         with sitl_process(flight_args, speedup=1.0, lockstep=False, log_path=out_dir / "sitl_fly.log") as sitl:
             summary, fly_log = fly(
-                sitl.url, settings, model, list(waypoints), out_dir / "fly.mcap", say=say, rerun="none", force=True
+                sitl.url,
+                settings,
+                model,
+                list(waypoints),
+                out_dir / "fly.mcap",
+                fence,
+                say=say,
+                rerun="none",
+                force=True,
             )
     t3 = time.perf_counter()
     export_rerun(fly_log, fly_log.with_suffix(".rrd"))

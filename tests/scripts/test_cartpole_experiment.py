@@ -22,6 +22,8 @@ def test_experiment_script_writes_results_and_figures(tmp_path):
             "manual",
             "--workers",
             "1",
+            "--engine",
+            "processes",
             "--out",
             str(tmp_path),
         ],
@@ -37,6 +39,8 @@ def test_experiment_script_writes_results_and_figures(tmp_path):
     assert (tmp_path / "fig2_success_rate.png").exists() and (tmp_path / "fig3_final_distance.png").exists()
     saved = json.loads((tmp_path / "results.json").read_text())
     assert len(saved["runs"]) == 1
+    (line,) = (tmp_path / "runs.jsonl").read_text().splitlines()  # the sweep's record, for a restart
+    assert json.loads(line)["result"] == saved["runs"][0]
 
 
 def test_experiment_script_rejects_bad_options():

@@ -1,0 +1,132 @@
+"""The quadrotor experiment over seeds x wind x vehicle: every condition is collect -> train -> fly
+the rectangle (+-2, +-3) m in the fence (-3, 3, -4, 4) m (or the mission of --plan), one sweep
+job per (vehicle, wind, seed) on Ray or this machine's process pool (`autopilot.experiments.sweep`).
+
+Prints one JSON object: `conditions` (per vehicle and wind: each metric's median and worst over
+the seeds, the worst being the minimum of waypoints_reached and the maximum of the others) and
+`runs` (every job's report); writes `table.md` (median (worst) per condition, for
+docs/quadrotor.md) and `runs.jsonl` (one line per finished job: a restarted sweep skips them) to
+--out. Metrics are judged by the simulator's ground truth (SIM_STATE), as `logs inspect` does.
+
+Our SITL runs in lockstep (a job takes about 3 minutes with the 480 s collection, most of it CPU);
+ArduCopter SITL runs free at real time (about 5 minutes a job) on an instance of its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from autopilot.experiments.quad_sweep import (  # noqa: E402
+    FLY_CONDITION,
+    VEHICLES,
+    markdown_table,
+    summarize,
+    wind_label,
+)
+from autopilot.experiments.sweep import ENGINES, Job, default_engine, run_sweep  # noqa: E402
+from sim.ardupilot import find_arducopter  # noqa: E402
+
+DEFAULT_WINDS = ("0,0", "2,0", "0,2")
+
+
+def parse_wind(text: str) -> list[float]:
+    try:
+        wind = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"wind {text!r}: expected N,E in m/s, e.g. 2,0") from None
+    if len(wind) != 2 or not all(abs(v) < 20 for v in wind):
+        raise argparse.ArgumentTypeError(f"wind {text!r}: expected N,E in m/s, each under 20")
+    return wind
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", default="0,1,2", help="collection seeds, comma separated (default 0,1,2)")
+    ap.add_argument(
+        "--wind",
+        type=parse_wind,
+        action="append",
+        metavar="N,E",
+        help="a wind condition, towards north, east in m/s; repeat for more (default: 0,0 and 2,0 and 0,2)",
+    )
+    ap.add_argument("--gust", type=float, default=0.5, help="gusts in the windy conditions, m/s (default 0.5)")
+    ap.add_argument(
+        "--vehicles", default="sitl", help=f"comma separated, of {', '.join(VEHICLES)} (default sitl: our SITL)"
+    )
+    ap.add_argument("--collect", type=float, default=480.0, help="seconds of excitation flight (default 480)")
+    ap.add_argument("--restarts", type=int, default=10, help="GP hyperparameter restarts (default 10)")
+    ap.add_argument("--plan", type=Path, default=None, help="a QGroundControl .plan mission (default: the rectangle)")
+    ap.add_argument(
+        "--engine", choices=ENGINES, default=default_engine(), help=f"Ray or processes (default {default_engine()})"
+    )
+    ap.add_argument("--address", default=None, metavar="auto|HOST:PORT", help="join this Ray cluster (default none)")
+    ap.add_argument("--workers", type=int, default=os.cpu_count(), help=f"local workers (default {os.cpu_count()})")
+    ap.add_argument("--out", type=Path, default=Path("runs/quad_sweep"), help="output folder (default runs/quad_sweep)")
+    args = ap.parse_args()
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        ap.error(f"--seeds takes integers, comma separated; got {args.seeds!r}")
+    vehicles = [v.strip() for v in args.vehicles.split(",") if v.strip()]
+    if not seeds or not vehicles or any(v not in VEHICLES for v in vehicles):
+        ap.error(f"give at least one seed and vehicles among {', '.join(VEHICLES)}")
+    if args.collect <= 0 or args.restarts < 1 or args.workers < 1 or args.gust < 0:
+        ap.error("--collect, --restarts and --workers must be positive, --gust >= 0")
+    if args.address is not None and args.engine != "ray":
+        ap.error("--address joins a Ray cluster: it needs --engine ray")
+    if "arducopter" in vehicles and find_arducopter()[0] is None:
+        ap.error(f"arducopter: {find_arducopter()[1]}")
+    if args.plan is not None and not args.plan.is_file():
+        ap.error(f"--plan {args.plan}: no such file")
+    winds = args.wind or [parse_wind(w) for w in DEFAULT_WINDS]
+
+    jobs = [
+        Job(
+            FLY_CONDITION,
+            {
+                "vehicle": v,
+                "seed": s,
+                "wind": w,
+                "gust_mps": args.gust if any(w) else 0.0,
+                "collect_s": args.collect,
+                "restarts": args.restarts,
+                "plan": str(args.plan.resolve()) if args.plan else None,
+                "out_dir": str((args.out / f"{v}-{wind_label(w).replace(',', '_')}-seed{s}").resolve()),
+            },
+        )
+        for v in vehicles
+        for w in winds
+        for s in seeds
+    ]
+    say = lambda msg: print(f"quad_sweep: {msg}", file=sys.stderr, flush=True)  # noqa: E731
+    say(f"{len(jobs)} jobs ({len(vehicles)} vehicle(s) x {len(winds)} wind(s) x {len(seeds)} seed(s)) on {args.engine}")
+    done = lambda job, r: say(  # noqa: E731
+        f"{r['vehicle']} {r['wind']} seed {r['seed']}: {r['result']}, {r['waypoints_reached']}/{r['waypoints_total']}"
+        f", {r['max_speed_mps']:.3f} m/s"
+    )
+    outcome = run_sweep(
+        jobs, args.out / "runs.jsonl", args.engine, args.address, args.workers, title="flights", on_result=done
+    )
+    for key, why in outcome.failed.items():
+        say(f"job {json.loads(key)} failed: {why}")
+    runs = outcome.ordered(jobs)
+    if not runs:
+        say("no job finished")
+        return 1
+    out = {"conditions": summarize(runs), "runs": runs, "failed": len(outcome.failed), "retried": outcome.retried}
+    table = markdown_table(out["conditions"])
+    (args.out / "table.md").write_text(table + "\n")
+    (args.out / "results.json").write_text(json.dumps(out, indent=1))
+    print(json.dumps(out))
+    print(table, file=sys.stderr)
+    return 1 if outcome.failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

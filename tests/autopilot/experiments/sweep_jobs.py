@@ -1,0 +1,31 @@
+"""Small jobs for the sweep tests, importable by every worker (the tests put the checkout on
+PYTHONPATH before a worker starts)."""
+
+import os
+import signal
+from pathlib import Path
+
+
+def square(x: int, calls_dir: str) -> dict:
+    """x squared; leaves a file per call in calls_dir, so a test can count the calls."""
+    Path(calls_dir, f"call-{x}-{os.getpid()}-{len(os.listdir(calls_dir))}").touch()
+    return {"x": x, "square": x * x, "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
+
+
+def die_once(x: int, marker_dir: str) -> dict:
+    """Kills its own worker process (SIGKILL, as the OOM killer or a lost node would) the first time it
+    runs for this x; returns on the retry."""
+    marker = Path(marker_dir, f"died-{x}")
+    if not marker.exists():
+        marker.touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return {"x": x, "survived": True}
+
+
+def always_die(x: int) -> dict:
+    os.kill(os.getpid(), signal.SIGKILL)
+    return {}
+
+
+def fail(x: int) -> dict:
+    raise ValueError(f"job {x} cannot be done")
