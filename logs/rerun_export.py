@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -112,13 +113,17 @@ def open_stream(target: str, recording_id: str):
 
 class RerunSink:
     """A recorder sink that logs the flight to Rerun as it happens, on its own thread with a
-    bounded queue: a slow viewer drops Rerun messages (counted in `dropped`), never MCAP ones."""
+    bounded queue: a slow viewer drops Rerun messages (counted in `dropped`), never MCAP ones. A
+    message Rerun cannot take is counted in `errors` (the last in `error`) and the thread goes on;
+    `close()` returns within about `timeout_s` even if the thread hangs in the viewer."""
 
     def __init__(self, target: str, recording_id: str, queue_size: int = 5000) -> None:
         self.rec = open_stream(target, recording_id)
         self.path = target if target.endswith(".rrd") else None  # the file it writes, if any
         self.logger = RerunFlightLogger(self.rec)
         self.dropped = 0
+        self.errors = 0
+        self.error: BaseException | None = None
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._thread = threading.Thread(target=self._run, name="rerun-sink", daemon=True)
         self._thread.start()
@@ -133,11 +138,25 @@ class RerunSink:
 
     def _run(self) -> None:
         while (item := self._queue.get()) is not None:
-            self.logger.log(*item)
+            try:
+                self.logger.log(*item)
+            except Exception as e:  # noqa: BLE001  (a bad message or a viewer gone: counted, the thread lives)
+                self.errors += 1
+                self.error = e
 
-    def close(self) -> None:
-        self._queue.put(None)
-        self._thread.join()
+    def close(self, timeout_s: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while self._thread.is_alive():
+            try:
+                self._queue.put(None, timeout=0.1)
+                break
+            except queue.Full:
+                if time.monotonic() > deadline:
+                    break
+        self._thread.join(timeout=max(0.0, deadline - time.monotonic()))
+        if self._thread.is_alive():
+            self.error = TimeoutError(f"the Rerun sink did not finish within {timeout_s} s")
+            raise self.error  # the recorder keeps it in its own `error`; the MCAP log is closed already
         self.logger.finish()
         self.rec.flush()
         self.rec.disconnect()

@@ -99,6 +99,8 @@ async def fly_once(
             for sink in recorder.sinks:
                 if getattr(sink, "dropped", 0):
                     say(f"rerun: {sink.dropped} messages dropped by the live recording (the MCAP log has them)")
+                if getattr(sink, "errors", 0) or getattr(sink, "error", None):
+                    say(f"rerun: the live recording failed {sink.errors} times ({sink.error}); the MCAP log is whole")
     return summary, log_path
 
 

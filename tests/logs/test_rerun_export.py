@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from autopilot.cli import main
 from logs.recorder import Recorder
@@ -88,3 +89,34 @@ def test_flight_plot_tool_writes_figures_4_and_5(tmp_path):
     empty = tmp_path / "empty.mcap"
     Recorder(empty).close()
     assert main(["logs", "plot", str(empty)]) == 2  # a clear error, not a traceback
+
+
+def test_live_rerun_sink_survives_a_message_it_cannot_log_and_close_is_bounded(tmp_path, monkeypatch):
+    import threading
+
+    from logs.rerun_export import RerunSink
+
+    sink = RerunSink(str(tmp_path / "live.rrd"), "test")
+    real_log = sink.logger.log
+
+    def log(topic, message):
+        if message.get("poison"):
+            raise IndexError("a message Rerun cannot take")
+        real_log(topic, message)
+
+    monkeypatch.setattr(sink.logger, "log", log)
+    with Recorder(tmp_path / "flight.mcap", sinks=[sink]) as rec:
+        rec.record("/state", {"t_vehicle_s": 0.0, "poison": True})
+        fly_records(rec)  # after the poisoned message: still recorded live
+    assert sink.errors == 1 and isinstance(sink.error, IndexError)
+    for e in EXPECTED:
+        assert e in entities_of(tmp_path / "live.rrd"), e
+
+    stuck = RerunSink(str(tmp_path / "stuck.rrd"), "stuck")
+    release = threading.Event()
+    monkeypatch.setattr(stuck.logger, "log", lambda *a: release.wait(30))  # a viewer that hangs
+    for k in range(stuck._queue.maxsize + 10):
+        stuck.write("/state", {"t_vehicle_s": k * 0.04})
+    with pytest.raises(TimeoutError):
+        stuck.close(timeout_s=0.5)
+    release.set()
