@@ -1,5 +1,7 @@
 """Foxglove well-known schemas derived from the flight topics, so Foxglove shows the flight in 3D
-without configuration. The recorder writes them on its own thread beside the source messages.
+without configuration. The recorder writes them on its own thread beside the source messages,
+built with the foxglove-sdk's own message types and written protobuf-encoded with their schemas
+(`docs/foxglove_layout.json` opens a log with the 3D scene, Figure 5's plots and the log).
 
 Frame `world`: ENU (x east, y north, z up, metres from home), as Foxglove's 3D panel expects;
 `base_link`: the vehicle's body, FLU (x forward, y left, z up).
@@ -16,63 +18,34 @@ from __future__ import annotations
 
 import math
 
+import foxglove.messages as fm
+
 from autopilot.geometry import euler_to_quaternion, from_heading_frame
 from autopilot.vocabulary import X, Y
 
-_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
-_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
-_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
-_POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
-
-SCHEMAS = {
-    "/foxglove/pose": (
-        "foxglove.PoseInFrame",
-        {"type": "object", "properties": {"timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE}},
-    ),
-    "/foxglove/tf": (
-        "foxglove.FrameTransform",
-        {
-            "type": "object",
-            "properties": {
-                "timestamp": _TIME,
-                "parent_frame_id": {"type": "string"},
-                "child_frame_id": {"type": "string"},
-                "translation": _VEC3,
-                "rotation": _QUAT,
-            },
-        },
-    ),
-    "/foxglove/log": (
-        "foxglove.Log",
-        {
-            "type": "object",
-            "properties": {
-                "timestamp": _TIME,
-                "level": {"type": "integer", "description": "1 debug, 2 info, 3 warning, 4 error, 5 fatal"},
-                "message": {"type": "string"},
-                "name": {"type": "string"},
-                "file": {"type": "string"},
-                "line": {"type": "integer"},
-            },
-        },
-    ),
-    "/foxglove/scene": (
-        "foxglove.SceneUpdate",
-        {"type": "object", "properties": {"deletions": {"type": "array"}, "entities": {"type": "array"}}},
-    ),
+SCHEMAS = {  # topic -> the foxglove-sdk message type (protobuf; its schema travels in the log)
+    "/foxglove/pose": fm.PoseInFrame,
+    "/foxglove/tf": fm.FrameTransform,
+    "/foxglove/log": fm.Log,
+    "/foxglove/scene": fm.SceneUpdate,
 }
-LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+LEVELS = {"debug": fm.LogLevel.Debug, "info": fm.LogLevel.Info, "warning": fm.LogLevel.Warning}
+LEVELS.update(error=fm.LogLevel.Error, fatal=fm.LogLevel.Fatal)
+_IDENTITY = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+_PLAN_COLOUR = fm.Color(r=0.1, g=0.5, b=1.0, a=1.0)
+_WAYPOINT_COLOUR = fm.Color(r=1.0, g=0.2, b=0.2, a=1.0)
+_WAYPOINT_SIZE = fm.Vector3(x=0.2, y=0.2, z=0.2)
 
 
-def _stamp(t_s: float) -> dict:
+def _stamp(t_s: float) -> fm.Timestamp:
     sec = math.floor(t_s)
-    return {"sec": int(sec), "nsec": int((t_s - sec) * 1e9)}
+    return fm.Timestamp(sec=int(sec), nsec=int((t_s - sec) * 1e9))
 
 
-def _enu(x_m: float, y_m: float, heading_rad: float, up_m: float) -> dict:
+def _enu(x_m: float, y_m: float, heading_rad: float, up_m: float) -> tuple[float, float, float]:
     """Heading frame (x forward, y right) to ENU."""
-    north, east = from_heading_frame(x_m, y_m, heading_rad)
-    return {"x": east, "y": north, "z": up_m}
+    north, east = from_heading_frame(float(x_m), float(y_m), heading_rad)
+    return east, north, up_m
 
 
 def quaternion_enu(roll: float, pitch: float, yaw_ned: float) -> dict:
@@ -91,7 +64,7 @@ class FoxgloveDerivation:
         self.scene_period_s = scene_period_s  # the planned path is drawn at 5 Hz (vehicle time), not 25
         self._next_scene_s = -float("inf")
 
-    def derive(self, topic: str, d: dict) -> list[tuple[str, dict]]:
+    def derive(self, topic: str, d: dict) -> list[tuple[str, fm.FoxgloveMessage]]:
         t = d.get("t_vehicle_s")
         if t is None:
             return []
@@ -101,39 +74,26 @@ class FoxgloveDerivation:
                 return []
             self.heading_rad = float(d.get("heading_rad", self.heading_rad))
             self.altitude_m = float(d.get("altitude_m", self.altitude_m))
-            position = _enu(v["x_m"], v["y_m"], self.heading_rad, self.altitude_m)
+            x, y, z = _enu(v["x_m"], v["y_m"], self.heading_rad, self.altitude_m)
             q = quaternion_enu(v["roll_rad"], v["pitch_rad"], float(d.get("yaw_rad", self.heading_rad)))
+            orientation = fm.Quaternion(**q)
             stamp = _stamp(t)
+            pose = fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=orientation)
+            tf = fm.FrameTransform(
+                timestamp=stamp,
+                parent_frame_id="world",
+                child_frame_id="base_link",
+                translation=fm.Vector3(x=x, y=y, z=z),
+                rotation=orientation,
+            )
             return [
-                (
-                    "/foxglove/pose",
-                    {"timestamp": stamp, "frame_id": "world", "pose": {"position": position, "orientation": q}},
-                ),
-                (
-                    "/foxglove/tf",
-                    {
-                        "timestamp": stamp,
-                        "parent_frame_id": "world",
-                        "child_frame_id": "base_link",
-                        "translation": position,
-                        "rotation": q,
-                    },
-                ),
+                ("/foxglove/pose", fm.PoseInFrame(timestamp=stamp, frame_id="world", pose=pose)),
+                ("/foxglove/tf", tf),
             ]
         if topic == "/log":
-            return [
-                (
-                    "/foxglove/log",
-                    {
-                        "timestamp": _stamp(t),
-                        "level": LEVELS.get(d.get("level"), 2),
-                        "message": str(d.get("text", "")),
-                        "name": "companion",
-                        "file": "",
-                        "line": 0,
-                    },
-                )
-            ]
+            level = LEVELS.get(d.get("level"), fm.LogLevel.Info)
+            text = str(d.get("text", ""))
+            return [("/foxglove/log", fm.Log(timestamp=_stamp(t), level=level, message=text, name="companion"))]
         if topic == "/mission" and d.get("event") == "mission":
             self.waypoints = d.get("waypoints", [])
         # a plan cycle updates the scene only when it carries the plan (every 5th cycle is logged in full)
@@ -143,50 +103,24 @@ class FoxgloveDerivation:
             return [("/foxglove/scene", self._scene(t, d.get("states") if topic == "/planner/cycle" else None))]
         return []
 
-    def _scene(self, t: float, states) -> dict:
+    def _scene(self, t: float, states) -> fm.SceneUpdate:
+        """The planned path as a line strip and the waypoints as cubes, in `world`."""
         stamp, entities = _stamp(t), []
-        ident = {"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}
+        origin = fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=0.0), orientation=_IDENTITY)
         if states is not None and len(states):
-            pts = [_enu(s[X], s[Y], self.heading_rad, self.altitude_m) for s in states]
-            entities.append(
-                {
-                    "timestamp": stamp,
-                    "frame_id": "world",
-                    "id": "plan",
-                    "lifetime": {"sec": 0, "nsec": 0},
-                    "frame_locked": False,
-                    "metadata": [],
-                    "lines": [
-                        {
-                            "type": 0,
-                            "pose": ident,
-                            "thickness": 0.03,
-                            "scale_invariant": False,
-                            "points": pts,
-                            "color": {"r": 0.1, "g": 0.5, "b": 1.0, "a": 1.0},
-                            "colors": [],
-                            "indices": [],
-                        }
-                    ],
-                }
+            points = [
+                fm.Point3(x=e, y=n, z=u)
+                for e, n, u in (_enu(s[X], s[Y], self.heading_rad, self.altitude_m) for s in states)
+            ]
+            line = fm.LinePrimitive(
+                type=fm.LinePrimitiveLineType.LineStrip, pose=origin, thickness=0.03, points=points, color=_PLAN_COLOUR
             )
+            entities.append(fm.SceneEntity(timestamp=stamp, frame_id="world", id="plan", lines=[line]))
         cubes = []
         for w in self.waypoints:
             up = self.altitude_m if len(w) < 3 or w[2] is None else -w[2]
-            pose = {"position": {"x": w[1], "y": w[0], "z": up}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}
-            cubes.append(
-                {"pose": pose, "size": {"x": 0.2, "y": 0.2, "z": 0.2}, "color": {"r": 1, "g": 0.2, "b": 0.2, "a": 1}}
-            )
+            at = fm.Pose(position=fm.Vector3(x=float(w[1]), y=float(w[0]), z=float(up)), orientation=_IDENTITY)
+            cubes.append(fm.CubePrimitive(pose=at, size=_WAYPOINT_SIZE, color=_WAYPOINT_COLOUR))
         if cubes:
-            entities.append(
-                {
-                    "timestamp": stamp,
-                    "frame_id": "world",
-                    "id": "waypoints",
-                    "lifetime": {"sec": 0, "nsec": 0},
-                    "frame_locked": False,
-                    "metadata": [],
-                    "cubes": cubes,
-                }
-            )
-        return {"deletions": [], "entities": entities}
+            entities.append(fm.SceneEntity(timestamp=stamp, frame_id="world", id="waypoints", cubes=cubes))
+        return fm.SceneUpdate(entities=entities)

@@ -14,7 +14,7 @@ from logs.topics import plan_ms
 
 def summarize(path: str | Path) -> dict:
     """Duration, topics with counts and rates, planner timing and status, mission events, drops."""
-    records = list(read_log(path))
+    records = list(read_log(path, derived=True))  # every message in the file counts, as the recorder counts
     counts: Counter = Counter()
     first, last, timed = {}, {}, Counter()  # vehicle time span per topic, and how many carry it
     planner_ms, statuses, relaxed, deadline = [], Counter(), 0, 0

@@ -19,8 +19,10 @@ class LogMessage:
     data: dict
 
 
-def read_log(path: str | Path, topics: list[str] | None = None) -> Iterator[LogMessage]:
-    """Every message of an MCAP flight log in file order; a truncated file yields what it holds.
+def read_log(path: str | Path, topics: list[str] | None = None, derived: bool = False) -> Iterator[LogMessage]:
+    """Every JSON message of an MCAP flight log in file order; a truncated file yields what it holds.
+    The protobuf Foxglove channels (derived from the JSON ones, for Foxglove itself) are left out,
+    or with `derived` yielded with empty data (so that counting them agrees with the recorder).
 
     Raises ValueError if the file is not an MCAP file at all.
     """
@@ -35,6 +37,10 @@ def read_log(path: str | Path, topics: list[str] | None = None) -> Iterator[LogM
         reader = NonSeekingReader(f, validate_crcs=False)
         try:
             for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
+                if channel.message_encoding != "json":
+                    if derived:
+                        yield LogMessage(channel.topic, message.log_time, message.publish_time, {})
+                    continue
                 try:
                     data = json.loads(message.data)
                 except (ValueError, UnicodeDecodeError):

@@ -43,9 +43,12 @@ class Recorder:
             )
             self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         self._fox = FoxgloveDerivation() if foxglove else None
-        for topic, (name, schema) in SCHEMAS.items() if foxglove else ():
-            sid = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        for topic, kind in SCHEMAS.items() if foxglove else ():  # the SDK's protobuf schemas
+            schema = kind.get_schema()
+            sid = self._writer.register_schema(name=schema.name, encoding=schema.encoding, data=bytes(schema.data))
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding=schema.encoding, schema_id=sid
+            )
         self.sinks = list(sinks)  # e.g. a live Rerun sink: write(topic, message) on the writer thread
         self.sink_errors = 0
         self._file.flush()
@@ -108,7 +111,7 @@ class Recorder:
                         self._writer.add_message(
                             self._channels[derived],
                             log_time=wall_ns,
-                            data=json.dumps(body, default=_to_json).encode(),
+                            data=bytes(body.encode()),
                             publish_time=vehicle_ns,
                         )
                         self.written += 1  # every message in the file counts (as `logs inspect` counts them)

@@ -10,6 +10,7 @@ import pytest
 from autopilot.cli import main
 from logs.reader import read_log
 from logs.recorder import Recorder
+from tests.logs.foxglove_decode import decode_foxglove
 
 
 def test_round_trip_with_numpy_values_and_inspect(tmp_path, capsys):
@@ -57,7 +58,7 @@ def test_full_queue_drops_are_counted(tmp_path):
     from logs.reader import read_log
 
     assert rec.written == 2 * ok + 1  # each /log also as /foxglove/log, + the closing counters
-    assert rec.written == sum(1 for _ in read_log(tmp_path / "f.mcap"))  # one count: what the file holds
+    assert rec.written == sum(1 for _ in read_log(tmp_path / "f.mcap", derived=True))  # one count: the file
 
 
 @pytest.mark.slow
@@ -115,20 +116,27 @@ def test_foxglove_channels_use_the_well_known_schemas(tmp_path):
         rec.record("/mission", {"t_vehicle_s": 1.5, "event": "mission", "waypoints": [[2.0, 3.0, None]]}, 1.5)
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
-    schema_of = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
-    assert schema_of["/foxglove/pose"] == "foxglove.PoseInFrame"
-    assert schema_of["/foxglove/tf"] == "foxglove.FrameTransform"
-    assert schema_of["/foxglove/log"] == "foxglove.Log"
-    assert schema_of["/foxglove/scene"] == "foxglove.SceneUpdate"
-    msgs = {m.topic: m.data for m in read_log(path)}
+    schema_of = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+    for topic, name in (
+        ("/foxglove/pose", "foxglove.PoseInFrame"),
+        ("/foxglove/tf", "foxglove.FrameTransform"),
+        ("/foxglove/log", "foxglove.Log"),
+        ("/foxglove/scene", "foxglove.SceneUpdate"),
+    ):
+        assert (schema_of[topic].name, schema_of[topic].encoding) == (name, "protobuf")
+    msgs = {topic: found[-1] for topic, found in decode_foxglove(path).items()}  # Foxglove's own decoding
     pose = msgs["/foxglove/pose"]["pose"]
     assert pose["position"] == {"x": 2.0, "y": 1.0, "z": 3.0}  # ENU: east 2, north 1, up 3
     # level flight heading north: body x (forward) points north = ENU +y, a yaw of +90 deg
     q = pose["orientation"]
     assert abs(q["w"] - 2**-0.5) < 1e-9 and abs(q["z"] - 2**-0.5) < 1e-9
-    assert msgs["/foxglove/log"]["level"] == 3 and msgs["/foxglove/log"]["timestamp"] == {"sec": 1, "nsec": 500000000}
+    assert msgs["/foxglove/tf"]["child_frame_id"] == "base_link" and msgs["/foxglove/tf"]["translation"]["y"] == 1.0
+    log = msgs["/foxglove/log"]
+    assert (log["level"], log["message"]) == ("WARNING", "hello") and log["timestamp"] == "1970-01-01T00:00:01.500Z"
     cube = msgs["/foxglove/scene"]["entities"][0]["cubes"][0]["pose"]["position"]
     assert cube == {"x": 3.0, "y": 2.0, "z": 3.0}
+    assert [m.topic for m in read_log(path)] == ["/state", "/log", "/mission", "/recorder"]  # JSON only
+    assert len(list(read_log(path, derived=True))) == rec.written
 
 
 def test_planner_cycles_with_numpy_plans_derive_a_scene_without_drops(tmp_path):
@@ -137,8 +145,9 @@ def test_planner_cycles_with_numpy_plans_derive_a_scene_without_drops(tmp_path):
         for k in range(3):
             rec.record("/planner/cycle", {"t_vehicle_s": 0.3 * k, "status": "optimal", "states": np.zeros((101, 8))})
     assert rec.dropped == 0 and rec.error is None
-    scenes = [m.data for m in read_log(path, topics=["/foxglove/scene"])]
+    scenes = decode_foxglove(path)["/foxglove/scene"]
     assert len(scenes) == 3 and len(scenes[0]["entities"][0]["lines"][0]["points"]) == 101
+    assert scenes[0]["entities"][0]["lines"][0]["type"] == "LINE_STRIP"
 
 
 class _Boom:

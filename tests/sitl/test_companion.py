@@ -157,9 +157,10 @@ def _count(log, topic) -> int:
         return 0
 
 
-def test_sigint_to_autopilot_fly_lands_and_leaves_readable_logs(pipeline, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_stop_signal_to_autopilot_fly_lands_and_leaves_readable_logs(pipeline, tmp_path, sig):
     r, _ = pipeline
-    log = tmp_path / "sigint.mcap"
+    log = tmp_path / "stopped.mcap"
     with sitl_process() as sitl:
         url = sitl.url
         proc = subprocess.Popen(
@@ -191,7 +192,7 @@ def test_sigint_to_autopilot_fly_lands_and_leaves_readable_logs(pipeline, tmp_pa
                 break
         while time.time() < deadline and _count(log, "/state") <= 5:  # mid-flight: the loop is recording
             time.sleep(0.1)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         out, _ = proc.communicate(timeout=120)
     text = "".join(lines) + out
     assert proc.returncode == 1, text  # the flight was stopped: not a success
@@ -201,6 +202,23 @@ def test_sigint_to_autopilot_fly_lands_and_leaves_readable_logs(pipeline, tmp_pa
     assert summary["result"] == "stopped"
     s = summarize(log)
     assert s["complete"] and s["dropped"] == 0 and s["topics"]["/state"]["count"] > 5
+
+
+def test_sigint_during_a_collection_lands_and_keeps_the_samples(tmp_path):
+    log = tmp_path / "collect.mcap"
+    with sitl_process() as sitl:
+        cmd = [sys.executable, "-m", "autopilot.cli", "collect", "--connect", sitl.url, "--duration", "120"]
+        cmd += ["--log", str(log)]
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.time() + 60
+        while time.time() < deadline and _count(log, "/state") <= 50:  # excitation under way
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1 and "stopped by Ctrl-C or SIGTERM" in out, out
+    assert "landed and disarmed" in out, out
+    s = summarize(log)
+    assert s["complete"] and s["topics"]["/state"]["count"] > 50  # what was flown is kept, readable
 
 
 def test_sigint_while_relearning_lands_at_once(pipeline, tmp_path):
@@ -506,62 +524,119 @@ def _hostile_frames(seed: int, n: int):
         n -= 1
 
 
-def test_companion_fuzz_100k_hostile_frames_in_flight(pipeline, tmp_path):
-    """100 000 hostile frames injected on the vehicle's side of the link during the rectangle: the
-    mission completes as planned, inside the box and the fence, and nothing non-finite or out of
-    range is ever sent."""
-    import math
-    import threading
+class HostileLink:
+    """A UDP hop between our SITL (udpout to `vehicle_port`) and the companion (udpin on
+    `companion_port`), forwarding both ways, that injects hostile frames into the companion's
+    stream from the vehicle's address: what a broken radio or an attacker on the vehicle's side of
+    the link would deliver, garbage and bad CRCs included (nothing in between filters it)."""
 
-    from autopilot.companion.missions import Fence
+    def __init__(self, companion_port: int) -> None:
+        import socket
+        import threading
+
+        self.companion = ("127.0.0.1", companion_port)
+        self.from_vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.from_vehicle.bind(("127.0.0.1", 0))
+        self.vehicle_port = self.from_vehicle.getsockname()[1]
+        self.to_companion = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.to_companion.bind(("127.0.0.1", 0))
+        self.vehicle = None
+        self.armed = threading.Event()  # the companion sent MAV_CMD_COMPONENT_ARM_DISARM
+        self.stop = threading.Event()
+        self.sent, self.finished_wall_s = 0, None
+        self._parser = mavutil.mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._threads = [threading.Thread(target=self._forward, daemon=True)]
+        self._threads.append(threading.Thread(target=self._inject, daemon=True))
+
+    def __enter__(self):
+        for t in self._threads:
+            t.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        for t in self._threads:
+            t.join(timeout=10)
+        self.from_vehicle.close()
+        self.to_companion.close()
+
+    def _forward(self) -> None:
+        import select
+
+        while not self.stop.is_set():
+            readable, _, _ = select.select([self.from_vehicle, self.to_companion], [], [], 0.1)
+            for sock in readable:
+                data, addr = sock.recvfrom(65536)
+                if sock is self.from_vehicle:
+                    self.vehicle = addr
+                    self.to_companion.sendto(data, self.companion)
+                elif self.vehicle is not None:
+                    self.from_vehicle.sendto(data, self.vehicle)
+                    for msg in self._parser.parse_buffer(data) or []:
+                        if msg.get_type() == "COMMAND_LONG" and msg.command == 400 and msg.param1 == 1:
+                            self.armed.set()
+
+    def _inject(self, rate_hz: float = 4000.0) -> None:
+        """100 000 frames from arming on, at most `rate_hz` (a fast telemetry radio's worth)."""
+        if not self.armed.wait(timeout=120):
+            return
+        t0 = time.monotonic()
+        for frame in _hostile_frames(7, 100_000):
+            if self.stop.is_set():
+                return
+            self.to_companion.sendto(frame, self.companion)
+            self.sent += 1
+            if self.sent % 100 == 0 and (ahead := t0 + self.sent / rate_hz - time.monotonic()) > 0:
+                time.sleep(ahead)  # pacing a link's bandwidth, not waiting for a condition
+        self.finished_wall_s = time.time()
+
+
+def test_companion_fuzz_100k_hostile_frames_in_flight(pipeline, tmp_path):
+    """100 000 hostile frames injected between the vehicle and the companion during the rectangle
+    (`autopilot fly`, our SITL at real time): the mission completes as planned (exit code 0, every
+    waypoint in order, no hijack), inside the box and the fence, and every target sent is finite and
+    within the attitude and thrust limits."""
+    import math
+
     from autopilot.experiments.pipeline import RECTANGLE
+    from autopilot.geometry import quaternion_to_euler
 
     r, _ = pipeline
-    model = load_model(r["model"])
-    port = free_udp_port()
-    rogue = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=42, source_component=190)
-    sent = {"n": 0}
-
-    def inject():
-        for frame in _hostile_frames(7, 100_000):
-            rogue.write(frame)
-            sent["n"] += 1
-            if sent["n"] % 500 == 0:
-                time.sleep(0.001)  # let the vehicle's reader keep up (a real link's bandwidth)
-
-    thread = threading.Thread(target=inject, daemon=True)
-    ready, _ = once_past(0.3, lambda controller, state, cycle: thread.start())
-    try:
-        with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as sitl:
-            assert rogue.wait_heartbeat(timeout=10) is not None
-            summary, log = fly(
-                sitl.url,
-                FlightSettings(),
-                model,
-                list(RECTANGLE),
-                tmp_path / "fuzz.mcap",
-                Fence.box(-3, 3, -4, 4),
-                say=lambda m: None,
-                companion_ready=ready,
-                rerun="none",
-            )
-            thread.join(timeout=120)
-    finally:
-        rogue.close()
-    assert sent["n"] == 100_000
-    assert summary.result == "complete"
+    log = tmp_path / "fuzz.mcap"
+    companion_port = free_udp_port()
+    with HostileLink(companion_port) as link:
+        with sitl_process(speedup=1.0, lockstep=False, link=f"udpout:127.0.0.1:{link.vehicle_port}"):
+            cmd = [sys.executable, "-m", "autopilot.cli", "fly", "--connect", f"udpin:127.0.0.1:{companion_port}"]
+            cmd += ["--model", r["model"], "--fence", "-3,3,-4,4", "--log", str(log), "--rerun", "none"]
+            for w in RECTANGLE:
+                cmd += ["--waypoint", f"{w.north_m},{w.east_m}"]
+            out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    print(out.stdout[-3000:], out.stderr[-3000:])
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert link.sent == 100_000 and link.finished_wall_s is not None
+    records = list(read_log(log))
+    complete = next(m for m in records if m.topic == "/mission" and m.data["event"] == "mission_complete")
+    assert link.finished_wall_s < complete.wall_ns / 1e9  # all of them while the mission flew
     m = flight_metrics(log)
     print(m)
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
-    reached = [d.data for d in read_log(log, topics=["/mission"]) if d.data["event"] == "waypoint_reached"]
+    reached = [d.data for d in records if d.topic == "/mission" and d.data["event"] == "waypoint_reached"]
     assert [(w["north_m"], w["east_m"]) for w in reached] == [(w.north_m, w.east_m) for w in RECTANGLE]
-    texts = [d.data["text"] for d in read_log(log, topics=["/log"])]
+    texts = [d.data["text"] for d in records if d.topic == "/log"]
     assert any("refused a HOME_POSITION outside the Earth" in t for t in texts)  # the frames reached it
     assert any("not an allowed ground station" in t for t in texts)
-    for out in read_log(log, topics=["/mavlink/out"]):
-        f = out.data["fields"]
+    targets = 0
+    for d in records:
+        if d.topic != "/mavlink/out":
+            continue
+        f = d.data["fields"]
         numbers = [v for v in f.values() if isinstance(v, float)] + [v for v in f.get("q", []) if isinstance(v, float)]
-        assert all(math.isfinite(v) for v in numbers), out.data
-        assert not any(v in ("nan", "inf", "-inf") for v in f.values() if isinstance(v, str)), out.data
-        if out.data["type"] == "SET_ATTITUDE_TARGET":
+        assert all(math.isfinite(v) for v in numbers), d.data
+        assert not any(v in ("nan", "inf", "-inf") for v in f.values() if isinstance(v, str)), d.data
+        if d.data["type"] == "SET_ATTITUDE_TARGET":
+            targets += 1
             assert 0.0 <= f["thrust"] <= 1.0
+            roll, pitch, _ = quaternion_to_euler(f["q"])
+            assert abs(roll) <= 0.35 + 1e-6 and abs(pitch) <= 0.35 + 1e-6, f  # the planner's action limit
+    assert targets > 500
