@@ -70,7 +70,15 @@ def main() -> int:
     say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     training = {k: v for k, v in (("objective", args.objective), ("prior_mean", args.prior_mean)) if v is not None}
     r = run_pipeline(
-        args.out, args.collect, args.restarts, args.seed, sim_args, say=say, training=training, link_faults=faults
+        args.out,
+        args.collect,
+        args.restarts,
+        args.seed,
+        sim_args,
+        say=say,
+        training=training,
+        link_faults=faults,
+        progress=True,
     )
     m = r["metrics"]
     wps = [(w.north_m, w.east_m) for w in RECTANGLE]

@@ -77,7 +77,7 @@ def run_quad_demo(out_dir: Path, collect_s: float = 150.0, seed: int = 0, as_jso
     from logs.figures import flight_series, plot_flight
     from logs.reader import read_log
 
-    r = run_pipeline(out_dir, collect_s=collect_s, seed=seed)
+    r = run_pipeline(out_dir, collect_s=collect_s, seed=seed, progress=True)
     m, f = r["metrics"], r["flight"]
 
     records = list(read_log(r["logs"]["fly"]))

@@ -167,15 +167,10 @@ def run(args) -> int:
     settings = settings_from_args(args)
     log_path = args.log or default_log_path(args.command)
     if args.command == "collect":
-        from autopilot.experiments.progress import progress_bar
+        from autopilot.experiments.progress import VEHICLE_TIME_BAR, collection_progress, progress_bar
 
-        with progress_bar(args.duration, "collecting", unit="s", bar_format=COLLECT_BAR) as bar:
-
-            def progress(flown_s: float, samples: int) -> None:
-                if samples % 25 == 0:  # once per second of vehicle time
-                    bar.n = min(flown_s, args.duration)
-                    bar.set_postfix_str(f"{samples} samples", refresh=True)
-
+        with progress_bar(args.duration, "collecting", unit="s", bar_format=VEHICLE_TIME_BAR) as bar:
+            progress = collection_progress(bar, args.duration)
             summary, path = collect(
                 args.connect, settings, args.duration, log_path, args.seed, rerun=args.rerun, progress=progress
             )
@@ -232,8 +227,6 @@ def run(args) -> int:
     )
     return 1
 
-
-COLLECT_BAR = "{desc}: {n:.0f}/{total:.0f} s of vehicle time |{bar}| {postfix} [{elapsed} wall]"
 
 RESULTS = {  # a flight summary's result, in the user's words
     "stopped": "stopped by Ctrl-C or SIGTERM (landed)",

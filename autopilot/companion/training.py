@@ -68,15 +68,17 @@ def train_and_check(
 
 
 def train_from_logs(
-    logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, say=print, **overrides
+    logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, say=print, restart_progress=None, **overrides
 ) -> DynamicsModel:
     """The quadrotor models (m = 40, ARD, `restarts` restarts, the preset's defaults unless
-    `overrides` (FitcSettings fields) say otherwise) from flight logs, checked and saved to `out`."""
+    `overrides` (FitcSettings fields) say otherwise) from flight logs, checked and saved to `out`.
+    `restart_progress(state, k, n, nlml)` is called after every restart of every GP."""
     layout = quadrotor_layout()
     table = concat_tables([load_training_table(p) for p in logs])
     say(f"training the quadrotor GPs on {len(table[EPISODE_COLUMN])} samples (20 % held out for the check) ...")
     t0 = time.perf_counter()
-    model, _ = train_and_check(table, layout, settings_for("quadrotor", num_restarts=restarts, seed=seed, **overrides))
+    settings = settings_for("quadrotor", num_restarts=restarts, seed=seed, **overrides)
+    model, _ = train_and_check(table, layout, settings, restart_progress=restart_progress)
     save_model(model, out)
     say(f"trained in {time.perf_counter() - t0:.1f} s; model {out}; {check_summary(model.check)}")
     return model

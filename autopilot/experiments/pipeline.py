@@ -17,6 +17,8 @@ from autopilot.companion.flight import collect, fly
 from autopilot.companion.missions import Waypoint
 from autopilot.companion.settings import FlightSettings
 from autopilot.companion.training import train_from_logs
+from autopilot.experiments.progress import VEHICLE_TIME_BAR, Progress, collection_progress, progress_bar
+from autopilot.learning.presets import quadrotor_layout
 from logs.metrics import flight_metrics
 from logs.rerun_export import export_rerun
 from sim.process import sitl_process
@@ -35,13 +37,16 @@ def run_pipeline(
     training: dict | None = None,
     link_faults=(),
     fence=None,
+    progress: bool = False,
 ) -> dict:
     """Collect, train, fly; returns the flight summary, the metrics and where everything went.
     `training`: FitcSettings fields that override the quadrotor preset's (e.g. objective="fitc").
     `link_faults`: extra simulator arguments for the flight only (e.g. --loss 0.05 --latency 0.04):
     the rectangle is then flown on a fresh simulator free-running at real time (in lockstep a lost
     or late message stalls every frame), after a clean collection in lockstep.
-    `fence`: the mission's fence (a `missions.Fence`; default: the default fence around the waypoints)."""
+    `fence`: the mission's fence (a `missions.Fence`; default: the default fence around the waypoints).
+    `progress`: live progress lines for the collection (vehicle time) and the training (per restart),
+    on a terminal only."""
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = FlightSettings()
     t0 = time.perf_counter()
@@ -50,12 +55,26 @@ def run_pipeline(
         say(f"[1/3] collecting {collect_s:.0f} s of excitation flight on the SITL ({url})")
         # the Rerun recordings are built from the MCAP logs afterwards (the flights run in
         # lockstep, several times faster than real time: a live viewer would only slow them)
-        collect_summary, collect_log = collect(url, settings, collect_s, out_dir / "collect.mcap", seed, say, "none")
+        with progress_bar(collect_s, "collecting", unit="s", enabled=progress, bar_format=VEHICLE_TIME_BAR) as bar:
+            collect_summary, collect_log = collect(
+                url,
+                settings,
+                collect_s,
+                out_dir / "collect.mcap",
+                seed,
+                say,
+                "none",
+                collection_progress(bar, collect_s),
+            )
         if collect_summary.result != "complete":
             raise RuntimeError(f"the collection flight ended early: {collect_summary.result}")
         t1 = time.perf_counter()
         say("[2/3] training")
-        model = train_from_logs([collect_log], out_dir / "quadrotor_model.npz", restarts, seed, say, **(training or {}))
+        with Progress(len(quadrotor_layout().learned) * restarts, "training", enabled=progress) as bar:
+            restart = lambda state, k, n, nlml: bar.update(f"d({state})/dt restart {k}/{n}")  # noqa: E731
+            model = train_from_logs(
+                [collect_log], out_dir / "quadrotor_model.npz", restarts, seed, say, restart, **(training or {})
+            )
         t2 = time.perf_counter()
         say("[3/3] flying the rectangle with the learned-GP MPC")
         # judged by what the vehicle does; the model check's verdict is in the model file and the log

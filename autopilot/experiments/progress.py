@@ -7,18 +7,23 @@ import sys
 
 from tqdm import tqdm
 
+VEHICLE_TIME_BAR = "{desc}: {n:.0f}/{total:.0f} s of vehicle time |{bar}| {postfix} [{elapsed} wall]"
 
-def progress_bar(total: float, desc: str, unit: str = "it", force: bool = False, stream=None, **kw) -> tqdm:
-    """A tqdm bar over `total` `unit`s; `force` draws it off a terminal too."""
+
+def progress_bar(
+    total: float, desc: str, unit: str = "it", force: bool = False, stream=None, enabled: bool = True, **kw
+) -> tqdm:
+    """A tqdm bar over `total` `unit`s; `force` draws it off a terminal too, `enabled` False never."""
     stream = sys.stderr if stream is None else stream
-    return tqdm(total=total, desc=desc, unit=unit, file=stream, disable=not (force or stream.isatty()), **kw)
+    shown = enabled and (force or stream.isatty())
+    return tqdm(total=total, desc=desc, unit=unit, file=stream, disable=not shown, **kw)
 
 
 class Progress:
     """`with Progress(total, "training") as bar: bar.update(label)`: one step per call, with a label."""
 
-    def __init__(self, total: int, title: str, stream=None, force: bool = False) -> None:
-        self.bar = progress_bar(total, title, force=force, stream=stream)
+    def __init__(self, total: int, title: str, stream=None, force: bool = False, enabled: bool = True) -> None:
+        self.bar = progress_bar(total, title, force=force, stream=stream, enabled=enabled)
         self.enabled = not self.bar.disable
 
     def update(self, label: str = "", advance: int = 1) -> None:
@@ -30,3 +35,15 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self.bar.close()
+
+
+def collection_progress(bar: tqdm, duration_s: float):
+    """The `progress(flown_s, samples)` callback of a collection, moving `bar` once per second of
+    vehicle time (25 samples)."""
+
+    def progress(flown_s: float, samples: int) -> None:
+        if samples % 25 == 0:
+            bar.n = min(flown_s, duration_s)
+            bar.set_postfix_str(f"{samples} samples", refresh=True)
+
+    return progress
