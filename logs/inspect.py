@@ -155,6 +155,12 @@ def format_summary(s: dict) -> str:
             f"{f.get('speed_excess_estimate_mps') or 0.0:.3f} m/s (estimate)"
         )
         lines.append(f"safety: {fence}; {speed}; {len(f.get('safety_trips', []))} monitor interventions")
+        gap = f.get("vehicle_fence_gap_s")
+        if gap is not None:
+            lines.append(
+                f"autopilot's fence: FENCE_STATUS at most {gap:.1f} s apart during the mission"
+                + (" (armed throughout)" if gap <= 3.0 else " (not armed throughout: no FENCE_STATUS for that long)")
+            )
     for trip in f.get("safety_trips", []):
         lines.append(f"  intervention at t = {trip['t_vehicle_s']:.2f} s: {trip['action']}: {trip['reason']}")
     if s["max_speed_mps"] is not None:

@@ -18,7 +18,11 @@ metrics fall back to the estimated state (/state) and say so (`truth_source`).
   log (0 when inside throughout; None without a fence);
 - speed_excess_mps / speed_excess_s: the largest |v_x| or |v_y| above the mission's velocity box and
   the time spent above it (truth), speed_excess_estimate_mps the same by the estimate (/state);
-- safety_trips: the safety monitor's interventions (/mission safety_trip events).
+- safety_trips: the safety monitor's interventions (/mission safety_trip events);
+- vehicle_fence_gap_s: the longest stretch of the mission (vehicle time) without a FENCE_STATUS from
+  the vehicle, which autopilots send only while their own fence is enabled (the companion asks for
+  it at 1 Hz): about 1 s when the autopilot's fence was armed throughout, the mission's length when
+  it never was (None without a mission).
 """
 
 from __future__ import annotations
@@ -55,6 +59,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     safety_trips = []
     compute_ms, statuses = [], {}
     cmd_t, cmd = [], []
+    fence_status_t = []
     for m in records:
         d = m.data
         if m.topic == "/mavlink/in":
@@ -71,6 +76,8 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 truth_t.append(m.vehicle_ns / 1e9)
                 truth_ne.append(local_ne_e7(values[0], values[1], home))
                 truth_v.append((values[2], values[3]))
+            elif kind == "FENCE_STATUS":
+                fence_status_t.append(m.vehicle_ns / 1e9)
         elif m.topic == "/state":
             heading = d.get("heading_rad", heading)
             v = dict(zip(d.get("names", []), d.get("values", [])))
@@ -103,6 +110,8 @@ def flight_metrics(path: str | Path, records=None) -> dict:
             compute_ms.append(d.get("compute_ms", plan_ms(d)))
             statuses[d.get("status", "?")] = statuses.get(d.get("status", "?"), 0) + 1
     out: dict = {"cycles": len(compute_ms), "statuses": statuses, "safety_trips": safety_trips}
+    end_s = mission_t1 if mission_t1 is not None else (est_t[-1] if est_t else None)
+    out["vehicle_fence_gap_s"] = _longest_gap(fence_status_t, mission_t0, end_s)
     if compute_ms:
         c = np.asarray(compute_ms, dtype=float)
         out.update(
@@ -249,3 +258,13 @@ def leg_metrics(t, xy, wps, start, t0: float, reached_t: dict, v_max: float, til
             cross.append((0.0, 0.0))
         prev_point, prev_t = w, r_t
     return legs, overshoots, cross
+
+
+def _longest_gap(stamps: list[float], t0: float | None, t1: float | None) -> float | None:
+    """The longest interval within [t0, t1] without a stamp (t1: the last stamp or t0 if none)."""
+    if t0 is None:
+        return None
+    inside = sorted(t for t in stamps if t >= t0 and (t1 is None or t <= t1))
+    end = t1 if t1 is not None else (inside[-1] if inside else t0)
+    edges = [t0, *inside, end]
+    return float(max(b - a for a, b in zip(edges, edges[1:])))

@@ -10,15 +10,13 @@ will not keep a real vehicle there. `autopilot train` stores the report in the m
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.companion.controllers import RATE_WEIGHT, VELOCITY_WEIGHT_S2
-from autopilot.companion.missions import Fence
+from autopilot.companion.controllers import WaypointController
+from autopilot.companion.estimate import QuadState
+from autopilot.companion.missions import Fence, Waypoint
 from autopilot.companion.planning import planner_for
-from autopilot.control.presets import waypoint_objective
 from autopilot.geometry import distance_outside_polygon
 from autopilot.learning.check import CheckLimits, effectiveness, heldout_error, lengthscales
 from autopilot.learning.dynamics import DynamicsModel
@@ -37,27 +35,27 @@ def closed_loop(
     max_cycles: int = 2000,
     tolerance_m: float = 0.1,
 ) -> tuple[dict, list[str]]:
-    """Fly the planner against the model (heading north, from rest at the origin: x, y = north, east)."""
+    """Fly the planner against the model (heading north, from rest at the origin: x, y = north, east),
+    as `autopilot fly` flies it: its WaypointController (weights, near-waypoint objective, offset-free
+    estimate, uncertainty tightening), without a deadline."""
     fence = Fence.box(*fence_m)
     planner = planner_for(model, 0.0, fence, speed_limit_mps=speed_limit_mps)
-    objectives = [waypoint_objective(n, e, VELOCITY_WEIGHT_S2, RATE_WEIGHT) for n, e in waypoints_m]
+    mission = [Waypoint(n, e) for n, e in waypoints_m]
+    controller = WaypointController(planner, mission, 0.0, 2.0, "land", tolerance_m, budget_s=None, model=model)
     x = np.zeros(len(QUAD_STATES))
-    reached, max_speed, outside, relaxed, fallbacks, cycles = 0, 0.0, 0.0, 0, 0, 0
+    max_speed, outside, relaxed, fallbacks, cycles = 0.0, 0.0, 0, 0, 0
     for cycles in range(1, max_cycles + 1):  # noqa: B007  (the count is reported)
-        n, e = waypoints_m[reached]
-        if math.hypot(x[POSITION][0] - n, x[POSITION][1] - e) < tolerance_m:
-            reached += 1
-            if reached == len(waypoints_m):
-                break
-        plan = planner.plan(x, objectives[reached], deadline_s=None)
-        relaxed += plan.status == "relaxed"
-        fallbacks += plan.status == "fallback"
-        a = np.clip(plan.action, planner.problem.action_lower, planner.problem.action_upper)
-        x = model.step(x, a)
+        action, info = controller.step(QuadState(cycles * planner.problem.dt_s, x, 2.0, 0.0, 0.0), cycles)
+        if controller.done:
+            break
+        relaxed += info["status"] == "relaxed"
+        fallbacks += info["status"] == "fallback"
+        x = model.step(x, np.asarray(action, dtype=float))
         if not np.all(np.isfinite(x)):
             break
         max_speed = max(max_speed, float(np.max(np.abs(x[VELOCITY]))))
         outside = max(outside, float(distance_outside_polygon(fence.vertices, x[POSITION])[0]))
+    reached = len(mission) if controller.finished else controller.index
     report = {
         "waypoints_reached": reached,
         "waypoints_total": len(waypoints_m),

@@ -38,12 +38,18 @@ async def prepare(c: Companion) -> None:
     if c.streams is None:  # kept at these rates for the whole flight (a router may change them)
         c.streams = StreamKeeper(v, kept, c.log)
         v.observers.append(c.streams.observe)
-    for name, hz in (("HOME_POSITION", 0.5), ("SIM_STATE", s.control_rate_hz if s.request_truth else 0)):
+    # FENCE_STATUS: sent only while the autopilot's fence is enabled, so the log shows it stayed armed
+    optional = (
+        ("HOME_POSITION", 0.5),
+        ("FENCE_STATUS", 1.0),
+        ("SIM_STATE", s.control_rate_hz if s.request_truth else 0),
+    )
+    for name, hz in optional:
         if hz:
             try:
                 await v.set_message_interval(name, hz)
             except VehicleError:
-                pass  # a real vehicle has no SIM_STATE; HOME_POSITION only helps the metrics
+                pass  # a real vehicle has no SIM_STATE; these only help the metrics
     c.log("waiting for the vehicle's position estimate (LOCAL_POSITION_NED)")
     await wait_until(
         lambda: c.estimator.position is not None and status.heartbeat is not None,

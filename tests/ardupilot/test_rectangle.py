@@ -12,6 +12,7 @@ from autopilot.experiments.ardupilot import FENCE_BOX_M
 from autopilot.experiments.pipeline import RECTANGLE
 from autopilot.learning.dataset import load_table
 from autopilot.learning.presets import quadrotor_layout
+from logs.inspect import format_summary, summarize
 from logs.metrics import flight_metrics
 from logs.reader import read_log
 from sim.ardupilot import arducopter_process
@@ -95,7 +96,10 @@ def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, tmp_
     assert summary.safety_trips >= 1
     assert m["max_speed_mps"] <= 1.5
     assert m["fence_breach_m"] <= 1.0
+    assert m["vehicle_fence_gap_s"] <= 3.0  # ArduCopter sent FENCE_STATUS all along: its fence stayed armed
     assert summary.result in ("safety", "complete")
+    text = format_summary(summarize(log))
+    assert "monitor interventions" in text and "intervention at t =" in text and "(armed throughout)" in text
     # the autopilot's own fence (1 m outside the companion's) was armed before the vehicle was
     fences = [r.data for r in read_log(log, topics=["/mission"]) if r.data["event"] == "vehicle_fence"]
     assert fences and fences[0]["params"]["FENCE_ENABLE"] == 1 and int(fences[0]["params"]["FENCE_TYPE"]) & 4

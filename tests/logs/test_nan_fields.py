@@ -90,3 +90,13 @@ def test_overshoot_is_right_for_any_turn_angle_and_cross_track_is_measured():
     assert over[0] == pytest.approx(0.2 / np.sqrt(2), abs=0.01)  # along the corner's outward bisector
     assert legs[0]["past_along_leg_m"] == pytest.approx(0.2, abs=0.01)
     assert cross[0][0] == pytest.approx(0.1, abs=0.005) and 0.0 < cross[0][1] < 0.1
+
+
+def test_the_vehicle_fence_gap_is_the_longest_stretch_without_fence_status():
+    from logs.metrics import _longest_gap
+
+    assert _longest_gap([0.5, 1.5, 2.5, 3.5], 0.0, 4.0) == pytest.approx(1.0)  # armed throughout, 1 Hz
+    assert _longest_gap([0.5, 1.5, 2.5], 0.0, 10.0) == pytest.approx(7.5)  # the fence went off at 2.5 s
+    assert _longest_gap([], 0.0, 10.0) == 10.0  # never armed
+    assert _longest_gap([-5.0, 20.0], 0.0, 10.0) == 10.0  # only outside the mission
+    assert _longest_gap([1.0], None, None) is None  # no mission

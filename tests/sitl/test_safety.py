@@ -56,8 +56,10 @@ def test_monitor_holds_a_vehicle_flown_on_a_wrong_model(flipped_model, tmp_path)
     assert summary.safety_trips >= 1 and m["safety_trips"]
     assert m["max_speed_mps"] <= 1.5
     assert m["fence_breach_m"] <= 1.0
+    assert m["vehicle_fence_gap_s"] <= 3.0  # the autopilot's own fence armed throughout (FENCE_STATUS)
     assert summary.result in ("safety", "complete")  # two trips land; a recovered mission completes
     holds = [r for r in read_log(log, topics=["/command"]) if r.data["kind"] == "hold_position"]
     assert holds and all(fence.contains(r.data["fields"]["north_m"], r.data["fields"]["east_m"]) for r in holds)
     text = format_summary(summarize(log))
     assert "monitor interventions" in text and "intervention at t =" in text
+    assert "(armed throughout)" in text
