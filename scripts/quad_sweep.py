@@ -59,6 +59,14 @@ def main() -> int:
     ap.add_argument(
         "--vehicles", default="sitl", help=f"comma separated, of {', '.join(VEHICLES)} (default sitl: our SITL)"
     )
+    ap.add_argument(
+        "--loss",
+        type=float,
+        default=0.0,
+        help="message loss both ways during the flights, 0..1 (default 0; our SITL only: the flight then "
+        "runs at real time)",
+    )
+    ap.add_argument("--latency", type=float, default=0.0, help="latency of the vehicle's messages, s (default 0)")
     ap.add_argument("--collect", type=float, default=480.0, help="seconds of excitation flight (default 480)")
     ap.add_argument("--restarts", type=int, default=10, help="GP hyperparameter restarts (default 10)")
     ap.add_argument("--plan", type=Path, default=None, help="a QGroundControl .plan mission (default: the rectangle)")
@@ -78,6 +86,10 @@ def main() -> int:
         ap.error(f"give at least one seed and vehicles among {', '.join(VEHICLES)}")
     if args.collect <= 0 or args.restarts < 1 or args.workers < 1 or args.gust < 0:
         ap.error("--collect, --restarts and --workers must be positive, --gust >= 0")
+    if not 0.0 <= args.loss < 1.0 or not 0.0 <= args.latency < 1.0:
+        ap.error("--loss takes 0..1 and --latency seconds under 1")
+    if "arducopter" in vehicles and (args.loss or args.latency):
+        ap.error("--loss and --latency fault our SITL's link: ArduCopter SITL has none to set")
     if args.address is not None and args.engine != "ray":
         ap.error("--address joins a Ray cluster: it needs --engine ray")
     if "arducopter" in vehicles and find_arducopter()[0] is None:
@@ -86,6 +98,7 @@ def main() -> int:
         ap.error(f"--plan {args.plan}: no such file")
     winds = args.wind or [parse_wind(w) for w in DEFAULT_WINDS]
 
+    faults = f"-loss{args.loss:g}-latency{args.latency:g}" if args.loss or args.latency else ""
     jobs = [
         Job(
             FLY_CONDITION,
@@ -97,7 +110,9 @@ def main() -> int:
                 "collect_s": args.collect,
                 "restarts": args.restarts,
                 "plan": str(args.plan.resolve()) if args.plan else None,
-                "out_dir": str((args.out / f"{v}-{wind_label(w).replace(',', '_')}-seed{s}").resolve()),
+                "loss": args.loss,
+                "latency_s": args.latency,
+                "out_dir": str((args.out / f"{v}-{wind_label(w).replace(',', '_')}{faults}-seed{s}").resolve()),
             },
         )
         for v in vehicles

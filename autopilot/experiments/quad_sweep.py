@@ -50,11 +50,17 @@ def fly_condition(
     collect_s: float = 480.0,
     restarts: int = 10,
     plan: str | None = None,
+    loss: float = 0.0,
+    latency_s: float = 0.0,
 ) -> dict:
     """One sweep job: collect (seed) -> train -> fly, in `wind` (north, east) m/s with gusts of
-    `gust_mps` (our SITL's --gust; ArduCopter's SIM_WIND_TURB). Returns the report (REPORT_KEYS)."""
+    `gust_mps` (our SITL's --gust; ArduCopter's SIM_WIND_TURB). `loss` (0..1, both ways) and
+    `latency_s` (the vehicle's messages) fault our SITL's link during the flight, which then runs at
+    real time (`pipeline.run_pipeline`). Returns the report (REPORT_KEYS)."""
     if vehicle not in VEHICLES:
         raise ValueError(f"unknown vehicle {vehicle!r}: use one of {', '.join(VEHICLES)}")
+    if vehicle == "arducopter" and (loss or latency_s):
+        raise ValueError("link faults (loss, latency) are our SITL's: ArduCopter SITL has none to set")
     waypoints, fence = mission_of(plan)
     out = Path(out_dir)
     windy = wind is not None and (wind[0] != 0 or wind[1] != 0)
@@ -62,7 +68,10 @@ def fly_condition(
         sim_args = ["--seed", str(seed)]
         if windy:
             sim_args += ["--wind", f"{wind[0]},{wind[1]}"] + (["--gust", str(gust_mps)] if gust_mps else [])
-        r = run_pipeline(out, collect_s, restarts, seed, sim_args, waypoints, say=lambda m: None, fence=fence)
+        faults = (["--loss", str(loss)] if loss else []) + (["--latency", str(latency_s)] if latency_s else [])
+        r = run_pipeline(
+            out, collect_s, restarts, seed, sim_args, waypoints, say=lambda m: None, link_faults=faults, fence=fence
+        )
         m = r["metrics"]
         row = {k: m.get(k) for k in REPORT_KEYS if k != "fallback_fraction"}
         row["fallback_fraction"] = m.get("fallbacks", 0) / max(m.get("cycles", 0), 1)
@@ -84,7 +93,8 @@ def fly_condition(
             )
         row = {k: r["passes"][0].get(k) for k in (*REPORT_KEYS, "effectiveness_sign_ok_fraction")}
         row["result"] = r["result"]
-    return {"vehicle": vehicle, "wind": wind_label(wind), "gust_mps": gust_mps if windy else 0.0, "seed": seed, **row}
+    condition = {"vehicle": vehicle, "wind": wind_label(wind), "gust_mps": gust_mps if windy else 0.0, "seed": seed}
+    return {**condition, "loss": loss, "latency_s": latency_s, **row}
 
 
 def mission_of(plan: str | None) -> tuple[list[Waypoint], Fence | None]:
@@ -96,13 +106,14 @@ def mission_of(plan: str | None) -> tuple[list[Waypoint], Fence | None]:
 
 
 def summarize(rows: list[dict]) -> list[dict]:
-    """One object per (vehicle, wind): the number of seeds, and each report key's median and worst."""
-    groups: dict[tuple[str, str], list[dict]] = {}
+    """One object per (vehicle, wind, link faults): the seeds, and each report key's median and worst."""
+    groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["vehicle"], r["wind"]), []).append(r)
+        groups.setdefault((r["vehicle"], r["wind"], r.get("loss", 0.0), r.get("latency_s", 0.0)), []).append(r)
     out = []
-    for (vehicle, wind), group in groups.items():
-        entry = {"vehicle": vehicle, "wind": wind, "seeds": sorted(r["seed"] for r in group)}
+    for (vehicle, wind, loss, latency_s), group in groups.items():
+        entry = {"vehicle": vehicle, "wind": wind, "loss": loss, "latency_s": latency_s}
+        entry["seeds"] = sorted(r["seed"] for r in group)
         entry["completed"] = sum(r.get("result") == "complete" for r in group)
         for key in (*REPORT_KEYS, "effectiveness_sign_ok_fraction"):
             values = [r[key] for r in group if isinstance(r.get(key), int | float)]
@@ -135,14 +146,15 @@ def markdown_table(summary: list[dict]) -> str:
             return "-"
         return f"{fmt.format(v['median'])} ({fmt.format(v['worst'])})"
 
-    head = "| vehicle | wind | seeds | completed | " + " | ".join(c[0] for c in cols) + " |"
-    lines = [head, "|" + "---|" * (4 + len(cols))]
+    head = "| vehicle | wind | link faults | seeds | completed | " + " | ".join(c[0] for c in cols) + " |"
+    lines = [head, "|" + "---|" * (5 + len(cols))]
     for e in summary:
         total = e["waypoints_total"]["median"]
         cells = [cell(e, key, fmt) for _, key, fmt in cols]
         if total is not None:
             cells[0] = f"{cells[0]} of {total:.0f}"
         seeds = ",".join(str(s) for s in e["seeds"])
-        first = [e["vehicle"], e["wind"], seeds, f"{e['completed']}/{len(e['seeds'])}"]
+        faults = f"{e['loss']:.0%} loss, {e['latency_s'] * 1e3:.0f} ms" if e["loss"] or e["latency_s"] else "none"
+        first = [e["vehicle"], e["wind"], faults, seeds, f"{e['completed']}/{len(e['seeds'])}"]
         lines.append("| " + " | ".join(first + cells) + " |")
     return "\n".join(lines)

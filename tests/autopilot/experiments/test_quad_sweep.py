@@ -27,15 +27,18 @@ def test_summary_gives_median_and_worst_per_condition():
         row(2, max_speed_mps=1.10, effectiveness_sign_ok_fraction=0.97),
         row(0, wind="2,0", max_speed_mps=0.93),
     ]
-    calm, windy = summarize(rows)
+    rows.append(row(0, wind="2,0", loss=0.05, latency_s=0.04, max_speed_mps=0.99))
+    calm, windy, faulty = summarize(rows)
     assert (calm["wind"], calm["seeds"], calm["completed"]) == ("calm", [0, 1, 2], 2)
+    assert (faulty["wind"], faulty["loss"], faulty["max_speed_mps"]["worst"]) == ("2,0", 0.05, 0.99)
     assert calm["max_speed_mps"] == {"median": 0.95, "worst": 1.10}
     assert calm["waypoints_reached"] == {"median": 4, "worst": 3}  # fewer is worse
     assert calm["effectiveness_sign_ok_fraction"]["worst"] == 0.97
     assert calm["leg_time_ratio_max"] == {"median": None, "worst": None}  # no run had one
     assert windy["seeds"] == [0] and windy["max_speed_mps"]["worst"] == 0.93
-    table = markdown_table([calm, windy]).splitlines()
-    assert len(table) == 4 and "| sitl | calm | 0,1,2 | 2/3 | 4 (3) of 4 | 0.950 (1.100) |" in table[2]
+    table = markdown_table([calm, windy, faulty]).splitlines()
+    assert len(table) == 5 and "| sitl | calm | none | 0,1,2 | 2/3 | 4 (3) of 4 | 0.950 (1.100) |" in table[2]
+    assert "| sitl | 2,0 | 5% loss, 40 ms | 0 |" in table[4]
 
 
 def test_wind_labels_and_a_bad_vehicle():
@@ -55,6 +58,7 @@ def test_script_refuses_bad_options():
         (["--vehicles", "boat"], "vehicles among"),
         (["--engine", "processes", "--address", "auto"], "needs --engine ray"),
         (["--plan", "nowhere.plan"], "no such file"),
+        (["--loss", "2"], "--loss takes 0..1"),
     ):
         out = run(*args)
         assert out.returncode == 2 and why in out.stderr, (args, out.stderr)
