@@ -83,3 +83,16 @@ def test_sweep_script_flies_our_sitl_on_ray_and_a_restart_skips_it(tmp_path):
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
     assert again.returncode == 0 and "1 of 1 jobs already in" in again.stderr
     assert json.loads(again.stdout)["runs"] == result["runs"]
+
+
+def test_the_ardupilot_reports_worst_is_the_minimum_of_reached_and_sign_and_the_maximum_else():
+    from autopilot.experiments.ardupilot import worst
+
+    rows = [
+        {"waypoints_reached": 4, "max_speed_mps": 0.95, "effectiveness_sign_ok_fraction": 1.0, "deadline_misses": 0},
+        {"waypoints_reached": 3, "max_speed_mps": 1.02, "effectiveness_sign_ok_fraction": 0.98, "deadline_misses": 2},
+    ]
+    w = worst(rows)
+    assert (w["waypoints_reached"], w["effectiveness_sign_ok_fraction"]) == (3, 0.98)
+    assert (w["max_speed_mps"], w["deadline_misses"]) == (1.02, 2)
+    assert w["fence_breach_m"] is None  # no row had it
