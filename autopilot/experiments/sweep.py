@@ -126,12 +126,22 @@ def run_sweep(
     if not todo:
         return outcome
     results_path.parent.mkdir(parents=True, exist_ok=True)
+    _drop_unfinished_line(results_path)
     runner = _run_ray if engine == "ray" else _run_processes
-    with open(results_path, "a") as out, Progress(len(todo), title, force=progress) as bar:
+    finished = 0
+
+    def report(label: str) -> None:  # a bar on a terminal, else one plain line per finished job
+        nonlocal finished
+        finished += 1
+        bar.update(label)
+        if progress and not bar.enabled:
+            print(f"sweep: {finished}/{len(todo)} {label}", file=sys.stderr, flush=True)
+
+    with open(results_path, "a") as out, Progress(len(todo), title, enabled=progress) as bar:
         for job, result, error in runner(todo, address, workers, retries, outcome):
             if error is not None:
                 outcome.failed[job.key] = error
-                bar.update(f"failed: {error[:60]}")
+                report(f"failed ({_label(job)}): {error[:80]}")
                 continue
             out.write(json.dumps({"key": job.key, "job": {"function": job.function, **job.kwargs}, "result": result}))
             out.write("\n")
@@ -139,8 +149,17 @@ def run_sweep(
             outcome.results[job.key] = result
             if on_result is not None:
                 on_result(job, result)
-            bar.update(_label(job))
+            report(_label(job))
     return outcome
+
+
+def _drop_unfinished_line(path: Path) -> None:
+    """Cut a last line a kill left unfinished, so that the next result starts a line of its own."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        path.write_bytes(data[: data.rfind(b"\n") + 1])
 
 
 def _label(job: Job) -> str:

@@ -82,11 +82,14 @@ def test_processes_stream_results_and_a_restart_skips_finished_jobs(tmp_path):
     assert len(results.read_text().splitlines()) == 3
     assert len(list(calls.iterdir())) == 3
 
+    with open(results, "a") as f:
+        f.write('{"key": "cut short by a ki')  # the sweep was killed mid-line
     again = run_sweep(squares(5, calls), results, engine="processes", workers=2, progress=False)
     assert again.skipped == 3
     assert [r["square"] for r in again.ordered(squares(5, calls))] == [0, 1, 4, 9, 16]
     assert len(list(calls.iterdir())) == 5  # only the two new jobs ran
-    assert len(results.read_text().splitlines()) == 5
+    assert len(results.read_text().splitlines()) == 5  # the unfinished line was dropped
+    assert set(read_results(results)) == {j.key for j in squares(5, calls)}
 
 
 def test_processes_retry_a_killed_worker_and_report_what_cannot_be_done(tmp_path):
