@@ -8,7 +8,10 @@ commands that wait for COMMAND_ACK and raise, a 1 Hz companion heartbeat.
     vehicle.offboard.set_attitude(roll_rad, pitch_rad, yaw_rad, thrust=0.5)
 
 Messages from other systems are ignored (counted). Vehicle time is the autopilot's: the latest
-`time_boot_ms` heard (`vehicle.time_s`), never the companion's wall clock.
+`time_boot_ms` heard (`vehicle.time_s`), never the companion's wall clock. It moves forward by at
+most MAX_CLOCK_STEP_S per message; a larger step (or a step back, as after a reboot) is taken only
+when a second message confirms it, so one broken or hostile timestamp cannot move the clock
+(`clock_rejected` counts the ones that did not).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from autopilot.vehicle.offboard import Offboard
 from autopilot.vehicle.telemetry import Telemetry
 
 M = mavlink
+MAX_CLOCK_STEP_S = 2.0  # the largest step of vehicle time one message may make (beyond: a confirmed jump)
 
 
 class Vehicle:
@@ -36,6 +40,8 @@ class Vehicle:
         self.telemetry = Telemetry()
         self.offboard = Offboard(self)
         self.time_s = 0.0  # vehicle time of the latest timestamped message
+        self.clock_rejected = 0  # timestamps that would have jumped the clock, unconfirmed
+        self._clock_jump_s: float | None = None  # an unconfirmed jump's time
         self.last_heartbeat_wall_s = time.monotonic()
         self.ignored = 0  # messages from other systems
         self.last_message_wall_s = time.monotonic()  # any message from the autopilot
@@ -124,12 +130,26 @@ class Vehicle:
                 fut.set_result(msg.result)
         t_ms = getattr(msg, "time_boot_ms", None)
         if isinstance(t_ms, int | float) and math.isfinite(t_ms):
-            self.time_s = t_ms / 1000.0
+            self._clock(t_ms / 1000.0)
         try:
             self.telemetry.publish(msg)
         except Exception as e:  # noqa: BLE001  (a subscriber's bug: counted, never fatal)
             self.observer_errors += 1
             self.last_observer_error = f"telemetry on {kind}: {e!r}"
+
+    def _clock(self, t_s: float) -> None:
+        """Vehicle time from a message's timestamp: small forward steps at once (messages a few ms out
+        of order do not move it back), jumps only when the next message confirms them."""
+        step = t_s - self.time_s
+        if self.time_s == 0.0 or 0.0 <= step <= MAX_CLOCK_STEP_S:
+            self.time_s, self._clock_jump_s = max(self.time_s, t_s), None
+        elif -MAX_CLOCK_STEP_S <= step < 0.0:
+            pass  # a message a little older than the last: the clock stays
+        elif self._clock_jump_s is not None and abs(t_s - self._clock_jump_s) <= MAX_CLOCK_STEP_S:
+            self.time_s, self._clock_jump_s = t_s, None  # confirmed: a reboot or a long outage
+        else:
+            self._clock_jump_s = t_s
+            self.clock_rejected += 1
 
     async def _heartbeat(self) -> None:
         while True:

@@ -71,3 +71,36 @@ def test_connect_times_out_with_a_clear_error():
             await Vehicle.connect("udpin:127.0.0.1:0", timeout_s=0.5)
 
     asyncio.run(main())
+
+
+def test_one_hostile_timestamp_cannot_move_the_vehicle_clock():
+    """Vehicle time follows the autopilot's time_boot_ms; a single message far off (a broken or
+    spoofed one) is not taken, a jump two messages agree on is (a reboot, a long outage)."""
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    from autopilot.link import open_link
+
+    async def main():
+        link = await open_link("udpin:127.0.0.1:0")
+        try:
+            vehicle = Vehicle(link, 1)
+            mav = ardupilotmega.MAVLink(None, srcSystem=1, srcComponent=1)
+
+            def heard(t_ms):
+                msg = mav.attitude_encode(t_ms, 0, 0, 0, 0, 0, 0)
+                msg.pack(mav)
+                vehicle._dispatch(msg)
+                return vehicle.time_s
+
+            assert heard(10_000) == 10.0
+            assert heard(10_040) == 10.04
+            assert heard(10_020) == 10.04  # a little out of order: the clock does not go back
+            assert heard(3_461_071_276) == 10.04  # one spoofed timestamp: refused
+            assert heard(10_080) == 10.08 and vehicle.clock_rejected == 1
+            assert heard(500) == 10.08  # the vehicle rebooted ...
+            assert heard(540) == 0.54  # ... confirmed by the next message
+            assert heard(40_540) == 0.54 and heard(40_580) == 40.58  # a 40 s outage, confirmed
+        finally:
+            await link.close()
+
+    asyncio.run(main())
