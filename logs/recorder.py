@@ -148,17 +148,8 @@ class Recorder:
         self._closed = True
         counters = {"t_vehicle_s": None, "dropped": self.dropped, "written": self.written}
         now = time.time_ns()
-        deadline = time.monotonic() + timeout_s
-        for item in (("/recorder", counters, now, now), _STOP):  # the counters are dropped only if the thread is gone
-            while self._thread.is_alive():
-                try:
-                    self._queue.put(item, timeout=0.1)
-                    break
-                except queue.Full:
-                    if time.monotonic() > deadline:
-                        break
-        self._thread.join(timeout=max(0.0, deadline - time.monotonic()))
-        if self._thread.is_alive():
+        # the counters are dropped only if the thread is gone
+        if not finish_thread(self._queue, self._thread, (("/recorder", counters, now, now), _STOP), timeout_s):
             self.error = self.error or TimeoutError(f"the recorder's writer did not finish within {timeout_s} s")
             return  # the file stays as the last flush left it (readable, truncated)
         try:
@@ -179,6 +170,22 @@ class Recorder:
 
 
 _STOP = object()
+
+
+def finish_thread(q: queue.Queue, thread: threading.Thread, items, timeout_s: float) -> bool:
+    """Queue `items` (the last one tells the thread to stop) while the thread lives, then join it;
+    gives up after `timeout_s` (a full queue nobody drains, a thread that hangs). True if it ended."""
+    deadline = time.monotonic() + timeout_s
+    for item in items:
+        while thread.is_alive():
+            try:
+                q.put(item, timeout=0.1)
+                break
+            except queue.Full:
+                if time.monotonic() > deadline:
+                    break
+    thread.join(timeout=max(0.0, deadline - time.monotonic()))
+    return not thread.is_alive()
 
 
 def _to_json(value):

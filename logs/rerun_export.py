@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import queue
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +21,7 @@ from autopilot.geometry import from_heading_frame
 from autopilot.vocabulary import X, Y
 from logs.foxglove import quaternion_enu
 from logs.reader import read_log
+from logs.recorder import finish_thread
 from logs.topics import plan_ms
 
 
@@ -145,16 +145,7 @@ class RerunSink:
                 self.error = e
 
     def close(self, timeout_s: float = 10.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while self._thread.is_alive():
-            try:
-                self._queue.put(None, timeout=0.1)
-                break
-            except queue.Full:
-                if time.monotonic() > deadline:
-                    break
-        self._thread.join(timeout=max(0.0, deadline - time.monotonic()))
-        if self._thread.is_alive():
+        if not finish_thread(self._queue, self._thread, (None,), timeout_s):
             self.error = TimeoutError(f"the Rerun sink did not finish within {timeout_s} s")
             raise self.error  # the recorder keeps it in its own `error`; the MCAP log is closed already
         self.logger.finish()
