@@ -486,8 +486,9 @@ def test_flight_through_mavproxy_with_default_stream_settings(pipeline, tmp_path
 
 def _hostile_frames(seed: int, n: int):
     """`n` hostile byte strings: garbage, frames with a bad CRC, truncated frames, the vehicle's own
-    message types spoofed as system 1 with NaN, inf and out-of-range fields, and other systems'
-    messages and commands for the companion. (Valid in-range messages spoofed as the vehicle are not
+    message types spoofed as system 1 with NaN, inf and out-of-range fields (ATTITUDE,
+    LOCAL_POSITION_NED, HOME_POSITION, GLOBAL_POSITION_INT, EXTENDED_SYS_STATE enums, PARAM_VALUE,
+    STATUSTEXT that is not text), and other systems' messages and commands for the companion. (Valid in-range messages spoofed as the vehicle are not
     hostile input a companion can tell apart without signing, so they are left out.)"""
     import random
 
@@ -495,7 +496,7 @@ def _hostile_frames(seed: int, n: int):
     spoof = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     bad = [float("nan"), float("inf"), float("-inf"), 1e30, -1e30]
     while n > 0:
-        kind = rnd.randrange(8)
+        kind = rnd.randrange(12)
         other = mavutil.mavlink.MAVLink(None, srcSystem=rnd.randrange(2, 255), srcComponent=rnd.randrange(256))
         b = rnd.choice(bad)
         if kind == 0:
@@ -513,10 +514,22 @@ def _hostile_frames(seed: int, n: int):
             frame = other.command_int_encode(1, 191, 6, 192, 0, 0, -1, 0, 0, 0, 473977420, 85455940, b).pack(other)
         elif kind == 5:
             frame = other.mission_count_encode(1, 191, rnd.randrange(65536), 0).pack(other)
+        elif kind == 8:  # text that is not text
+            raw = bytes(rnd.randrange(256) for _ in range(50))
+            frame = spoof.statustext_encode(rnd.randrange(256), raw).pack(spoof)
+        elif kind == 9:  # enums out of their range
+            frame = spoof.extended_sys_state_encode(rnd.randrange(5, 256), rnd.randrange(5, 256)).pack(spoof)
+        elif kind == 10:  # a parameter that is not a number
+            name = rnd.choice([b"FENCE_ENABLE", b"FENCE_TYPE", b"FENCE_ACTION", b"ATC_ANG_RLL_P"])
+            frame = spoof.param_value_encode(name, b, 9, 900, rnd.randrange(900)).pack(spoof)
+        elif kind == 11:
+            v = rnd.choice([2**31 - 1, -(2**31)])
+            frame = spoof.global_position_int_encode(rnd.randrange(2**32), v, v, v, v, 32767, -32768, 32767, 65535)
+            frame = frame.pack(spoof)
         else:  # a valid frame, corrupted (CRC) or cut short
             frame = bytearray(spoof.attitude_encode(0, 0.1, 0.1, 0, 0, 0, 0).pack(spoof))
             if kind == 6:
-                frame[rnd.randrange(len(frame))] ^= 1 + rnd.randrange(255)
+                frame[rnd.randrange(len(frame))] ^= 1 + rnd.randrange(255)  # a bad CRC
             else:
                 frame = frame[: rnd.randrange(1, len(frame))]
             frame = bytes(frame)
