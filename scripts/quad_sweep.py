@@ -8,8 +8,10 @@ the seeds, the worst being the minimum of waypoints_reached and the maximum of t
 docs/quadrotor.md) and `runs.jsonl` (one line per finished job: a restarted sweep skips them) to
 --out. Metrics are judged by the simulator's ground truth (SIM_STATE), as `logs inspect` does.
 
-Our SITL runs in lockstep (a job takes about 3 minutes with the 480 s collection, most of it CPU);
-ArduCopter SITL runs free at real time (about 5 minutes a job) on an instance of its own.
+Our SITL runs in lockstep (a job takes about 1.5 minutes with the 480 s collection, most of it CPU);
+ArduCopter SITL runs free at real time (about 5 minutes a job) on an instance of its own. Each job
+asks for 2 cores (--cpus-per-job): on this 2-core machine two flights at once missed their
+wall-clock planning budget (1.4 % fallbacks); one at a time, none did.
 """
 
 from __future__ import annotations
@@ -74,7 +76,16 @@ def main() -> int:
         "--engine", choices=ENGINES, default=default_engine(), help=f"Ray or processes (default {default_engine()})"
     )
     ap.add_argument("--address", default=None, metavar="auto|HOST:PORT", help="join this Ray cluster (default none)")
-    ap.add_argument("--workers", type=int, default=os.cpu_count(), help=f"local workers (default {os.cpu_count()})")
+    ap.add_argument(
+        "--workers", type=int, default=os.cpu_count(), help=f"local cores to use (default {os.cpu_count()})"
+    )
+    ap.add_argument(
+        "--cpus-per-job",
+        type=float,
+        default=2.0,
+        help="cores each flight keeps busy (default 2: the simulator's process and the companion; with "
+        "less, concurrent flights on a small machine miss their wall-clock planning budget)",
+    )
     ap.add_argument("--out", type=Path, default=Path("runs/quad_sweep"), help="output folder (default runs/quad_sweep)")
     args = ap.parse_args()
     try:
@@ -84,8 +95,8 @@ def main() -> int:
     vehicles = [v.strip() for v in args.vehicles.split(",") if v.strip()]
     if not seeds or not vehicles or any(v not in VEHICLES for v in vehicles):
         ap.error(f"give at least one seed and vehicles among {', '.join(VEHICLES)}")
-    if args.collect <= 0 or args.restarts < 1 or args.workers < 1 or args.gust < 0:
-        ap.error("--collect, --restarts and --workers must be positive, --gust >= 0")
+    if args.collect <= 0 or args.restarts < 1 or args.workers < 1 or args.gust < 0 or args.cpus_per_job <= 0:
+        ap.error("--collect, --restarts, --workers and --cpus-per-job must be positive, --gust >= 0")
     if not 0.0 <= args.loss < 1.0 or not 0.0 <= args.latency < 1.0:
         ap.error("--loss takes 0..1 and --latency seconds under 1")
     if "arducopter" in vehicles and (args.loss or args.latency):
@@ -114,6 +125,7 @@ def main() -> int:
                 "latency_s": args.latency,
                 "out_dir": str((args.out / f"{v}-{wind_label(w).replace(',', '_')}{faults}-seed{s}").resolve()),
             },
+            cpus=args.cpus_per_job,
         )
         for v in vehicles
         for w in winds

@@ -1,6 +1,6 @@
-"""Sweeps: many independent jobs (a cart pole run, a quadrotor collect -> train -> fly), each on one
-CPU with BLAS pinned to one thread, run on Ray (the `cluster` extra: this machine's cores, or a
-cluster with `address`) or on this machine's process pool.
+"""Sweeps: many independent jobs (a cart pole run, a quadrotor collect -> train -> fly), each with
+the cores it needs (`Job.cpus`) and BLAS pinned to one thread, run on Ray (the `cluster` extra:
+this machine's cores, or a cluster with `address`) or on this machine's process pool.
 
 Results stream back as jobs finish and are appended to a JSONL file, one line per job:
 `{"key": ..., "job": {...}, "result": {...}}`. A stopped sweep keeps every job that finished; a
@@ -35,10 +35,12 @@ PINNED_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THRE
 @dataclass(frozen=True)
 class Job:
     """One independent piece of work: `function` ("module:name", importable on every worker) called
-    with keyword arguments `kwargs` (JSON values); it returns a JSON-ready dict."""
+    with keyword arguments `kwargs` (JSON values); it returns a JSON-ready dict. `cpus`: the cores it
+    keeps busy (a flight job runs a simulator process beside the companion); not part of its key."""
 
     function: str
     kwargs: dict = field(default_factory=dict)
+    cpus: float = 1.0
 
     @property
     def key(self) -> str:
@@ -171,14 +173,16 @@ def _label(job: Job) -> str:
 def _run_processes(
     jobs: list[Job], address, workers: int | None, retries: int, outcome: SweepOutcome
 ) -> Iterator[tuple[Job, dict | None, str | None]]:
-    """This machine's processes, at most `workers` at once, each job in a one-worker pool of its own:
-    a worker that dies breaks only its own job's pool, which is then retried in a fresh one."""
+    """This machine's processes, each job in a one-worker pool of its own, as many at once as their
+    `cpus` fit in `workers` cores (one at least): a worker that dies breaks only its own job's pool,
+    which is then retried in a fresh one."""
     attempts = {j.key: 0 for j in jobs}
     queue = list(reversed(jobs))
     running: dict = {}  # future -> (job, its pool)
+    cores = workers or os.cpu_count() or 1
     try:
         while queue or running:
-            while queue and len(running) < (workers or os.cpu_count() or 1):
+            while queue and (not running or sum(j.cpus for j, _ in running.values()) + queue[-1].cpus <= cores):
                 job = queue.pop()
                 pool = ProcessPoolExecutor(max_workers=1)
                 running[pool.submit(run_job, job.function, job.kwargs)] = (job, pool)
@@ -206,8 +210,9 @@ def _run_processes(
 def _run_ray(
     jobs: list[Job], address: str | None, workers: int | None, retries: int, outcome: SweepOutcome
 ) -> Iterator[tuple[Job, dict | None, str | None]]:
-    """Ray tasks of one CPU each, results taken as they finish (ray.wait). A task whose worker or
-    node died is submitted again, up to `retries` times (counted here, so both engines say the same)."""
+    """Ray tasks asking for their jobs' `cpus` (at most the largest node's), results taken as they
+    finish (ray.wait). A task whose worker or node died is submitted again, up to `retries` times
+    (counted here, so both engines say the same)."""
     try:
         import ray
         from ray.exceptions import NodeDiedError, RayTaskError, WorkerCrashedError
@@ -218,9 +223,11 @@ def _run_ray(
         init = {"address": address} if address else {"num_cpus": workers or os.cpu_count(), "include_dashboard": False}
         ray.init(**init, runtime_env={"env_vars": PINNED_ENV}, log_to_driver=False, configure_logging=False)
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(run_job)
+        task = ray.remote(max_retries=0)(run_job)
+        largest = max(node["Resources"].get("CPU", 0) for node in ray.nodes() if node["Alive"])
+        submit = lambda j: task.options(num_cpus=min(j.cpus, largest)).remote(j.function, j.kwargs)  # noqa: E731
         attempts = {j.key: 0 for j in jobs}
-        refs = {task.remote(j.function, j.kwargs): j for j in jobs}
+        refs = {submit(j): j for j in jobs}
         while refs:
             finished, _ = ray.wait(list(refs), num_returns=1)
             job = refs.pop(finished[0])
@@ -235,7 +242,7 @@ def _run_ray(
                     continue
                 outcome.retried += 1
                 print(f"sweep: a worker died ({type(e).__name__}); retrying {_label(job)}", file=sys.stderr)
-                refs[task.remote(job.function, job.kwargs)] = job
+                refs[submit(job)] = job
             except ray.exceptions.RayError as e:  # anything else Ray reports: fail this job, go on
                 yield job, None, f"{type(e).__name__}: {e}"
     finally:

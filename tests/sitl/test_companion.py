@@ -488,8 +488,9 @@ def _hostile_frames(seed: int, n: int):
     """`n` hostile byte strings: garbage, frames with a bad CRC, truncated frames, the vehicle's own
     message types spoofed as system 1 with NaN, inf and out-of-range fields (ATTITUDE,
     LOCAL_POSITION_NED, HOME_POSITION, GLOBAL_POSITION_INT, EXTENDED_SYS_STATE enums, PARAM_VALUE,
-    STATUSTEXT that is not text), and other systems' messages and commands for the companion. (Valid in-range messages spoofed as the vehicle are not
-    hostile input a companion can tell apart without signing, so they are left out.)"""
+    STATUSTEXT that is not text), and other systems' messages and commands for the companion. (Valid
+    in-range messages spoofed as the vehicle are not hostile input a companion can tell apart without
+    signing, so they are left out.)"""
     import random
 
     rnd = random.Random(seed)

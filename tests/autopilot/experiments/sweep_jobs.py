@@ -29,3 +29,12 @@ def always_die(x: int) -> dict:
 
 def fail(x: int) -> dict:
     raise ValueError(f"job {x} cannot be done")
+
+
+def busy(x: int, seconds: float) -> dict:
+    """Work for `seconds` (standing in for a flight); returns when it ran, wall clock."""
+    import time
+
+    start = time.time()
+    time.sleep(seconds)  # the job's work, simulated: not waiting for a condition
+    return {"x": x, "start": start, "end": time.time()}

@@ -129,3 +129,19 @@ def test_ray_cluster_retries_a_killed_worker_and_completes(tmp_path, ray_cluster
 
     again = run_sweep(jobs[:4], tmp_path / "runs.jsonl", engine="ray", address=ray_cluster.address, progress=False)
     assert again.skipped == 4 and again.retried == 0
+
+
+def test_processes_run_as_many_jobs_at_once_as_their_cores_fit():
+    def spans(cpus, tmp):
+        jobs = [Job(f"{JOBS}:busy", {"x": x, "seconds": 0.3}, cpus=cpus) for x in range(2)]
+        out = run_sweep(jobs, tmp / f"cpus{cpus}.jsonl", engine="processes", workers=2, progress=False)
+        return sorted((r["start"], r["end"]) for r in out.ordered(jobs))
+
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        (a0, a1), (b0, _) = spans(1.0, Path(tmp))
+        assert b0 < a1  # one core each: both at once on two
+        (a0, a1), (b0, _) = spans(2.0, Path(tmp))
+        assert b0 >= a1  # two cores each: one at a time
+    assert Job("m:f", {"x": 1}, cpus=2).key == Job("m:f", {"x": 1}).key  # resources are not the job
