@@ -19,10 +19,11 @@ metrics fall back to the estimated state (/state) and say so (`truth_source`).
 - speed_excess_mps / speed_excess_s: the largest |v_x| or |v_y| above the mission's velocity box and
   the time spent above it (truth), speed_excess_estimate_mps the same by the estimate (/state);
 - safety_trips: the safety monitor's interventions (/mission safety_trip events);
-- vehicle_fence_gap_s: the longest stretch of the mission (vehicle time) without a FENCE_STATUS from
-  the vehicle, which autopilots send only while their own fence is enabled (the companion asks for
-  it at 1 Hz): about 1 s when the autopilot's fence was armed throughout, the mission's length when
-  it never was (None without a mission).
+- vehicle_fence_gap_s: when the companion armed the autopilot's fence (a /mission vehicle_fence
+  event), the longest stretch from the first mission start to the end (vehicle time) without a
+  FENCE_STATUS from the vehicle, which autopilots send only while their own fence is enabled (the
+  companion asks for it at 1 Hz): about 1 s when it was armed throughout, the mission's length when
+  it never was; absent when the companion did not arm one.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     safety_trips = []
     compute_ms, statuses = [], {}
     cmd_t, cmd = [], []
-    fence_status_t = []
+    fence_status_t, first_mission_t0, vehicle_fence = [], None, False
     for m in records:
         d = m.data
         if m.topic == "/mavlink/in":
@@ -91,6 +92,9 @@ def flight_metrics(path: str | Path, records=None) -> dict:
             ev = d.get("event")
             if ev == "mission":
                 mission, mission_t0, mission_t1, reached = d, d.get("t_vehicle_s"), None, []
+                first_mission_t0 = d.get("t_vehicle_s") if first_mission_t0 is None else first_mission_t0
+            elif ev == "vehicle_fence":
+                vehicle_fence = d.get("vertices_ne") is not None  # None: the vehicle has no geofence
                 limits = d
             elif ev == "waypoint_reached":
                 reached.append((d["waypoint_index"], d["t_vehicle_s"]))
@@ -110,8 +114,9 @@ def flight_metrics(path: str | Path, records=None) -> dict:
             compute_ms.append(d.get("compute_ms", plan_ms(d)))
             statuses[d.get("status", "?")] = statuses.get(d.get("status", "?"), 0) + 1
     out: dict = {"cycles": len(compute_ms), "statuses": statuses, "safety_trips": safety_trips}
-    end_s = mission_t1 if mission_t1 is not None else (est_t[-1] if est_t else None)
-    out["vehicle_fence_gap_s"] = _longest_gap(fence_status_t, mission_t0, end_s)
+    if vehicle_fence:  # the companion armed the autopilot's fence: judge it over every pass of the mission
+        end_s = mission_t1 if mission_t1 is not None else (est_t[-1] if est_t else None)
+        out["vehicle_fence_gap_s"] = _longest_gap(fence_status_t, first_mission_t0, end_s)
     if compute_ms:
         c = np.asarray(compute_ms, dtype=float)
         out.update(
@@ -265,6 +270,6 @@ def _longest_gap(stamps: list[float], t0: float | None, t1: float | None) -> flo
     if t0 is None:
         return None
     inside = sorted(t for t in stamps if t >= t0 and (t1 is None or t <= t1))
-    end = t1 if t1 is not None else (inside[-1] if inside else t0)
+    end = max(t1, t0) if t1 is not None else (inside[-1] if inside else t0)
     edges = [t0, *inside, end]
     return float(max(b - a for a, b in zip(edges, edges[1:])))

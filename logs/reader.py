@@ -10,6 +10,8 @@ from pathlib import Path
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 
+DERIVED_PREFIX = "/foxglove/"
+
 
 @dataclass
 class LogMessage:
@@ -21,8 +23,9 @@ class LogMessage:
 
 def read_log(path: str | Path, topics: list[str] | None = None, derived: bool = False) -> Iterator[LogMessage]:
     """Every JSON message of an MCAP flight log in file order; a truncated file yields what it holds.
-    The protobuf Foxglove channels (derived from the JSON ones, for Foxglove itself) are left out,
-    or with `derived` yielded with empty data (so that counting them agrees with the recorder).
+    The Foxglove channels (/foxglove/*, derived from the others for Foxglove itself: protobuf since
+    2026-12-16, JSON in older logs) are left out, or with `derived` yielded with empty data (so that
+    counting them agrees with the recorder); decode them with their schemas, as Foxglove does.
 
     Raises ValueError if the file is not an MCAP file at all.
     """
@@ -37,7 +40,7 @@ def read_log(path: str | Path, topics: list[str] | None = None, derived: bool = 
         reader = NonSeekingReader(f, validate_crcs=False)
         try:
             for _schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
-                if channel.message_encoding != "json":
+                if channel.topic.startswith(DERIVED_PREFIX) or channel.message_encoding != "json":
                     if derived:
                         yield LogMessage(channel.topic, message.log_time, message.publish_time, {})
                     continue

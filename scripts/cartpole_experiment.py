@@ -93,7 +93,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.quick:
         args.runs, args.episodes = 3, 6
-    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    modes = list(dict.fromkeys(m.strip() for m in args.modes.split(",") if m.strip()))  # each once
     for m in modes:
         if m not in ("ard", "manual"):
             ap.error(f"unknown mode {m!r}: use ard and/or manual")
@@ -107,6 +107,13 @@ def main() -> None:
         text = args.summarize.read_text()
         if args.summarize.suffix == ".jsonl":  # the runs a stopped sweep finished
             lines = [json.loads(line) for line in text.splitlines() if line.strip()]
+            per_run = ("seed", "selection")  # what differs between the runs of one sweep
+            settings = {json.dumps({k: v for k, v in rec.get("job", {}).items() if k not in per_run}) for rec in lines}
+            if len(settings) > 1:
+                ap.error(
+                    f"{args.summarize} holds runs of {len(settings)} different settings (episodes, deadline): "
+                    "summarize one sweep's file (move runs.jsonl away before changing them)"
+                )
             records, wall_s = [rec.get("result", rec) for rec in lines], None  # sweep lines, or older bare records
         else:
             saved = json.loads(text)

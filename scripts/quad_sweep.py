@@ -17,6 +17,7 @@ wall-clock planning budget (1.4 % fallbacks); one at a time, none did.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -109,34 +110,34 @@ def main() -> int:
         ap.error(f"--plan {args.plan}: no such file")
     winds = args.wind or [parse_wind(w) for w in DEFAULT_WINDS]
 
-    faults = f"-loss{args.loss:g}-latency{args.latency:g}" if args.loss or args.latency else ""
-    jobs = [
-        Job(
-            FLY_CONDITION,
-            {
-                "vehicle": v,
-                "seed": s,
-                "wind": w,
-                "gust_mps": args.gust if any(w) else 0.0,
-                "collect_s": args.collect,
-                "restarts": args.restarts,
-                "plan": str(args.plan.resolve()) if args.plan else None,
-                "loss": args.loss,
-                "latency_s": args.latency,
-                "out_dir": str((args.out / f"{v}-{wind_label(w).replace(',', '_')}{faults}-seed{s}").resolve()),
-            },
-            cpus=args.cpus_per_job,
-        )
-        for v in vehicles
-        for w in winds
-        for s in seeds
-    ]
+    jobs = []
+    for v in vehicles:
+        for w in winds:
+            for s in seeds:
+                kwargs = {
+                    "vehicle": v,
+                    "seed": s,
+                    "wind": w,
+                    "gust_mps": args.gust if any(w) else 0.0,
+                    "collect_s": args.collect,
+                    "restarts": args.restarts,
+                    "plan": str(args.plan.resolve()) if args.plan else None,
+                    "loss": args.loss,
+                    "latency_s": args.latency,
+                }
+                # a folder per job's arguments: another --collect never overwrites what runs.jsonl points to
+                tag = hashlib.sha1(json.dumps(kwargs, sort_keys=True).encode()).hexdigest()[:8]
+                where = args.out / f"{v}-{wind_label(w).replace(',', '_')}-seed{s}-{tag}"
+                jobs.append(Job(FLY_CONDITION, {**kwargs, "out_dir": str(where.resolve())}, cpus=args.cpus_per_job))
     say = lambda msg: print(f"quad_sweep: {msg}", file=sys.stderr, flush=True)  # noqa: E731
     say(f"{len(jobs)} jobs ({len(vehicles)} vehicle(s) x {len(winds)} wind(s) x {len(seeds)} seed(s)) on {args.engine}")
-    done = lambda job, r: say(  # noqa: E731
-        f"{r['vehicle']} {r['wind']} seed {r['seed']}: {r['result']}, {r['waypoints_reached']}/{r['waypoints_total']}"
-        f", {r['max_speed_mps']:.3f} m/s"
-    )
+
+    def done(job, r) -> None:
+        speed = r.get("max_speed_mps")
+        speed_text = "no speed (no truth in the mission)" if speed is None else f"{speed:.3f} m/s"
+        reached = f"{r['waypoints_reached']}/{r['waypoints_total']}"
+        say(f"{r['vehicle']} {r['wind']} seed {r['seed']}: {r['result']}, {reached}, {speed_text}")
+
     outcome = run_sweep(
         jobs, args.out / "runs.jsonl", args.engine, args.address, args.workers, title="flights", on_result=done
     )

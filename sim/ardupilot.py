@@ -104,7 +104,10 @@ def reserve_instance(first: int = 10, count: int = 32) -> Iterator[int]:
     """An instance number no other job on this machine holds (a lock file in the temp folder, held
     until the block ends) whose TCP port is free: concurrent sweep jobs each get their own."""
     for instance in range(first, first + count):
-        lock = open(Path(tempfile.gettempdir()) / f"rlrco-arducopter-{instance}.lock", "w")
+        try:
+            lock = open(Path(tempfile.gettempdir()) / f"rlrco-arducopter-{instance}.lock", "a")
+        except OSError:  # another user's lock file in a shared temp folder
+            continue
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

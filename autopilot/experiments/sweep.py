@@ -7,8 +7,8 @@ Results stream back as jobs finish and are appended to a JSONL file, one line pe
 restarted one reads the file and skips them. The key is the job's function and arguments, so a
 changed argument (more episodes, another wind) is a new job, never a stale result.
 
-A worker that dies (killed, out of memory, a lost node) is retried, up to `retries` times per job:
-Ray's task retries on Ray, a fresh pool on the process engine. A job that raises is not retried
+A worker that dies (killed, out of memory, a lost node or raylet) is retried, up to `retries` times
+per job: resubmitted on Ray, in a fresh pool on the process engine. A job that raises is not retried
 (the same seed raises again); it is reported in `SweepOutcome.failed` and the sweep goes on.
 """
 
@@ -120,6 +120,7 @@ def run_sweep(
     keys = [j.key for j in jobs]
     if len(set(keys)) != len(keys):
         raise ValueError("the sweep has duplicate jobs (same function and arguments)")
+    _drop_unfinished_line(results_path)
     done = read_results(results_path)
     todo = [j for j in jobs if j.key not in done]
     outcome = SweepOutcome({k: v for k, v in done.items() if k in set(keys)}, len(jobs) - len(todo), {}, 0)
@@ -128,7 +129,6 @@ def run_sweep(
     if not todo:
         return outcome
     results_path.parent.mkdir(parents=True, exist_ok=True)
-    _drop_unfinished_line(results_path)
     runner = _run_ray if engine == "ray" else _run_processes
     finished = 0
 
@@ -145,23 +145,33 @@ def run_sweep(
                 outcome.failed[job.key] = error
                 report(f"failed ({_label(job)}): {error[:80]}")
                 continue
-            out.write(json.dumps({"key": job.key, "job": {"function": job.function, **job.kwargs}, "result": result}))
-            out.write("\n")
+            record = {"key": job.key, "job": {"function": job.function, **job.kwargs}, "result": result}
+            out.write(json.dumps(record) + "\n")  # one write: a kill leaves a whole line or a cut one
             out.flush()
             outcome.results[job.key] = result
             if on_result is not None:
-                on_result(job, result)
+                try:
+                    on_result(job, result)
+                except Exception as e:  # noqa: BLE001  (a report's bug must not stop the sweep; the result is kept)
+                    print(f"sweep: reporting {_label(job)} failed: {type(e).__name__}: {e}", file=sys.stderr)
             report(_label(job))
     return outcome
 
 
 def _drop_unfinished_line(path: Path) -> None:
-    """Cut a last line a kill left unfinished, so that the next result starts a line of its own."""
+    """A last line without its newline: ended if it is a whole record, else cut (a kill mid-write),
+    so that the next result starts a line of its own."""
     if not path.exists():
         return
     data = path.read_bytes()
-    if data and not data.endswith(b"\n"):
-        path.write_bytes(data[: data.rfind(b"\n") + 1])
+    if not data or data.endswith(b"\n"):
+        return
+    last = data[data.rfind(b"\n") + 1 :]
+    try:
+        json.loads(last)["key"]
+        path.write_bytes(data + b"\n")
+    except (ValueError, KeyError, TypeError):
+        path.write_bytes(data[: len(data) - len(last)])
 
 
 def _label(job: Job) -> str:
@@ -203,7 +213,9 @@ def _run_processes(
                 except Exception as e:  # the job itself raised: the same seed would raise again
                     yield job, None, f"{type(e).__name__}: {e}"
     finally:
-        for _, pool in running.values():  # stopped early (Ctrl-C reaches the workers too, on a terminal)
+        for _, pool in running.values():  # stopped early (Ctrl-C, SIGTERM, an error): end the workers too
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):  # no public handle on them
+                proc.terminate()
             pool.shutdown(wait=False, cancel_futures=True)
 
 
@@ -215,7 +227,13 @@ def _run_ray(
     (counted here, so both engines say the same)."""
     try:
         import ray
-        from ray.exceptions import NodeDiedError, RayTaskError, WorkerCrashedError
+        from ray.exceptions import (
+            LocalRayletDiedError,
+            NodeDiedError,
+            OutOfMemoryError,
+            RayTaskError,
+            WorkerCrashedError,
+        )
     except ImportError:
         raise RuntimeError("the ray engine needs the cluster extra: pip install -e '.[cluster]'") from None
     started_here = not ray.is_initialized()
@@ -235,7 +253,7 @@ def _run_ray(
                 yield job, ray.get(finished[0]), None
             except RayTaskError as e:  # the job itself raised: the same seed would raise again
                 yield job, None, f"{type(e.cause).__name__}: {e.cause}"
-            except (WorkerCrashedError, NodeDiedError) as e:
+            except (WorkerCrashedError, NodeDiedError, OutOfMemoryError, LocalRayletDiedError) as e:
                 attempts[job.key] += 1
                 if attempts[job.key] > retries:
                     yield job, None, f"its worker died {attempts[job.key]} times ({type(e).__name__})"

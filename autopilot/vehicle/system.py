@@ -10,8 +10,9 @@ commands that wait for COMMAND_ACK and raise, a 1 Hz companion heartbeat.
 Messages from other systems are ignored (counted). Vehicle time is the autopilot's: the latest
 `time_boot_ms` heard (`vehicle.time_s`), never the companion's wall clock. It moves forward by at
 most MAX_CLOCK_STEP_S per message; a larger step (or a step back, as after a reboot) is taken only
-when a second message confirms it, so one broken or hostile timestamp cannot move the clock
-(`clock_rejected` counts the ones that did not).
+when a second message confirms it, so one broken or hostile timestamp cannot jump the clock
+(`clock_rejected` counts the ones that did not). Within 2 s it is trusted: a spoofed stamp up to 2 s
+ahead holds the clock there until the real ones catch up (only signing tells a plausible spoof).
 """
 
 from __future__ import annotations

@@ -100,3 +100,4 @@ def test_the_vehicle_fence_gap_is_the_longest_stretch_without_fence_status():
     assert _longest_gap([], 0.0, 10.0) == 10.0  # never armed
     assert _longest_gap([-5.0, 20.0], 0.0, 10.0) == 10.0  # only outside the mission
     assert _longest_gap([1.0], None, None) is None  # no mission
+    assert _longest_gap([], 5.0, 4.0) == 0.0  # an end before the start: never negative

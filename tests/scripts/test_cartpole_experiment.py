@@ -48,3 +48,20 @@ def test_experiment_script_rejects_bad_options():
         [sys.executable, "scripts/cartpole_experiment.py", "--modes", "bogus"], cwd=ROOT, capture_output=True, text=True
     )
     assert out.returncode == 2 and "unknown mode" in out.stderr
+
+
+def test_summarize_refuses_a_file_that_mixes_sweeps(tmp_path):
+    job = {"function": "autopilot.experiments.cartpole:run_cartpole", "selection": "ard", "seed": 0}
+    lines = [
+        {"key": "a", "job": {**job, "episodes": 2, "deadline_s": None}, "result": {"selection": "ard", "seed": 0}},
+        {"key": "b", "job": {**job, "episodes": 5, "deadline_s": None}, "result": {"selection": "ard", "seed": 0}},
+    ]
+    f = tmp_path / "runs.jsonl"
+    f.write_text("".join(json.dumps(line) + "\n" for line in lines))
+    out = subprocess.run(
+        [sys.executable, "scripts/cartpole_experiment.py", "--summarize", str(f), "--out", str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2 and "2 different settings" in out.stderr

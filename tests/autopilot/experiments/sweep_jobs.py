@@ -31,6 +31,20 @@ def fail(x: int) -> dict:
     raise ValueError(f"job {x} cannot be done")
 
 
+def meet(x: int, marker_dir: str, others: int, timeout_s: float) -> dict:
+    """Leaves a marker and waits until `others` other jobs left theirs (or `timeout_s`): whether the
+    jobs ran at the same time."""
+    import time
+
+    Path(marker_dir, f"meet-{x}").touch()
+    deadline = time.monotonic() + timeout_s
+    while len(list(Path(marker_dir).glob("meet-*"))) < others + 1:
+        if time.monotonic() > deadline:
+            return {"x": x, "met": False}
+        time.sleep(0.01)  # polling the folder: the other job is another process
+    return {"x": x, "met": True}
+
+
 def busy(x: int, seconds: float) -> dict:
     """Work for `seconds` (standing in for a flight); returns when it ran, wall clock."""
     import time

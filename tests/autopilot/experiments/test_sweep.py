@@ -90,6 +90,10 @@ def test_processes_stream_results_and_a_restart_skips_finished_jobs(tmp_path):
     assert len(list(calls.iterdir())) == 5  # only the two new jobs ran
     assert len(results.read_text().splitlines()) == 5  # the unfinished line was dropped
     assert set(read_results(results)) == {j.key for j in squares(5, calls)}
+    whole = results.read_text()
+    results.write_text(whole.rstrip("\n"))  # the last record whole but its newline lost: kept
+    assert run_sweep(squares(5, calls), results, engine="processes", progress=False).skipped == 5
+    assert results.read_text() == whole
 
 
 def test_processes_retry_a_killed_worker_and_report_what_cannot_be_done(tmp_path):
@@ -131,17 +135,14 @@ def test_ray_cluster_retries_a_killed_worker_and_completes(tmp_path, ray_cluster
     assert again.skipped == 4 and again.retried == 0
 
 
-def test_processes_run_as_many_jobs_at_once_as_their_cores_fit():
-    def spans(cpus, tmp):
-        jobs = [Job(f"{JOBS}:busy", {"x": x, "seconds": 0.3}, cpus=cpus) for x in range(2)]
-        out = run_sweep(jobs, tmp / f"cpus{cpus}.jsonl", engine="processes", workers=2, progress=False)
-        return sorted((r["start"], r["end"]) for r in out.ordered(jobs))
-
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        (a0, a1), (b0, _) = spans(1.0, Path(tmp))
-        assert b0 < a1  # one core each: both at once on two
-        (a0, a1), (b0, _) = spans(2.0, Path(tmp))
-        assert b0 >= a1  # two cores each: one at a time
+def test_processes_run_as_many_jobs_at_once_as_their_cores_fit(tmp_path):
+    together = [
+        Job(f"{JOBS}:meet", {"x": x, "marker_dir": str(tmp_path), "others": 1, "timeout_s": 60}) for x in (0, 1)
+    ]
+    out = run_sweep(together, tmp_path / "one.jsonl", engine="processes", workers=2, progress=False)
+    assert [r["met"] for r in out.ordered(together)] == [True, True]  # one core each: both at once on two
+    jobs = [Job(f"{JOBS}:busy", {"x": x, "seconds": 0.2}, cpus=2.0) for x in range(2)]
+    out = run_sweep(jobs, tmp_path / "two.jsonl", engine="processes", workers=2, progress=False)
+    (_, first_end), (second_start, _) = sorted((r["start"], r["end"]) for r in out.ordered(jobs))
+    assert second_start >= first_end  # two cores each: one at a time
     assert Job("m:f", {"x": 1}, cpus=2).key == Job("m:f", {"x": 1}).key  # resources are not the job
