@@ -92,10 +92,10 @@ def flight_metrics(path: str | Path, records=None) -> dict:
             ev = d.get("event")
             if ev == "mission":
                 mission, mission_t0, mission_t1, reached = d, d.get("t_vehicle_s"), None, []
+                limits = d
                 first_mission_t0 = d.get("t_vehicle_s") if first_mission_t0 is None else first_mission_t0
             elif ev == "vehicle_fence":
                 vehicle_fence = d.get("vertices_ne") is not None  # None: the vehicle has no geofence
-                limits = d
             elif ev == "waypoint_reached":
                 reached.append((d["waypoint_index"], d["t_vehicle_s"]))
             elif ev == "mission_complete":

@@ -101,3 +101,26 @@ def test_the_vehicle_fence_gap_is_the_longest_stretch_without_fence_status():
     assert _longest_gap([-5.0, 20.0], 0.0, 10.0) == 10.0  # only outside the mission
     assert _longest_gap([1.0], None, None) is None  # no mission
     assert _longest_gap([], 5.0, 4.0) == 0.0  # an end before the start: never negative
+
+
+def test_leg_times_use_the_missions_own_limits():
+    """The minimum leg time comes from the mission's speed and tilt limits (the /mission event),
+    whatever other mission events (the vehicle's fence) the log holds."""
+    import math
+
+    from logs.reader import LogMessage
+
+    names = ["roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m"]
+
+    def at(t, topic, data):
+        return LogMessage(topic, int(t * 1e9), int(t * 1e9), {"t_vehicle_s": t, **data})
+
+    mission = {"event": "mission", "waypoints": [[1.0, 0.0, None]], "speed_limit_mps": 0.5, "tilt_limit_rad": 0.1}
+    records = [at(0.0, "/mission", mission), at(0.0, "/mission", {"event": "vehicle_fence", "vertices_ne": None})]
+    for k in range(101):
+        t = 0.04 * k
+        records.append(at(t, "/state", {"names": names, "values": [0, 0, 0, 0, 0.25, 0, 0.25 * t, 0]}))
+    records.append(at(4.0, "/mission", {"event": "waypoint_reached", "waypoint_index": 0}))
+    m = flight_metrics("unused.mcap", records)
+    assert m["leg_min_times_s"][0] == pytest.approx(1.0 / 0.5 + 0.5 / (9.80665 * math.tan(0.1)), rel=1e-3)
+    assert "vehicle_fence_gap_s" not in m  # the vehicle had no fence to judge
