@@ -78,7 +78,8 @@ def test_sweep_script_flies_our_sitl_on_ray_and_a_restart_skips_it(tmp_path):
     assert run["waypoints_reached"] == run["waypoints_total"] == 4
     assert run["max_speed_mps"] <= 1.05 and run["fence_breach_m"] == 0.0  # judged by SIM_STATE
     assert (tmp_path / "table.md").read_text().startswith("| vehicle | wind |")
-    assert (tmp_path / "sitl-calm-seed0" / "fly.mcap").exists()
+    (folder,) = tmp_path.glob("sitl-calm-seed0-*")  # the job's folder, tagged with its arguments' hash
+    assert (folder / "fly.mcap").exists()
 
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
     assert again.returncode == 0 and "1 of 1 jobs already in" in again.stderr
