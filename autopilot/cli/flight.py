@@ -174,9 +174,6 @@ def run(args) -> int:
             summary, path = collect(
                 args.connect, settings, args.duration, log_path, args.seed, rerun=args.rerun, progress=progress
             )
-            if summary.result == "complete":
-                bar.n = args.duration
-                bar.refresh()
     else:
         waypoints = [parse_waypoint(w) for w in args.waypoint]
         fence = parse_fence(args.fence) if args.fence else None

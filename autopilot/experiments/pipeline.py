@@ -66,9 +66,6 @@ def run_pipeline(
                 "none",
                 collection_progress(bar, collect_s),
             )
-            if collect_summary.result == "complete":
-                bar.n = collect_s  # the last second's update may fall just short of the total
-                bar.refresh()
         if collect_summary.result != "complete":
             raise RuntimeError(f"the collection flight ended early: {collect_summary.result}")
         t1 = time.perf_counter()

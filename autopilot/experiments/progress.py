@@ -39,10 +39,10 @@ class Progress:
 
 def collection_progress(bar: tqdm, duration_s: float):
     """The `progress(flown_s, samples)` callback of a collection, moving `bar` once per second of
-    vehicle time (25 samples)."""
+    vehicle time (25 samples) and at the end."""
 
     def progress(flown_s: float, samples: int) -> None:
-        if samples % 25 == 0:
+        if samples % 25 == 0 or flown_s >= duration_s:  # and the last step: the bar ends at its total
             bar.n = min(flown_s, duration_s)
             bar.set_postfix_str(f"{samples} samples", refresh=True)
 

@@ -180,6 +180,16 @@ def _label(job: Job) -> str:
     return ", ".join(f"{k} {','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in short.items())
 
 
+def _worker_died(job: Job, attempts: dict, retries: int, outcome: SweepOutcome, cause: str = "") -> str | None:
+    """Count one dead worker of `job`: None when it is to run again, else why it is given up."""
+    attempts[job.key] += 1
+    if attempts[job.key] > retries:
+        return f"its worker died {attempts[job.key]} times{cause}"
+    outcome.retried += 1
+    print(f"sweep: a worker died{cause}; retrying {_label(job)}", file=sys.stderr)
+    return None
+
+
 def _run_processes(
     jobs: list[Job], address, workers: int | None, retries: int, outcome: SweepOutcome
 ) -> Iterator[tuple[Job, dict | None, str | None]]:
@@ -203,13 +213,10 @@ def _run_processes(
                 try:
                     yield job, fut.result(), None
                 except BrokenProcessPool:
-                    attempts[job.key] += 1
-                    if attempts[job.key] > retries:
-                        yield job, None, f"its worker died {attempts[job.key]} times"
-                        continue
-                    outcome.retried += 1
-                    print(f"sweep: a worker died; retrying {_label(job)}", file=sys.stderr)
-                    queue.append(job)
+                    if (gave_up := _worker_died(job, attempts, retries, outcome)) is not None:
+                        yield job, None, gave_up
+                    else:
+                        queue.append(job)
                 except Exception as e:  # the job itself raised: the same seed would raise again
                     yield job, None, f"{type(e).__name__}: {e}"
     finally:
@@ -254,13 +261,10 @@ def _run_ray(
             except RayTaskError as e:  # the job itself raised: the same seed would raise again
                 yield job, None, f"{type(e.cause).__name__}: {e.cause}"
             except (WorkerCrashedError, NodeDiedError, OutOfMemoryError, LocalRayletDiedError) as e:
-                attempts[job.key] += 1
-                if attempts[job.key] > retries:
-                    yield job, None, f"its worker died {attempts[job.key]} times ({type(e).__name__})"
-                    continue
-                outcome.retried += 1
-                print(f"sweep: a worker died ({type(e).__name__}); retrying {_label(job)}", file=sys.stderr)
-                refs[submit(job)] = job
+                if (gave_up := _worker_died(job, attempts, retries, outcome, f" ({type(e).__name__})")) is not None:
+                    yield job, None, gave_up
+                else:
+                    refs[submit(job)] = job
             except ray.exceptions.RayError as e:  # anything else Ray reports: fail this job, go on
                 yield job, None, f"{type(e).__name__}: {e}"
     finally:
