@@ -20,7 +20,7 @@ import numpy as np
 from autopilot.companion.estimate import QuadState
 from autopilot.companion.missions import Waypoint
 from autopilot.control.disturbance import DisturbanceEstimator, UncertaintyMargins, uncertainty_margins
-from autopilot.control.presets import waypoint_objective
+from autopilot.control.presets import approach_speed_margin, waypoint_objective
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import to_heading_frame
 from autopilot.vocabulary import POSITION, ROLL_TARGET, VELOCITY, VX, VY, X, Y
@@ -101,9 +101,12 @@ class ExcitationPilot:
         return (float(a[0]), float(a[1])), None
 
 
-# the waypoint objective's weights (control.presets.waypoint_objective): the damping -w |v|^2 sets the
-# final approach's time constant, about sqrt(w) s (the last metre takes ~2.3 sqrt(w) s to 10 cm)
-VELOCITY_WEIGHT_S2 = 1.0
+# the waypoint objective's weights (control.presets.waypoint_objective): the damping -w |v|^2 makes
+# the plan arrive slower. With the rate weight below, 1 s^2 made the approach crawl: the plan slowed
+# to 0.25-0.3 m/s a metre out and took 3 s for the last metre (leg ratios up to 1.69 in wind); 0.5
+# with the near weighting from 1 m (below): 1.3-1.45 on both vehicles, corner overshoot <= 0.08 m on
+# ArduCopter (0.25: 0.09 m). Measurements: docs/quadrotor.md, "The approach"
+VELOCITY_WEIGHT_S2 = 0.5
 # on changes of the attitude targets between steps (rad^-2, against 1 per m^2 of distance). Riding
 # the velocity box needs precise tilt, and the learned model is wrong about fast target changes
 # (it has no state for the flight controller's rate integrator, motor lag or input shaping): at 5
@@ -114,9 +117,16 @@ VELOCITY_WEIGHT_S2 = 1.0
 RATE_WEIGHT = 1.0e5
 # within NEAR_M of a waypoint the distance weighs NEAR_WEIGHT times more: with the rate weight above,
 # the last few centimetres were not worth a target change, and the vehicle hovered at the 10 cm
-# tolerance for seconds (one objective switch per waypoint, like reaching it)
-NEAR_M = 0.5
+# tolerance for seconds (one objective switch per waypoint, like reaching it); from 1 m (0.5 m
+# before) the last metre is flown at speed, not crawled
+NEAR_M = 1.0
 NEAR_WEIGHT = 20.0
+# the last waypoint's approach bound: the speed bound there falls as sqrt(v_end^2 + 2 a d) with the
+# distance d, so the plan brakes in time to stop on it (the objective alone let the plan carry 0.3
+# m/s into the last waypoint's tolerance in a downwind gust, and LAND then braked 0.17 m past it).
+# Not at the corners: the mission goes on from them (a bound there changed nothing measurable)
+APPROACH_DECEL_MPS2 = 0.4
+APPROACH_END_MPS = 0.05
 DISTURBANCE_TIME_CONSTANT_S = 0.25  # the offset-free filter (0.5 s: slower to take up the wind near waypoints)
 DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degrees of tilt)
 
@@ -124,7 +134,8 @@ DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degre
 class WaypointController:
     """The learned-GP MPC over waypoints given north/east/down from home (converted to the heading
     frame). A waypoint counts as reached within `tolerance_m`; the next one is the objective in the
-    same cycle. After the last: done (`at_end` land) or keep holding it (`hover`). When the planner
+    same cycle. On the way to the last one the velocity box shrinks with the distance (the approach
+    bound, `APPROACH_DECEL_MPS2`), so the vehicle arrives there slowly enough to stop. After the last: done (`at_end` land) or keep holding it (`hover`). When the planner
     falls back (no QP solved in time) the previous plan, shifted, is flown for up to
     `max_stale_cycles` cycles; beyond that the target is level (hover) until it recovers.
     `set_waypoints()` changes the mission while flying (the next cycle plans for it)."""
@@ -168,6 +179,7 @@ class WaypointController:
         )
         self.margins = margins
         self._sigma = None  # the model's latent std along the last plan [T, p] (next cycle's margins)
+        self._plan_xy = None  # the last plan's positions for stages 1..T of the next cycle [T, 2]
         self.set_waypoints(waypoints)
 
     def set_waypoints(self, waypoints: list[Waypoint]) -> None:
@@ -223,6 +235,7 @@ class WaypointController:
         if self.disturbance is not None:
             self.disturbance.reset()
         self._sigma = None
+        self._plan_xy = None
 
     def pop_events(self) -> list:
         events, self._events = self._events, []
@@ -259,6 +272,11 @@ class WaypointController:
             rows = pr.G_x[:, POSITION] if len(pr.g) else None
             state_margin, row_margin = uncertainty_margins(self._sigma, VELOCITY, pr.dt_s, rows, self.margins)
         tx, ty = self.targets[self.index]
+        approach = self._approach_margin((tx, ty))
+        if approach is not None:
+            if state_margin is None:
+                state_margin = np.zeros((self.problem.horizon, self.problem.p))
+            state_margin[:, VELOCITY] = np.maximum(state_margin[:, VELOCITY], approach[:, None])
         if math.hypot(x[X] - tx, x[Y] - ty) < NEAR_M:
             self._near_index = self.index  # stays near until the next waypoint (no switching back and forth)
         near = self._near_index == self.index
@@ -284,6 +302,7 @@ class WaypointController:
         message = plan.message
         if plan.status == "fallback":
             message += "; flying the previous plan" if ok else "; level hover target"
+        self._plan_xy = np.vstack([plan.states[2:, POSITION], plan.states[-1:, POSITION]])
         std = None
         if hasattr(self.model, "std"):
             std = self.model.std(plan.states[:-1], plan.actions, include_noise=False)
@@ -312,8 +331,18 @@ class WaypointController:
             "disturbance_mps2": None if d is None else [float(d[VX]) / pr.dt_s, float(d[VY]) / pr.dt_s],
             "speed_margin_mps": 0.0 if state_margin is None else float(state_margin[:, VELOCITY].max()),
             "fence_margin_m": 0.0 if row_margin is None else float(row_margin.max()),
+            "approach_margin_mps": 0.0 if approach is None else float(approach.max()),
         }
         return (float(action[0]), float(action[1])), info
+
+    def _approach_margin(self, target_xy) -> np.ndarray | None:
+        """The last waypoint's approach bound as a tightening of the velocity box per stage [T] (from
+        the last plan's positions), or None before the last waypoint or without a last plan."""
+        if self.index != len(self.waypoints) - 1 or self._plan_xy is None:
+            return None
+        pr = self.problem
+        bound = float(pr.state_upper[VX] - pr.stage_margin[VX])
+        return approach_speed_margin(self._plan_xy, target_xy, bound, APPROACH_DECEL_MPS2, APPROACH_END_MPS)
 
 
 class HoldUntil:
