@@ -121,12 +121,13 @@ RATE_WEIGHT = 1.0e5
 # before) the last metre is flown at speed, not crawled
 NEAR_M = 1.0
 NEAR_WEIGHT = 20.0
-# the last waypoint's approach bound: the speed bound there falls as sqrt(v_end^2 + 2 a d) with the
-# distance d, so the plan brakes in time to stop on it (the objective alone let the plan carry 0.3
-# m/s into the last waypoint's tolerance in a downwind gust, and LAND then braked 0.17 m past it).
+# the last waypoint's approach bound: the speed bound falls as sqrt(v_end^2 + 2 a (d - tolerance))
+# with the distance d, so the plan arrives at the tolerance, where LAND takes over, at v_end (the
+# objective alone carried 0.3 m/s into the last waypoint's tolerance in a downwind gust, and LAND
+# then braked 0.17-0.23 m past it; so did a bound reaching v_end only on the waypoint).
 # Not at the corners: the mission goes on from them (a bound there changed nothing measurable)
 APPROACH_DECEL_MPS2 = 0.4
-APPROACH_END_MPS = 0.05
+APPROACH_END_MPS = 0.15
 DISTURBANCE_TIME_CONSTANT_S = 0.25  # the offset-free filter (0.5 s: slower to take up the wind near waypoints)
 DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degrees of tilt)
 
@@ -342,7 +343,9 @@ class WaypointController:
             return None
         pr = self.problem
         bound = float(pr.state_upper[VX] - pr.stage_margin[VX])
-        return approach_speed_margin(self._plan_xy, target_xy, bound, APPROACH_DECEL_MPS2, APPROACH_END_MPS)
+        return approach_speed_margin(
+            self._plan_xy, target_xy, bound, APPROACH_DECEL_MPS2, APPROACH_END_MPS, self.tolerance_m
+        )
 
 
 class HoldUntil:

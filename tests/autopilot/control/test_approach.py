@@ -19,6 +19,9 @@ def test_the_bound_is_the_braking_speed_at_each_distance():
     allowed = np.sqrt(0.05**2 + 0.8 * np.array([0.0, 0.1, 3.0, 3.0]))
     np.testing.assert_allclose(m, np.clip(0.92 - allowed, 0.0, None))
     assert m[0] == pytest.approx(0.87) and m[2] == m[3] == 0.0  # on the waypoint 0.05 m/s; far: the box
+    # handed over 0.1 m out: v_end there and inside, the braking curve beyond
+    m = approach_speed_margin(positions[:2] + [[0.0, 0.05], [0.2, 0.0]], (2.0, 3.0), 0.92, 0.4, 0.15, 0.1)
+    np.testing.assert_allclose(m, 0.92 - np.sqrt(0.15**2 + 0.8 * np.array([0.0, 0.2])))
 
 
 def fly_to(target_m: float, decel_mps2: float | None, steps: int = 120):
