@@ -33,6 +33,7 @@ ARM_M = 0.225 / math.sqrt(2)
 MOTOR_XY_M = np.array([[ARM_M, ARM_M], [-ARM_M, -ARM_M], [ARM_M, -ARM_M], [-ARM_M, ARM_M]])
 INERTIA_KGM2 = np.array([0.015, 0.015, 0.027])  # as in the airframe XML
 BRAKE_STOPPED_MPS = 0.2  # BRAKE holds the position where the horizontal speed fell below this
+VELOCITY_P, VELOCITY_I = 2.0, 0.5  # the horizontal velocity loop: acceleration per m/s of error, per m of its integral
 
 
 def default_params() -> dict[str, float]:
@@ -187,6 +188,11 @@ class FlightController:
         self._yaw_target = 0.0 if truth is None else float(truth.euler_rad[2])
         self._attitude_target: AttitudeTarget | None = None
         self._takeoff = False
+        if truth is not None:
+            # as AC_PosControl::init_xy_controller: the velocity loop's I term starts at the acceleration
+            # of the current lean, so a vehicle leaning into the wind keeps leaning when a position mode
+            # (LAND, BRAKE, GUIDED) takes over from attitude targets (from zero it drifted downwind)
+            self._vel_i = clip(self._lean_accel_ne(truth.euler_rad) / VELOCITY_I, -2, 2)
 
     def update(self, truth: VehicleTruth, dt: float) -> NDArray:
         """One control step at vehicle time truth.time_s; returns motor commands [4] in 0..1."""
@@ -267,7 +273,7 @@ class FlightController:
             vel_cmd[:2] = 1.0 * (self._pos_target[:2] - pos[:2])
         err = vel_cmd[:2] - vel[:2]
         self._vel_i = clip(self._vel_i + err * dt, -2, 2)
-        accel = 2.0 * err + 0.5 * self._vel_i
+        accel = VELOCITY_P * err + VELOCITY_I * self._vel_i
         climb = None
         if not hold_xy_only:
             up = (p["PILOT_TKOFF_SPD"] if self._takeoff else p["WPNAV_SPEED_UP"]) / 100
@@ -277,6 +283,15 @@ class FlightController:
             if abs(self._pos_target[2] - pos[2]) < 0.5 and abs(vel_cmd[2]) < 0.5:
                 climb = None  # hold: the altitude loop works on the position target
         return accel, climb
+
+    @staticmethod
+    def _lean_accel_ne(euler_rad: NDArray) -> NDArray:
+        """The horizontal acceleration (north, east) of a lean: the inverse of `_lean_angles`."""
+        roll, pitch, yaw = (float(a) for a in euler_rad[:3])
+        fwd = -GRAVITY_MPS2 * math.tan(pitch)
+        right = GRAVITY_MPS2 * math.tan(roll) / math.cos(pitch)
+        c, s = math.cos(yaw), math.sin(yaw)
+        return np.array([c * fwd - s * right, s * fwd + c * right])
 
     @staticmethod
     def _lean_angles(accel_ne: NDArray, yaw: float, lean_max: float) -> NDArray:

@@ -87,3 +87,29 @@ def test_raw_thrust_option_takes_off_and_holds_altitude_after_the_timeout():
     alt = -v.run(3.0).position_ned_m[2]  # the target is now older than GUID_TIMEOUT
     tr = v.run(3.0)
     assert fc.armed and abs(-tr.position_ned_m[2] - alt) < 1.0 and tr.velocity_ned_mps[2] < 0.5
+
+
+def test_land_keeps_leaning_into_the_wind_it_takes_over_in():
+    """As ArduCopter's AC_PosControl::init_xy_controller: a position mode starts its velocity loop's
+    I term from the current lean. A vehicle holding its place against a 2 m/s wind on attitude
+    targets then stays put when LAND takes over (with the I term at zero it drifted downwind)."""
+    from sim.quadrotor_fdm import WindSettings
+
+    v = Vehicle()
+    v.takeoff()  # in calm air: the position loop's I term has no wind in it
+    v.fdm.wind = WindSettings(north_mps=2.0)
+    fc = v.fc
+    tr = v.fdm.truth()
+    hold = tr.position_ned_m[:2].copy()
+    assert fc.set_mode(COPTER_MODES["GUIDED"], tr)
+    pitch = 0.0  # a pilot's loop on attitude targets: lean into the wind, hold the place
+    for _ in range(400):
+        tr = v.fdm.truth()
+        pitch = float(np.clip(0.05 * (tr.position_ned_m[0] - hold[0]) + 0.1 * tr.velocity_ned_mps[0], -0.3, 0.3))
+        fc.set_attitude_target(AttitudeTarget(np.array([0.0, pitch, 0.0]), None, 0.5, tr.time_s))
+        tr = v.run(0.02, controller_hz=50)
+    assert abs(tr.velocity_ned_mps[0]) < 0.1 and tr.euler_rad[1] > 0.02  # leaning back against the wind
+    start = tr.position_ned_m[:2].copy()
+    assert fc.set_mode(COPTER_MODES["LAND"], tr)
+    drift = max(np.linalg.norm(v.run(0.1).position_ned_m[:2] - start) for _ in range(30))
+    assert drift < 0.05, f"LAND drifted {drift:.3f} m downwind"
