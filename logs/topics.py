@@ -49,7 +49,6 @@ TOPICS: dict[str, dict] = {
             "disturbance_mps2": {"type": ["array", "null"]},  # the offset-free estimate on vx, vy
             "speed_margin_mps": {"type": "number"},  # the largest uncertainty tightening of the box
             "fence_margin_m": {"type": "number"},  # ... and of the fence rows
-            "approach_margin_mps": {"type": "number"},  # the last waypoint's approach bound's tightening
         },
     },
     "/mission": {

@@ -20,7 +20,7 @@ import numpy as np
 from autopilot.companion.estimate import QuadState
 from autopilot.companion.missions import Waypoint
 from autopilot.control.disturbance import DisturbanceEstimator, UncertaintyMargins, uncertainty_margins
-from autopilot.control.presets import approach_speed_margin, waypoint_objective
+from autopilot.control.presets import waypoint_objective
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import to_heading_frame
 from autopilot.vocabulary import POSITION, ROLL_TARGET, VELOCITY, VX, VY, X, Y
@@ -121,13 +121,6 @@ RATE_WEIGHT = 1.0e5
 # before) the last metre is flown at speed, not crawled
 NEAR_M = 1.0
 NEAR_WEIGHT = 20.0
-# the last waypoint's approach bound: the speed bound falls as sqrt(v_end^2 + 2 a (d - tolerance))
-# with the distance d, so the plan arrives at the tolerance, where LAND takes over, at v_end (the
-# objective alone carried 0.3 m/s into the last waypoint's tolerance in a downwind gust, and LAND
-# then braked 0.17-0.23 m past it; so did a bound reaching v_end only on the waypoint).
-# Not at the corners: the mission goes on from them (a bound there changed nothing measurable)
-APPROACH_DECEL_MPS2 = 0.4
-APPROACH_END_MPS = 0.15
 DISTURBANCE_TIME_CONSTANT_S = 0.25  # the offset-free filter (0.5 s: slower to take up the wind near waypoints)
 DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degrees of tilt)
 
@@ -135,8 +128,7 @@ DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degre
 class WaypointController:
     """The learned-GP MPC over waypoints given north/east/down from home (converted to the heading
     frame). A waypoint counts as reached within `tolerance_m`; the next one is the objective in the
-    same cycle. On the way to the last one the velocity box shrinks with the distance (the approach
-    bound, `APPROACH_DECEL_MPS2`), so the vehicle arrives there slowly enough to stop. After the last: done (`at_end` land) or keep holding it (`hover`). When the planner
+    same cycle. After the last: done (`at_end` land) or keep holding it (`hover`). When the planner
     falls back (no QP solved in time) the previous plan, shifted, is flown for up to
     `max_stale_cycles` cycles; beyond that the target is level (hover) until it recovers.
     `set_waypoints()` changes the mission while flying (the next cycle plans for it)."""
@@ -180,7 +172,6 @@ class WaypointController:
         )
         self.margins = margins
         self._sigma = None  # the model's latent std along the last plan [T, p] (next cycle's margins)
-        self._plan_xy = None  # the last plan's positions for stages 1..T of the next cycle [T, 2]
         self.set_waypoints(waypoints)
 
     def set_waypoints(self, waypoints: list[Waypoint]) -> None:
@@ -236,7 +227,6 @@ class WaypointController:
         if self.disturbance is not None:
             self.disturbance.reset()
         self._sigma = None
-        self._plan_xy = None
 
     def pop_events(self) -> list:
         events, self._events = self._events, []
@@ -273,11 +263,6 @@ class WaypointController:
             rows = pr.G_x[:, POSITION] if len(pr.g) else None
             state_margin, row_margin = uncertainty_margins(self._sigma, VELOCITY, pr.dt_s, rows, self.margins)
         tx, ty = self.targets[self.index]
-        approach = self._approach_margin((tx, ty))
-        if approach is not None:
-            if state_margin is None:
-                state_margin = np.zeros((self.problem.horizon, self.problem.p))
-            state_margin[:, VELOCITY] = np.maximum(state_margin[:, VELOCITY], approach[:, None])
         if math.hypot(x[X] - tx, x[Y] - ty) < NEAR_M:
             self._near_index = self.index  # stays near until the next waypoint (no switching back and forth)
         near = self._near_index == self.index
@@ -303,7 +288,6 @@ class WaypointController:
         message = plan.message
         if plan.status == "fallback":
             message += "; flying the previous plan" if ok else "; level hover target"
-        self._plan_xy = np.vstack([plan.states[2:, POSITION], plan.states[-1:, POSITION]])
         std = None
         if hasattr(self.model, "std"):
             std = self.model.std(plan.states[:-1], plan.actions, include_noise=False)
@@ -332,20 +316,8 @@ class WaypointController:
             "disturbance_mps2": None if d is None else [float(d[VX]) / pr.dt_s, float(d[VY]) / pr.dt_s],
             "speed_margin_mps": 0.0 if state_margin is None else float(state_margin[:, VELOCITY].max()),
             "fence_margin_m": 0.0 if row_margin is None else float(row_margin.max()),
-            "approach_margin_mps": 0.0 if approach is None else float(approach.max()),
         }
         return (float(action[0]), float(action[1])), info
-
-    def _approach_margin(self, target_xy) -> np.ndarray | None:
-        """The last waypoint's approach bound as a tightening of the velocity box per stage [T] (from
-        the last plan's positions), or None before the last waypoint or without a last plan."""
-        if self.index != len(self.waypoints) - 1 or self._plan_xy is None:
-            return None
-        pr = self.problem
-        bound = float(pr.state_upper[VX] - pr.stage_margin[VX])
-        return approach_speed_margin(
-            self._plan_xy, target_xy, bound, APPROACH_DECEL_MPS2, APPROACH_END_MPS, self.tolerance_m
-        )
 
 
 class HoldUntil:

@@ -99,23 +99,3 @@ def waypoint_objective(
         action_weights=[0.1, 0.1],
         rate_weights=[rate_weight, rate_weight],
     )
-
-
-def approach_speed_margin(
-    positions_m: NDArray,
-    target_m,
-    speed_bound_mps: float,
-    decel_mps2: float,
-    end_speed_mps: float,
-    stop_radius_m: float = 0.0,
-) -> NDArray:
-    """Per-stage tightening [T] of the velocity box so that the plan can stop at a waypoint.
-
-    At distance d from `target_m` (x, y) the speed bound becomes sqrt(v_end^2 + 2 a (d - r)) (v_end
-    within r): braking at `decel_mps2` from there arrives `stop_radius_m` from the waypoint at
-    `end_speed_mps` (r: where the vehicle is handed over, e.g. to LAND). `positions_m` [T, 2] are the
-    stages' positions on the previous plan (known before this cycle's QP, so the bounds stay
-    right-hand sides: the QP's pattern is unchanged); `speed_bound_mps` is the box's own bound."""
-    d = np.linalg.norm(np.asarray(positions_m, dtype=float) - np.asarray(target_m, dtype=float), axis=1)
-    allowed = np.sqrt(end_speed_mps**2 + 2.0 * decel_mps2 * np.maximum(d - stop_radius_m, 0.0))
-    return np.clip(speed_bound_mps - allowed, 0.0, speed_bound_mps)
