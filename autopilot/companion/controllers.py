@@ -104,8 +104,9 @@ class ExcitationPilot:
 # the waypoint objective's weights (control.presets.waypoint_objective): the damping -w |v|^2 makes
 # the plan arrive slower. With the rate weight below, 1 s^2 made the approach crawl: the plan slowed
 # to 0.25-0.3 m/s a metre out and took 3 s for the last metre (leg ratios up to 1.69 in wind); 0.5
-# with the near weighting from 1 m (below): 1.3-1.45 on both vehicles, corner overshoot <= 0.08 m on
-# ArduCopter (0.25: 0.09 m). Measurements: docs/quadrotor.md, "The approach"
+# with the near weighting from 1 m (below): leg ratios <= 1.53 over 15 flights on our SITL (wind,
+# loss, latency), 1.30-1.35 on ArduCopter, whose corner overshoot is then <= 0.078 m (0.088 at
+# 0.25 s^2). Measurements: docs/quadrotor.md, "The approach"
 VELOCITY_WEIGHT_S2 = 0.5
 # on changes of the attitude targets between steps (rad^-2, against 1 per m^2 of distance). Riding
 # the velocity box needs precise tilt, and the learned model is wrong about fast target changes

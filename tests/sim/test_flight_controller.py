@@ -4,7 +4,7 @@ import pytest
 from autopilot.geometry import euler_to_quaternion, quaternion_to_euler
 from autopilot.link.modes import COPTER_MODES
 from sim.flight_controller import AttitudeTarget, FlightController
-from sim.quadrotor_fdm import QuadrotorFdm
+from sim.quadrotor_fdm import QuadrotorFdm, WindSettings
 
 
 class Vehicle:
@@ -93,8 +93,6 @@ def test_land_keeps_leaning_into_the_wind_it_takes_over_in():
     """As ArduCopter's AC_PosControl::init_xy_controller: a position mode starts its velocity loop's
     I term from the current lean. A vehicle holding its place against a 2 m/s wind on attitude
     targets then stays put when LAND takes over (with the I term at zero it drifted downwind)."""
-    from sim.quadrotor_fdm import WindSettings
-
     v = Vehicle()
     v.takeoff()  # in calm air: the position loop's I term has no wind in it
     v.fdm.wind = WindSettings(north_mps=2.0)
@@ -102,8 +100,7 @@ def test_land_keeps_leaning_into_the_wind_it_takes_over_in():
     tr = v.fdm.truth()
     hold = tr.position_ned_m[:2].copy()
     assert fc.set_mode(COPTER_MODES["GUIDED"], tr)
-    pitch = 0.0  # a pilot's loop on attitude targets: lean into the wind, hold the place
-    for _ in range(400):
+    for _ in range(400):  # a pilot's loop on attitude targets: lean into the wind, hold the place
         tr = v.fdm.truth()
         pitch = float(np.clip(0.05 * (tr.position_ned_m[0] - hold[0]) + 0.1 * tr.velocity_ned_mps[0], -0.3, 0.3))
         fc.set_attitude_target(AttitudeTarget(np.array([0.0, pitch, 0.0]), None, 0.5, tr.time_s))
