@@ -34,6 +34,7 @@ MOTOR_XY_M = np.array([[ARM_M, ARM_M], [-ARM_M, -ARM_M], [ARM_M, -ARM_M], [-ARM_
 INERTIA_KGM2 = np.array([0.015, 0.015, 0.027])  # as in the airframe XML
 BRAKE_STOPPED_MPS = 0.2  # BRAKE holds the position where the horizontal speed fell below this
 VELOCITY_P, VELOCITY_I = 2.0, 0.5  # the horizontal velocity loop: acceleration per m/s of error, per m of its integral
+VELOCITY_I_LIMIT_M = 2.0  # |integral| per axis
 
 
 def default_params() -> dict[str, float]:
@@ -191,8 +192,10 @@ class FlightController:
         if truth is not None:
             # as AC_PosControl::init_xy_controller: the velocity loop's I term starts at the acceleration
             # of the current lean, so a vehicle leaning into the wind keeps leaning when a position mode
-            # (LAND, BRAKE, GUIDED) takes over from attitude targets (from zero it drifted downwind)
-            self._vel_i = clip(self._lean_accel_ne(truth.euler_rad) / VELOCITY_I, -2, 2)
+            # (LAND, BRAKE, GUIDED) takes over from attitude targets (started where the takeoff left it, LAND
+            # drifted downwind)
+            lim = VELOCITY_I_LIMIT_M
+            self._vel_i = clip(self._lean_accel_ne(truth.euler_rad) / VELOCITY_I, -lim, lim)
 
     def update(self, truth: VehicleTruth, dt: float) -> NDArray:
         """One control step at vehicle time truth.time_s; returns motor commands [4] in 0..1."""
@@ -272,7 +275,7 @@ class FlightController:
                 self._pos_target[:2] = pos[:2]
             vel_cmd[:2] = 1.0 * (self._pos_target[:2] - pos[:2])
         err = vel_cmd[:2] - vel[:2]
-        self._vel_i = clip(self._vel_i + err * dt, -2, 2)
+        self._vel_i = clip(self._vel_i + err * dt, -VELOCITY_I_LIMIT_M, VELOCITY_I_LIMIT_M)
         accel = VELOCITY_P * err + VELOCITY_I * self._vel_i
         climb = None
         if not hold_xy_only:
