@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from logs import topics  # noqa: E402
+
 
 def cartpole_curves(records: list[dict]) -> dict[str, dict[str, list[float]]]:
     """Per selection mode and episode: `success_rate` (fraction of runs that completed the episode
@@ -80,11 +82,11 @@ def flight_series(records) -> dict:
     t, x, y, vx, vy, heading = [], [], [], [], [], []
     t0, fence = None, None
     for m in records:
-        if m.topic == "/mission" and m.data.get("event") == "mission" and t0 is None:
+        if m.topic == topics.MISSION and m.data.get("event") == "mission" and t0 is None:
             t0 = m.data.get("t_vehicle_s")
-        if m.topic == "/mission" and m.data.get("event") == "fence" and m.data.get("vertices_ne"):
+        if m.topic == topics.MISSION and m.data.get("event") == "fence" and m.data.get("vertices_ne"):
             fence = np.asarray(m.data["vertices_ne"], dtype=float)
-        if m.topic != "/state" or m.data.get("t_vehicle_s") is None:
+        if m.topic != topics.STATE or m.data.get("t_vehicle_s") is None:
             continue
         v = dict(zip(m.data.get("names", []), m.data.get("values", [])))
         px, py = v.get("x_m", v.get("north_m")), v.get("y_m", v.get("east_m"))
@@ -109,13 +111,13 @@ def flight_series(records) -> dict:
 def waypoints_of(records) -> list[tuple[float, float]] | None:
     """The (north, east) waypoints of a flight log's last mission, or None (logs written before
     /mission carried the whole list: the per-event waypoints)."""
-    missions = [m.data["waypoints"] for m in records if m.topic == "/mission" and m.data.get("waypoints")]
+    missions = [m.data["waypoints"] for m in records if m.topic == topics.MISSION and m.data.get("waypoints")]
     if missions:
         return [(w[0], w[1]) for w in missions[-1]]
     legacy = [
         (m.data["north_m"], m.data["east_m"])
         for m in records
-        if m.topic == "/mission" and "north_m" in m.data and "east_m" in m.data
+        if m.topic == topics.MISSION and "north_m" in m.data and "east_m" in m.data
     ]
     return legacy or None
 

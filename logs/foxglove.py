@@ -22,6 +22,7 @@ import foxglove.messages as fm
 
 from autopilot.geometry import euler_to_quaternion, from_heading_frame
 from autopilot.vocabulary import X, Y
+from logs import topics
 
 SCHEMAS = {  # topic -> the foxglove-sdk message type (protobuf; its schema travels in the log)
     "/foxglove/pose": fm.PoseInFrame,
@@ -68,7 +69,7 @@ class FoxgloveDerivation:
         t = d.get("t_vehicle_s")
         if t is None:
             return []
-        if topic == "/state":
+        if topic == topics.STATE:
             v = dict(zip(d.get("names", []), d.get("values", [])))
             if not {"x_m", "y_m", "roll_rad", "pitch_rad"} <= set(v):
                 return []
@@ -90,17 +91,17 @@ class FoxgloveDerivation:
                 ("/foxglove/pose", fm.PoseInFrame(timestamp=stamp, frame_id="world", pose=pose)),
                 ("/foxglove/tf", tf),
             ]
-        if topic == "/log":
+        if topic == topics.LOG:
             level = LEVELS.get(d.get("level"), fm.LogLevel.Info)
             text = str(d.get("text", ""))
             return [("/foxglove/log", fm.Log(timestamp=_stamp(t), level=level, message=text, name="companion"))]
-        if topic == "/mission" and d.get("event") == "mission":
+        if topic == topics.MISSION and d.get("event") == "mission":
             self.waypoints = d.get("waypoints", [])
         # a plan cycle updates the scene only when it carries the plan (every 5th cycle is logged in full)
-        plan = topic == "/planner/cycle" and d.get("states") is not None
-        if topic == "/mission" or (plan and t + 1e-3 >= self._next_scene_s):  # 1 ms: clock rounding
+        plan = topic == topics.PLANNER_CYCLE and d.get("states") is not None
+        if topic == topics.MISSION or (plan and t + 1e-3 >= self._next_scene_s):  # 1 ms: clock rounding
             self._next_scene_s = t + self.scene_period_s
-            return [("/foxglove/scene", self._scene(t, d.get("states") if topic == "/planner/cycle" else None))]
+            return [("/foxglove/scene", self._scene(t, d.get("states") if topic == topics.PLANNER_CYCLE else None))]
         return []
 
     def _scene(self, t: float, states) -> fm.SceneUpdate:

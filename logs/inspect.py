@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from logs import topics
 from logs.metrics import flight_metrics
 from logs.reader import read_log
 from logs.topics import plan_ms
@@ -35,19 +36,19 @@ def summarize(path: str | Path) -> dict:
         t0 = t if t0 is None else min(t0, t)
         t1 = t if t1 is None else max(t1, t)
         d = m.data
-        if m.topic == "/planner/cycle":
+        if m.topic == topics.PLANNER_CYCLE:
             planner_ms.append(plan_ms(d))
             statuses[d.get("status", "?")] += 1
             relaxed += bool(d.get("relaxed_stages"))
             deadline += bool(d.get("deadline_hit"))
-        elif m.topic == "/state":
+        elif m.topic == topics.STATE:
             names, values = d.get("names", []), d.get("values", [])
             v = dict(zip(names, values))
             if "vx_mps" in v and "vy_mps" in v:
                 speeds.append(float(np.hypot(v["vx_mps"], v["vy_mps"])))
-        elif m.topic == "/mission" and d.get("event") == "waypoint_reached":
+        elif m.topic == topics.MISSION and d.get("event") == "waypoint_reached":
             waypoints.append({"index": d.get("waypoint_index"), "t_vehicle_s": d.get("t_vehicle_s")})
-        elif m.topic == "/recorder":
+        elif m.topic == topics.RECORDER:
             recorder = d
     duration = 0.0 if t0 is None else t1 - t0
 
@@ -57,10 +58,10 @@ def summarize(path: str | Path) -> dict:
         span = b.get(k, 0.0) - a.get(k, 0.0)
         return ((n - 1) / span if n > 1 and span > 0 else None), clock
 
-    topics = {}
+    by_topic = {}
     for k, n in sorted(counts.items()):
         r, clock = rate(k, n)
-        topics[k] = {"count": n, "rate_hz": r, "clock": clock}
+        by_topic[k] = {"count": n, "rate_hz": r, "clock": clock}
     vehicle_span = [last[k] - first[k] for k in last]
     out = {
         "file": str(path),
@@ -68,7 +69,7 @@ def summarize(path: str | Path) -> dict:
         "duration_s": duration,  # wall time
         "vehicle_duration_s": max(vehicle_span) if vehicle_span else None,
         "messages": int(sum(counts.values())),
-        "topics": topics,
+        "topics": by_topic,
         "max_speed_mps": max(speeds) if speeds else None,
         "waypoints_reached": waypoints,
         "dropped": recorder.get("dropped"),

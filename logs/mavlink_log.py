@@ -11,6 +11,7 @@ import math
 import struct
 from pathlib import Path
 
+from logs import topics
 from logs.reader import read_log
 
 
@@ -40,7 +41,7 @@ def export_tlog(mcap_path: str | Path, tlog_path: str | Path) -> int:
     tlog_path = Path(tlog_path)
     tlog_path.parent.mkdir(parents=True, exist_ok=True)
     with open(tlog_path, "wb") as out:
-        for m in read_log(mcap_path, topics=["/mavlink/in", "/mavlink/out"]):
+        for m in read_log(mcap_path, topics=[topics.MAVLINK_IN, topics.MAVLINK_OUT]):
             raw = m.data.get("raw_b64")
             if not raw:
                 continue

@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.geometry import distance_outside_polygon, local_ne_e7
+from autopilot.outcomes import PlanStatus
+from logs import topics
 from logs.reader import read_log
 from logs.topics import plan_ms
 
@@ -63,7 +65,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     fence_status_t, first_mission_t0, vehicle_fence = [], None, False
     for m in records:
         d = m.data
-        if m.topic == "/mavlink/in":
+        if m.topic == topics.MAVLINK_IN:
             kind, f = d.get("type"), d.get("fields", {})
             if kind == "HOME_POSITION":
                 lat, lon = number(f.get("latitude")), number(f.get("longitude"))
@@ -79,7 +81,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 truth_v.append((values[2], values[3]))
             elif kind == "FENCE_STATUS":
                 fence_status_t.append(m.vehicle_ns / 1e9)
-        elif m.topic == "/state":
+        elif m.topic == topics.STATE:
             heading = d.get("heading_rad", heading)
             v = dict(zip(d.get("names", []), d.get("values", [])))
             if {"x_m", "y_m", "vx_mps", "vy_mps"} <= set(v) and all(
@@ -88,7 +90,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 est_t.append(d["t_vehicle_s"])
                 est_xy.append((v["x_m"], v["y_m"]))
                 est_v.append((v["vx_mps"], v["vy_mps"]))
-        elif m.topic == "/mission":
+        elif m.topic == topics.MISSION:
             ev = d.get("event")
             if ev == "mission":
                 mission, mission_t0, mission_t1, reached = d, d.get("t_vehicle_s"), None, []
@@ -106,11 +108,11 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 )
             elif ev == "fence" and d.get("vertices_ne") is not None:
                 fence, fence_t0 = np.asarray(d["vertices_ne"], dtype=float), d.get("t_vehicle_s")
-        elif m.topic == "/command" and d.get("kind") == "attitude_target":
+        elif m.topic == topics.COMMAND and d.get("kind") == "attitude_target":
             f = d.get("fields", {})
             cmd_t.append(number(d.get("t_vehicle_s")))
             cmd.append((number(f.get("roll_target_rad")), number(f.get("pitch_target_rad"))))
-        elif m.topic == "/planner/cycle":
+        elif m.topic == topics.PLANNER_CYCLE:
             compute_ms.append(d.get("compute_ms", plan_ms(d)))
             statuses[d.get("status", "?")] = statuses.get(d.get("status", "?"), 0) + 1
     out: dict = {"cycles": len(compute_ms), "statuses": statuses, "safety_trips": safety_trips}
@@ -124,8 +126,8 @@ def flight_metrics(path: str | Path, records=None) -> dict:
             cycle_ms_p99=float(np.nanpercentile(c, 99)),
             cycle_ms_max=float(np.nanmax(c)),
             deadline_misses=int(np.sum(c > 40.0)),
-            relaxations=int(statuses.get("relaxed", 0)),
-            fallbacks=int(statuses.get("fallback", 0)),
+            relaxations=int(statuses.get(PlanStatus.RELAXED, 0)),
+            fallbacks=int(statuses.get(PlanStatus.FALLBACK, 0)),
         )
     c, s = math.cos(heading), math.sin(heading)
     if truth_t:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
+from logs import topics
 from logs.foxglove import SCHEMAS, FoxgloveDerivation
 from logs.mavlink_log import mavlink_record
 from logs.topics import TOPICS
@@ -80,7 +81,7 @@ class Recorder:
     def record_mavlink(self, direction: str, msg, t_vehicle_s: float | None = None) -> bool:
         """Queue a pymavlink message for /mavlink/in or /mavlink/out; it is decoded to fields and
         base64 frame bytes on the writer thread, not on the caller's."""
-        return self.record("/mavlink/in" if direction == "in" else "/mavlink/out", msg, t_vehicle_s)
+        return self.record(topics.MAVLINK_IN if direction == "in" else topics.MAVLINK_OUT, msg, t_vehicle_s)
 
     def _run(self) -> None:
         try:
@@ -149,7 +150,7 @@ class Recorder:
         counters = {"t_vehicle_s": None, "dropped": self.dropped, "written": self.written}
         now = time.time_ns()
         # the counters are dropped only if the thread is gone
-        if not finish_thread(self._queue, self._thread, (("/recorder", counters, now, now), _STOP), timeout_s):
+        if not finish_thread(self._queue, self._thread, ((topics.RECORDER, counters, now, now), _STOP), timeout_s):
             self.error = self.error or TimeoutError(f"the recorder's writer did not finish within {timeout_s} s")
             return  # the file stays as the last flush left it (readable, truncated)
         try:

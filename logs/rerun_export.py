@@ -19,6 +19,7 @@ import numpy as np
 
 from autopilot.geometry import from_heading_frame
 from autopilot.vocabulary import X, Y
+from logs import topics
 from logs.foxglove import quaternion_enu
 from logs.reader import read_log
 from logs.recorder import finish_thread
@@ -47,7 +48,7 @@ class RerunFlightLogger:
         if t is None or topic.startswith(("/mavlink", "/foxglove")):
             return
         rec.set_time("vehicle_time", duration=float(t))
-        if topic == "/state":
+        if topic == topics.STATE:
             v = dict(zip(d.get("names", []), d.get("values", [])))
             self.heading = float(d.get("heading_rad", self.heading))
             self.altitude = float(d.get("altitude_m", self.altitude))
@@ -68,24 +69,24 @@ class RerunFlightLogger:
                 rec.log("world/vehicle/body", rr.Boxes3D(half_sizes=[[0.25, 0.25, 0.05]]))
                 if len(self.path) % 10 == 0:
                     rec.log("world/flown_path", rr.LineStrips3D([np.array(self.path)]))
-        elif topic == "/command":
+        elif topic == topics.COMMAND:
             f = d.get("fields", {})
             for name in ("roll_target_rad", "pitch_target_rad"):
                 if name in f:
                     rec.log(f"series/attitude/{name}", rr.Scalars(float(f[name])))
-        elif topic == "/planner/cycle":
+        elif topic == topics.PLANNER_CYCLE:
             rec.log("series/cycle/compute_ms", rr.Scalars(float(d.get("compute_ms", plan_ms(d)))))
             states = np.asarray(d.get("states", []), dtype=float)
             if states.ndim == 2 and states.shape[1] >= 8:
                 rec.log("world/plan", rr.LineStrips3D([np.array([self._enu(s[X], s[Y]) for s in states])]))
-        elif topic == "/mission":
+        elif topic == topics.MISSION:
             if d.get("event") == "mission" and d.get("waypoints"):
                 pts = [[w[1], w[0], self.altitude if len(w) < 3 or w[2] is None else -w[2]] for w in d["waypoints"]]
                 rec.log("world/waypoints", rr.Points3D(pts, radii=0.12, colors=[[255, 60, 60]]))
             elif d.get("event") == "fence" and d.get("vertices_ne"):
                 ring = [[e, n, 0.0] for n, e in d["vertices_ne"]]
                 rec.log("world/fence", rr.LineStrips3D([ring + ring[:1]], colors=[[255, 200, 0]]), static=True)
-        elif topic == "/log":
+        elif topic == topics.LOG:
             rec.log("log", rr.TextLog(str(d.get("text", "")), level=str(d.get("level", "INFO")).upper()))
 
     def finish(self) -> None:

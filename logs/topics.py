@@ -10,6 +10,16 @@ The table of topics, fields and units is in logs/README.md; the JSON schemas are
 
 from __future__ import annotations
 
+# the topic names: use these, never the strings
+MAVLINK_IN = "/mavlink/in"  # every MAVLink message from the link (MAVLINK_SCHEMA)
+MAVLINK_OUT = "/mavlink/out"  # every MAVLink message the companion sent
+STATE = "/state"  # the state estimate of each control cycle
+COMMAND = "/command"  # what the companion commanded (attitude targets, holds)
+PLANNER_CYCLE = "/planner/cycle"  # the planner's cycle (status, timings, the plan every few cycles)
+MISSION = "/mission"  # mission events (waypoints, safety trips, episodes, fences)
+LOG = "/log"  # the companion's text log
+RECORDER = "/recorder"  # the recorder's own counters, at the end
+
 MAVLINK_SCHEMA = {
     "type": "object",
     "properties": {
@@ -23,14 +33,14 @@ MAVLINK_SCHEMA = {
 TIMED = {"t_vehicle_s": {"type": "number", "description": "vehicle time, s"}}
 
 TOPICS: dict[str, dict] = {
-    "/mavlink/in": MAVLINK_SCHEMA,
-    "/mavlink/out": MAVLINK_SCHEMA,
-    "/state": {
+    MAVLINK_IN: MAVLINK_SCHEMA,
+    MAVLINK_OUT: MAVLINK_SCHEMA,
+    STATE: {
         "type": "object",
         "properties": {**TIMED, "names": {"type": "array"}, "values": {"type": "array"}},
     },
-    "/command": {"type": "object", "properties": {**TIMED, "kind": {"type": "string"}, "fields": {"type": "object"}}},
-    "/planner/cycle": {
+    COMMAND: {"type": "object", "properties": {**TIMED, "kind": {"type": "string"}, "fields": {"type": "object"}}},
+    PLANNER_CYCLE: {
         "type": "object",
         "properties": {
             **TIMED,
@@ -51,7 +61,7 @@ TOPICS: dict[str, dict] = {
             "fence_margin_m": {"type": "number"},  # ... and of the fence rows
         },
     },
-    "/mission": {
+    MISSION: {
         "type": "object",
         "properties": {
             **TIMED,
@@ -61,8 +71,8 @@ TOPICS: dict[str, dict] = {
             "east_m": {"type": "number"},
         },
     },
-    "/log": {"type": "object", "properties": {**TIMED, "level": {"type": "string"}, "text": {"type": "string"}}},
-    "/recorder": {
+    LOG: {"type": "object", "properties": {**TIMED, "level": {"type": "string"}, "text": {"type": "string"}}},
+    RECORDER: {
         "type": "object",
         "properties": {**TIMED, "dropped": {"type": "integer"}, "written": {"type": "integer"}},
     },

@@ -22,6 +22,7 @@ from autopilot.geometry import quaternion_to_euler, to_heading_frame
 from autopilot.link.modes import COPTER_MODE_NAMES, GUIDED_MODES
 from autopilot.link.tlog import read_tlog
 from autopilot.vocabulary import QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
+from logs import topics
 from logs.reader import read_log
 
 GUIDED = {COPTER_MODE_NAMES[m] for m in GUIDED_MODES}
@@ -48,12 +49,12 @@ def _table(times, rows, dt_s: float) -> dict[str, np.ndarray]:
 def samples_from_mcap(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np.ndarray]:
     """The table of samples of a companion flight log (see the module docstring)."""
     states, commands = {}, {}
-    for m in read_log(path, topics=["/state", "/command"]):
+    for m in read_log(path, topics=[topics.STATE, topics.COMMAND]):
         d = m.data
         cycle = d.get("cycle")
         if cycle is None:
             continue
-        if m.topic == "/state":
+        if m.topic == topics.STATE:
             states[cycle] = d
         elif d.get("kind") == "attitude_target":
             commands[cycle] = d.get("fields", {})

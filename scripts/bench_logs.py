@@ -25,6 +25,7 @@ import numpy as np
 
 from autopilot.companion.service import planner_cycle_record
 from autopilot.link import mavlink
+from logs import topics
 from logs.recorder import Recorder
 
 
@@ -88,7 +89,7 @@ def main() -> None:
                         rec.record_mavlink("in", m, t)
                     rec.record_mavlink("out", target, t)
                     rec.record(
-                        "/state",
+                        topics.STATE,
                         {
                             "t_vehicle_s": t,
                             "cycle": k,
@@ -101,7 +102,7 @@ def main() -> None:
                         t,
                     )
                     rec.record(
-                        "/command",
+                        topics.COMMAND,
                         {
                             "t_vehicle_s": t,
                             "cycle": k,
@@ -111,7 +112,7 @@ def main() -> None:
                         t,
                     )
                     info = {"status": "optimal", "states": states.copy(), "actions": actions.copy(), "std": std.copy()}
-                    rec.record("/planner/cycle", planner_cycle_record(t, k, 10.0, info), t)
+                    rec.record(topics.PLANNER_CYCLE, planner_cycle_record(t, k, 10.0, info), t)
                     per_cycle.append(time.perf_counter() - t0)
                 drops += rec.dropped
             sizes.append((Path(tmp) / f"cycle{run}.mcap").stat().st_size / (args.cycles * 0.04))

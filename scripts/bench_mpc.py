@@ -33,6 +33,7 @@ from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.fitc import FitcSettings  # noqa: E402
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa: E402
+from autopilot.outcomes import PlanStatus  # noqa: E402
 from autopilot.vocabulary import POSITION, VX, VY, X, Y  # noqa: E402
 from sim.cartpole import CartPoleEnv  # noqa: E402
 from sim.reference_models import CartPoleModel, QuadLateralModel  # noqa: E402
@@ -74,7 +75,7 @@ def summarize(prefix: str, plans, X, A, problem, period_s, extra=None):
     cyc = np.array([p.total_s for p in plans]) * 1e3
     qp = np.array([p.qp_s for p in plans]) * 1e3
     qp_iters = [p.qp_iterations / p.qp_solves for p in plans if p.qp_solves]
-    status = {s: sum(p.status == s for p in plans) for s in ("optimal", "relaxed", "fallback")}
+    status = {str(s): sum(p.status == s for p in plans) for s in PlanStatus}
     out = {
         f"{prefix}cycle_ms_median": float(np.median(cyc)),
         f"{prefix}cycle_ms_p99": float(np.percentile(cyc, 99)),
@@ -181,7 +182,7 @@ def bench_quad_companion(args, model, truth, problem):
         "companion_quad_deadline_misses": int(np.sum(c > 40.0)),
         "companion_quad_waypoints_reached_per_run": reached / args.runs,
         "companion_quad_max_speed_mps": float(np.abs(X[:, 4:6]).max()),
-        "companion_quad_status_counts": {s: statuses.count(s) for s in ("optimal", "relaxed", "fallback")},
+        "companion_quad_status_counts": {str(s): statuses.count(s) for s in PlanStatus},
     }
 
 

@@ -23,6 +23,7 @@ from autopilot.control.disturbance import DisturbanceEstimator, UncertaintyMargi
 from autopilot.control.presets import waypoint_objective
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import to_heading_frame
+from autopilot.outcomes import PlanStatus
 from autopilot.vocabulary import POSITION, ROLL_TARGET, VELOCITY, VX, VY, X, Y
 
 
@@ -283,11 +284,11 @@ class WaypointController:
         a = plan.action
         # a fallback plan is the previous plan shifted: fine for a few cycles (the planner only ran
         # out of time once); persistent trouble -> the level hover target
-        self.fallbacks_in_row = self.fallbacks_in_row + 1 if plan.status == "fallback" else 0
+        self.fallbacks_in_row = self.fallbacks_in_row + 1 if plan.status == PlanStatus.FALLBACK else 0
         ok = self.fallbacks_in_row <= self.max_stale_cycles and np.all(np.isfinite(a))
         action = np.clip(a, pr.action_lower, pr.action_upper) if ok else np.zeros(2)
         message = plan.message
-        if plan.status == "fallback":
+        if plan.status == PlanStatus.FALLBACK:
             message += "; flying the previous plan" if ok else "; level hover target"
         std = None
         if hasattr(self.model, "std"):

@@ -20,6 +20,7 @@ from autopilot.companion.planning import planner_for
 from autopilot.geometry import distance_outside_polygon
 from autopilot.learning.check import CheckLimits, effectiveness, heldout_error, lengthscales
 from autopilot.learning.dynamics import DynamicsModel
+from autopilot.outcomes import PlanStatus
 from autopilot.vocabulary import POSITION, QUAD_STATES, VELOCITY
 
 CHECK_WAYPOINTS_M = ((2.0, 3.0), (-2.0, 3.0), (-2.0, -3.0), (2.0, -3.0))  # north, east from the start
@@ -48,8 +49,8 @@ def closed_loop(
         action, info = controller.step(QuadState(cycles * planner.problem.dt_s, x, 2.0, 0.0, 0.0), cycles)
         if controller.done:
             break
-        relaxed += info["status"] == "relaxed"
-        fallbacks += info["status"] == "fallback"
+        relaxed += info["status"] == PlanStatus.RELAXED
+        fallbacks += info["status"] == PlanStatus.FALLBACK
         x = model.step(x, np.asarray(action, dtype=float))
         if not np.all(np.isfinite(x)):
             break

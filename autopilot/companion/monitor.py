@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from autopilot.companion.missions import Fence
 from autopilot.geometry import from_heading_frame
+from autopilot.outcomes import PlanStatus
 from autopilot.vocabulary import PITCH, POSITION, QUAD_STATES, ROLL, TILT, VELOCITY, VX, VY, X, Y
 
 GRAVITY_MPS2 = 9.80665
@@ -140,7 +141,7 @@ class SafetyMonitor:
             if inside < 0.0:
                 where = "is outside" if self.fence.margin_m(n, e) < 0 else "would stop outside"
                 reasons.append(f"the vehicle {where} the fence ({-inside:.2f} m beyond at its stopping point)")
-        s["fallback"] = s["fallback"] + 1 if planner_status == "fallback" else 0
+        s["fallback"] = s["fallback"] + 1 if planner_status == PlanStatus.FALLBACK else 0
         if s["fallback"] >= lim.fallback_cycles:
             reasons.append(f"{s['fallback']} planner fallbacks in a row")
         if self.data_min is not None and self.data_max is not None:

@@ -33,6 +33,7 @@ from autopilot.companion.settings import FlightSettings, FlightSummary
 from autopilot.companion.status import VehicleStatus
 from autopilot.companion.streams import StreamKeeper
 from autopilot.vehicle import CommandRefused, CommandTimeout, Vehicle
+from logs import topics
 
 # /planner/cycle: the plan's trajectories (101 x 8 states, 100 x 2 actions, 100 x 8 std: 90 % of a
 # log) every PLAN_LOG_EVERY cycles and on every fallback; the action flown and the scalars every cycle
@@ -121,11 +122,11 @@ class Companion:
     def log(self, text: str, level: str = "info") -> None:
         self._say(text)
         if self.recorder is not None:
-            self.recorder.record("/log", {"t_vehicle_s": self.vehicle.time_s, "level": level, "text": text})
+            self.recorder.record(topics.LOG, {"t_vehicle_s": self.vehicle.time_s, "level": level, "text": text})
 
     def event(self, event: str, **fields) -> None:
         if self.recorder is not None:
-            self.recorder.record("/mission", {"t_vehicle_s": self.vehicle.time_s, "event": event, **fields})
+            self.recorder.record(topics.MISSION, {"t_vehicle_s": self.vehicle.time_s, "event": event, **fields})
 
     # -- before the flight -------------------------------------------------------------------
     async def prepare(self) -> None:
@@ -140,7 +141,7 @@ class Companion:
         self.vehicle.offboard.set_attitude(roll_rad, pitch_rad, yaw, thrust)
         if self.recorder is not None:
             self.recorder.record(
-                "/command",
+                topics.COMMAND,
                 {
                     "t_vehicle_s": self.vehicle.time_s,
                     "cycle": cycle,
@@ -251,7 +252,7 @@ class Companion:
             self.send_target(0.0, 0.0, climb_thrust(altitude - state.altitude_m, self.settings), cycle)
         if self.recorder is not None:
             self.recorder.record(
-                "/command",
+                topics.COMMAND,
                 {
                     "t_vehicle_s": self.vehicle.time_s,
                     "cycle": cycle,
@@ -304,7 +305,7 @@ class Companion:
         if rec is None:
             return
         rec.record(
-            "/state",
+            topics.STATE,
             {
                 "t_vehicle_s": state.t_s,
                 "cycle": cycle,
@@ -321,7 +322,7 @@ class Companion:
             state.t_s,
         )
         if info is not None:
-            rec.record("/planner/cycle", planner_cycle_record(state.t_s, cycle, compute_ms, info), state.t_s)
+            rec.record(topics.PLANNER_CYCLE, planner_cycle_record(state.t_s, cycle, compute_ms, info), state.t_s)
 
     # -- after the flight ---------------------------------------------------------------------
     async def land_and_disarm(self, timeout_s: float = 90.0) -> None:

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.outcomes import PlanStatus
 from autopilot.vocabulary import StateActionNames
 
 
@@ -178,7 +179,7 @@ class Plan:
 
     states: NDArray  # [T + 1, p] x_0 .. x_T
     actions: NDArray  # [T, q] a_0 .. a_{T-1}
-    status: str  # "optimal", "relaxed" or "fallback"
+    status: PlanStatus
     relaxed_stages: int = 0  # leading stages whose state constraints were relaxed (0 when optimal)
     violating_stages: int = 0  # of those, stages whose planned states actually leave the bounds
     soft: bool = False  # the L1 exact-penalty QP produced this plan

@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.control.problem import Objective, Plan, PlannerProblem
+from autopilot.outcomes import PlanStatus
 
 
 def rollout(model, x0: NDArray, actions: NDArray, disturbance: NDArray | None = None) -> NDArray:
@@ -47,4 +48,4 @@ class HoverPlanner:
             raise ValueError(f"state must be {self.problem.p} finite numbers, got {state!r}")
         A = np.tile(self.hover_action, (self.problem.horizon, 1))
         X = rollout(self.model, x0, A)
-        return Plan(states=X, actions=A, status="fallback", total_s=time.perf_counter() - t0, message="hover")
+        return Plan(states=X, actions=A, status=PlanStatus.FALLBACK, total_s=time.perf_counter() - t0, message="hover")

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from autopilot.control.problem import Objective, Plan, PlannerProblem, PlannerSettings
 from autopilot.control.rollout import rollout
 from autopilot.control.stagewise_qp import StagewiseQp
+from autopilot.outcomes import PlanStatus
 
 
 class SqpPlanner:
@@ -123,7 +124,8 @@ class SqpPlanner:
         if self.qp.objective is not resolved:  # also undoes an objective whose cycle raised
             self.qp.set_objective(resolved)
         stats = dict(sqp=0, qp_iters=0, qp_solves=0, lin_s=0.0, qp_s=0.0)
-        status, soft, step_norm, converged, deadline_hit, message = "optimal", False, math.nan, False, False, ""
+        status, message = PlanStatus.OPTIMAL, ""
+        soft, step_norm, converged, deadline_hit = False, math.nan, False, False
         defect_norm = math.nan
         any_accepted = False
         slack_stages = last_slack = 0
@@ -181,10 +183,10 @@ class SqpPlanner:
             t_fb = time.perf_counter()
             X = rollout(self.model, x0, A, d if disturbance is not None else None)
             self._fallback_s = max(0.8 * self._fallback_s, time.perf_counter() - t_fb)
-            status = "fallback"
+            status = PlanStatus.FALLBACK
             message = message or "deadline before any SQP iteration"
         elif soft or slack_stages > 0:
-            status = "relaxed"  # the plan leaves the hard constraints somewhere (as little as it can)
+            status = PlanStatus.RELAXED  # the plan leaves the hard constraints somewhere (as little as it can)
         A = np.clip(A, pr.action_lower, pr.action_upper)
 
         # Algorithm 1 line 12: next cycle keeps relaxed only the blocks whose states still
@@ -199,7 +201,7 @@ class SqpPlanner:
             states=X,
             actions=A,
             status=status,
-            relaxed_stages=relaxed if status == "relaxed" else 0,
+            relaxed_stages=relaxed if status == PlanStatus.RELAXED else 0,
             violating_stages=slack_stages,
             soft=soft,
             sqp_iterations=stats["sqp"],

@@ -20,6 +20,7 @@ from autopilot.control.problem import Objective, PlannerProblem, PlannerSettings
 from autopilot.control.sqp import SqpPlanner
 from autopilot.learning.dynamics import DynamicsLayout, DynamicsModel, train_dynamics
 from autopilot.learning.fitc import FitcSettings
+from autopilot.outcomes import PlanStatus
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,7 @@ class RlRcoAgent:
             plan = self.planner.plan(x, self.objective, deadline_s=self.settings.deadline_s)
             result.plan_s.append(plan.total_s)
             result.statuses[plan.status] = result.statuses.get(plan.status, 0) + 1
-            if plan.status == "fallback":
+            if plan.status == PlanStatus.FALLBACK:
                 result.fallback_reasons[plan.message] = result.fallback_reasons.get(plan.message, 0) + 1
             return plan.action
 

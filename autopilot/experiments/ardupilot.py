@@ -22,6 +22,7 @@ from autopilot.companion.training import load_training_table, train_from_logs
 from autopilot.experiments.pipeline import RECTANGLE
 from autopilot.learning.model_file import load_model
 from autopilot.learning.validation import multistep_rmse, split_episodes
+from logs import topics
 from logs.metrics import flight_metrics
 from logs.reader import read_log
 from sim.ardupilot import arducopter_process
@@ -131,15 +132,17 @@ def pass_metrics(fly_log: Path, first_model: Path) -> list[dict]:
     cuts = [
         i + 1
         for i, m in enumerate(records)
-        if m.topic == "/mission" and m.data.get("event") == "mission_complete" and m.data.get("waypoint_index", 0) > 0
+        if m.topic == topics.MISSION
+        and m.data.get("event") == "mission_complete"
+        and m.data.get("waypoint_index", 0) > 0
     ]
     cuts = cuts or [len(records)]
-    changes = [m.data["model"] for m in records if m.topic == "/mission" and m.data.get("event") == "model_changed"]
+    changes = [m.data["model"] for m in records if m.topic == topics.MISSION and m.data.get("event") == "model_changed"]
     models = [str(first_model)] + changes
     table = load_training_table(fly_log)
     out = []
     first_mission = next(
-        (i for i, m in enumerate(records) if m.topic == "/mission" and m.data.get("event") == "mission"), 0
+        (i for i, m in enumerate(records) if m.topic == topics.MISSION and m.data.get("event") == "mission"), 0
     )
     preamble = records[:first_mission]
     start = first_mission
@@ -159,7 +162,7 @@ def pass_metrics(fly_log: Path, first_model: Path) -> list[dict]:
 
 def _velocity_rmse(model, table: dict, records: list, start: int, cut: int) -> float | None:
     """The 25-step open-loop velocity RMSE of `model` on this pass's own flight (data it never saw)."""
-    times = [m.data["t_vehicle_s"] for m in records[start:cut] if m.topic == "/state"]
+    times = [m.data["t_vehicle_s"] for m in records[start:cut] if m.topic == topics.STATE]
     if len(times) < 30:
         return None
     keep = (table["t_vehicle_s"] >= times[0]) & (table["t_vehicle_s"] <= times[-1])

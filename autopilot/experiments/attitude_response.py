@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot.vocabulary import QUAD_DT_S
+from logs import topics
 from logs.reader import read_log
 
 AMPLITUDE_RAD = 0.15
@@ -72,13 +73,13 @@ def response_metrics(log) -> dict:
     """{"roll": {...}, "pitch": {...}} as described above."""
     att_t, att = [], []
     cmd_t, cmd = [], []
-    for m in read_log(log, topics=["/mavlink/in", "/command"]):
+    for m in read_log(log, topics=[topics.MAVLINK_IN, topics.COMMAND]):
         d = m.data
-        if m.topic == "/mavlink/in" and d.get("type") == "ATTITUDE":
+        if m.topic == topics.MAVLINK_IN and d.get("type") == "ATTITUDE":
             f = d["fields"]
             att_t.append(f["time_boot_ms"] / 1000.0)
             att.append((f["roll"], f["pitch"]))
-        elif m.topic == "/command" and d.get("kind") == "attitude_target":
+        elif m.topic == topics.COMMAND and d.get("kind") == "attitude_target":
             cmd_t.append(d["t_vehicle_s"])
             cmd.append((d["fields"]["roll_target_rad"], d["fields"]["pitch_target_rad"]))
     att_t, att, cmd_t, cmd = map(np.asarray, (att_t, att, cmd_t, cmd))
