@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 EARTH_RADIUS_M = 6378137.0  # WGS84 equatorial radius
+GRAVITY_MPS2 = 9.80665  # standard gravity (as ArduPilot's GRAVITY_MSS)
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -99,3 +100,19 @@ def distance_outside_polygon(vertices_ne, points_ne) -> np.ndarray:
     nearest = V + s[..., None] * E  # [n, k, 2]
     dist = np.linalg.norm(P[:, None, :] - nearest, axis=2).min(axis=1)
     return np.where(inside, 0.0, dist)
+
+
+def grown_polygon(vertices_ne, margin_m: float) -> np.ndarray:
+    """The vertices [k, 2] (north, east) of a convex polygon with every edge moved out by `margin_m`:
+    vertex i is where the offset lines of its two edges meet."""
+    V = np.asarray(vertices_ne, dtype=float)
+    E = np.roll(V, -1, axis=0) - V  # edge i: V[i] -> V[i + 1]
+    normals = np.stack([E[:, 1], -E[:, 0]], axis=1) / np.linalg.norm(E, axis=1, keepdims=True)
+    centre = V.mean(axis=0)
+    normals *= np.sign(np.einsum("ij,ij->i", normals, V - centre))[:, None]  # outwards
+    offsets = np.einsum("ij,ij->i", normals, V) + margin_m
+    out = []
+    for i in range(len(V)):
+        j = (i - 1) % len(V)
+        out.append(np.linalg.solve(np.array([normals[j], normals[i]]), np.array([offsets[j], offsets[i]])))
+    return np.asarray(out)

@@ -17,6 +17,11 @@ CARTPOLE_DT_S = 0.02  # the cart pole's step, s
 QUAD_STATES = ("roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m")
 QUAD_ACTIONS = ("roll_target_rad", "pitch_target_rad")
 QUAD_DT_S = 0.04  # the quadrotor's control period, s (25 Hz)
+# the paper's quadrotor mission: the rectangle's corners (north, east from the start, m) and the fence
+# around it (north min, max, east min, max, m) that README's example, the model check and the
+# experiments fly
+RECTANGLE_NE_M = ((2.0, 3.0), (-2.0, 3.0), (-2.0, -3.0), (2.0, -3.0))
+RECTANGLE_FENCE_M = (-3.0, 3.0, -4.0, 4.0)
 
 # indices into a quadrotor state vector (QUAD_STATES order)
 ROLL, PITCH, ROLL_RATE, PITCH_RATE, VX, VY, X, Y = range(8)

@@ -33,13 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.geometry import distance_outside_polygon, local_ne_e7
+from autopilot.geometry import GRAVITY_MPS2, distance_outside_polygon, local_ne_e7
 from autopilot.outcomes import PlanStatus
 from logs import topics
 from logs.reader import read_log
 from logs.topics import plan_ms
-
-GRAVITY_MPS2 = 9.80665
 
 
 def number(value) -> float:

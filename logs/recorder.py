@@ -131,12 +131,9 @@ class Recorder:
 
     def _flush(self) -> None:
         try:
-            # mcap's Writer closes a chunk only when it is full; its (private) finalizer closes the open
-            # one now, so what a crash loses is bounded in time, not in bytes (mcap is pinned below 2)
-            finalize = getattr(self._writer, "_Writer__finalize_chunk", None)
-            if finalize is not None:
-                finalize()
-            self._file.flush()
+            # the open chunk closed and written now (mcap >= 1.5: Writer.flush), so what a crash loses
+            # is bounded in time, not in bytes
+            self._writer.flush()
         except OSError as e:
             self.error = e
 

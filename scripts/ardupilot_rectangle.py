@@ -25,6 +25,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from autopilot.experiments.ardupilot import run_ardupilot_rectangle, worst  # noqa: E402
+from autopilot.experiments.progress import log_lines  # noqa: E402
 from sim.ardupilot import find_arducopter  # noqa: E402
 
 
@@ -50,11 +51,11 @@ def main() -> int:
     if not seeds or (wind is not None and len(wind) != 2) or args.episodes < 1:
         print("ardupilot_rectangle: give at least one seed, --wind N,E and --episodes >= 1", file=sys.stderr)
         return 2
-    say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+    log_lines(flights=False)
     runs = []
     for s in seeds:
-        r = run_ardupilot_rectangle(args.out / f"seed{s}", s, args.collect, wind=wind, instance=args.instance, say=say)
-        say(f"[seed {s}] {json.dumps(r['passes'][0])}")
+        r = run_ardupilot_rectangle(args.out / f"seed{s}", s, args.collect, wind=wind, instance=args.instance)
+        print(f"[seed {s}] {json.dumps(r['passes'][0])}", file=sys.stderr, flush=True)
         runs.append(r)
     out = {"seeds": [dict(seed=r["seed"], **r["passes"][0]) for r in runs], "wind": wind}
     out["worst"] = worst(out["seeds"])
@@ -68,7 +69,6 @@ def main() -> int:
             instance=args.instance,
             model=Path(first["model"]),
             training_logs=(Path(first["logs"]["collect"]),),
-            say=say,
         )
         out["episodes"] = e["passes"]
         out["episodes_result"] = e["result"]

@@ -17,9 +17,10 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from autopilot.companion.flight import fly_once  # noqa: E402
+from autopilot.companion.session import run_flight  # noqa: E402
 from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.experiments.attitude_response import ScriptedTargets, response_metrics, response_sequence  # noqa: E402
+from autopilot.outcomes import FlightResult  # noqa: E402
 from sim.ardupilot import arducopter_process, find_arducopter  # noqa: E402
 from sim.process import sitl_process  # noqa: E402
 
@@ -27,9 +28,9 @@ from sim.process import sitl_process  # noqa: E402
 def fly_sequence(url: str, log: Path, seed: int) -> dict:
     settings = FlightSettings()
     sequence = response_sequence(seed)
-    make = lambda c: ScriptedTargets(sequence, settings.altitude_m)  # noqa: E731
-    summary, _ = asyncio.run(fly_once(url, settings, log, make, say=lambda m: None, rerun="none"))
-    if summary.result != "complete":
+    make = lambda heading_rad, mission: ScriptedTargets(sequence, settings.altitude_m)  # noqa: E731
+    summary, _ = asyncio.run(run_flight(url, settings, log, make_controller=make))
+    if summary.result != FlightResult.COMPLETE:
         raise RuntimeError(f"the response flight ended early: {summary.result}")
     return response_metrics(log)
 

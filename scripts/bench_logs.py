@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.companion.service import planner_cycle_record
+from autopilot.companion.journal import planner_cycle_record
 from autopilot.link import mavlink
 from logs import topics
 from logs.recorder import Recorder

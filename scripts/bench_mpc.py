@@ -33,12 +33,12 @@ from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.fitc import FitcSettings  # noqa: E402
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa: E402
-from autopilot.outcomes import PlanStatus  # noqa: E402
-from autopilot.vocabulary import POSITION, VX, VY, X, Y  # noqa: E402
+from autopilot.outcomes import AtEnd, PlanStatus
+from autopilot.vocabulary import POSITION, QUAD_DT_S, RECTANGLE_NE_M, VX, VY, X, Y  # noqa: E402  # noqa: E402
 from sim.cartpole import CartPoleEnv  # noqa: E402
 from sim.reference_models import CartPoleModel, QuadLateralModel  # noqa: E402
 
-WAYPOINTS = [(2.0, 3.0), (-2.0, 3.0), (-2.0, -3.0), (2.0, -3.0)]
+WAYPOINTS = list(RECTANGLE_NE_M)
 
 
 def log(msg: str) -> None:
@@ -101,7 +101,7 @@ def quad_excitation(truth: QuadLateralModel, n: int, seed: int):
     x, ou = np.zeros(8), np.zeros(2)
     X, A, Xn = [], [], []
     for _ in range(n):
-        ou += -ou * 0.04 / 1.0 + 0.12 * np.sqrt(0.04) * rng.normal(size=2)
+        ou += -ou * QUAD_DT_S / 1.0 + 0.12 * np.sqrt(QUAD_DT_S) * rng.normal(size=2)
         v_des = np.clip(-0.4 * x[POSITION], -0.9, 0.9)
         pilot = np.array([0.25 * (v_des[1] - x[VY]), -0.25 * (v_des[0] - x[VX])])
         a = np.clip(pilot + ou, -0.3, 0.3)
@@ -134,7 +134,7 @@ def bench_quad(args, prefix, model, truth, problem):
         planner = SqpPlanner(problem, model)
         objective_at, state = waypoint_follower()
         X, A, p, _ = closed_loop(
-            planner, truth, problem, np.zeros(8), objective_at, args.quad_cycles, 0.04, args.budget * 0.04
+            planner, truth, problem, np.zeros(8), objective_at, args.quad_cycles, QUAD_DT_S, args.budget * QUAD_DT_S
         )
         plans += p
         Xs.append(X)
@@ -146,7 +146,7 @@ def bench_quad(args, prefix, model, truth, problem):
         f"{prefix}quad_waypoints_reached_per_run": reached / args.runs,
         f"{prefix}quad_max_speed_mps": float(np.abs(X[:, 4:6]).max()),
     }
-    return summarize(f"{prefix}quad_", plans, X, A, problem, 0.04, extra)
+    return summarize(f"{prefix}quad_", plans, X, A, problem, QUAD_DT_S, extra)
 
 
 def bench_quad_companion(args, model, truth, problem):
@@ -162,11 +162,13 @@ def bench_quad_companion(args, model, truth, problem):
     for r in range(args.runs):
         mission = [Waypoint(n, e) for n, e in WAYPOINTS] * 10  # heading 0: x north, y east
         planner = SqpPlanner(problem, model)
-        controller = WaypointController(planner, mission, 0.0, 2.0, "hover", budget_s=args.budget * 0.04, model=model)
+        controller = WaypointController(
+            planner, mission, 0.0, 2.0, AtEnd.HOVER, budget_s=args.budget * QUAD_DT_S, model=model
+        )
         x, traj = np.zeros(8), [np.zeros(8)]
         for k in range(args.quad_cycles):
             t0 = time.perf_counter()
-            (roll, pitch), info = controller.step(QuadState(0.04 * k, x, 2.0, 0.0, 0.0), k)
+            (roll, pitch), info = controller.step(QuadState(QUAD_DT_S * k, x, 2.0, 0.0, 0.0), k)
             cycle_s.append(time.perf_counter() - t0)
             statuses.append(info["status"])
             x = truth.predict(x[None], np.array([[roll, pitch]]))[0]

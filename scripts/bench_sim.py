@@ -55,7 +55,7 @@ async def measure(url: str, seconds: float) -> dict:
         excursion = 0.0
         wall0 = None
         queue: asyncio.Queue = asyncio.Queue()
-        vehicle.observers.append(lambda d, m: d == "in" and m.get_type() in counts and queue.put_nowait(m))
+        vehicle.taps.append(lambda d, m: d == "in" and m.get_type() in counts and queue.put_nowait(m))
         while True:
             msg = await asyncio.wait_for(queue.get(), 10)
             kind = msg.get_type()

@@ -28,6 +28,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from autopilot.experiments.pipeline import RECTANGLE, run_pipeline  # noqa: E402
+from autopilot.experiments.progress import log_lines  # noqa: E402
 from logs.figures import flight_series, plot_flight  # noqa: E402
 from logs.reader import read_log  # noqa: E402
 
@@ -67,7 +68,7 @@ def main() -> int:
         faults += ["--loss", str(args.loss)]
     if args.latency:
         faults += ["--latency", str(args.latency)]
-    say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+    log_lines()
     training = {k: v for k, v in (("objective", args.objective), ("prior_mean", args.prior_mean)) if v is not None}
     r = run_pipeline(
         args.out,
@@ -75,7 +76,6 @@ def main() -> int:
         args.restarts,
         args.seed,
         sim_args,
-        say=say,
         training=training,
         link_faults=faults,
         progress=True,

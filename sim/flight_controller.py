@@ -16,11 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.geometry import wrap_pi
+from autopilot.geometry import GRAVITY_MPS2, wrap_pi
 from autopilot.link.modes import COPTER_MODES, GUIDED_MODES, mode_name
 from sim.quadrotor_fdm import MOTOR_YAW_SIGN, QuadrotorParams, VehicleTruth
 
-GRAVITY_MPS2 = 9.80665
 STABILIZE, ALT_HOLD, GUIDED, LAND, BRAKE, GUIDED_NOGPS = (
     COPTER_MODES[name] for name in ("STABILIZE", "ALT_HOLD", "GUIDED", "LAND", "BRAKE", "GUIDED_NOGPS")
 )

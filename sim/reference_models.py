@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.geometry import GRAVITY_MPS2
 from autopilot.vocabulary import (
     CARTPOLE_ACTIONS,
     CARTPOLE_STATES,
@@ -28,8 +29,6 @@ from autopilot.vocabulary import (
     VY,
 )
 from sim.cartpole import CartPoleParams, cartpole_derivatives
-
-GRAVITY_MPS2 = 9.81
 
 
 class AnalyticModel:

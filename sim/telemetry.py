@@ -11,10 +11,10 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from autopilot.geometry import euler_to_quaternion, offset_latlon
+from autopilot.geometry import GRAVITY_MPS2, euler_to_quaternion, offset_latlon
 from autopilot.link import mavlink
 from sim.fence import Fence
-from sim.flight_controller import GRAVITY_MPS2, FlightController
+from sim.flight_controller import FlightController
 from sim.quadrotor_fdm import QuadrotorParams, VehicleTruth
 
 M = mavlink  # the dialect

@@ -6,6 +6,7 @@ Nothing imports this package; it imports everything (the top of the dependency r
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 
@@ -45,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     from autopilot.vehicle import VehicleError
 
     args.parser, args.argv = parser, argv  # for --config (re-parsing with a file's defaults)
+    console_log()
     try:
         return runs[args.command](args) or 0
     except (ValueError, FileNotFoundError, VehicleError) as e:
@@ -53,3 +55,14 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"autopilot {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def console_log() -> None:
+    """The companion's log lines (logger "autopilot") on standard output, as they happen."""
+    logger = logging.getLogger("autopilot")
+    if not any(getattr(h, "console", False) for h in logger.handlers):
+        handler = logging.StreamHandler(sys.stdout)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        handler.console = True
+        logger.addHandler(handler)
+    logger.setLevel(logging.INFO)

@@ -12,6 +12,8 @@ import sys
 import tomllib
 from pathlib import Path
 
+from autopilot.outcomes import AtEnd, FlightResult
+
 
 def _common(p: argparse.ArgumentParser) -> None:
     add = p.add_argument
@@ -159,8 +161,7 @@ def settings_from_args(args):
 
 
 def run(args) -> int:
-    from autopilot.companion.flight import collect, default_log_path, fly
-    from autopilot.companion.missions import check_mission, load_plan, parse_fence, parse_waypoint
+    from autopilot.companion.flight import collect, default_log_path
 
     if args.config is not None:
         args = _apply_config(args.parser, _SUBPARSERS[args.command], args.argv, args)
@@ -175,65 +176,49 @@ def run(args) -> int:
                 args.connect, settings, args.duration, log_path, args.seed, rerun=args.rerun, progress=progress
             )
     else:
-        waypoints = [parse_waypoint(w) for w in args.waypoint]
-        fence = parse_fence(args.fence) if args.fence else None
-        at_end = args.at_end
-        if args.plan is not None:
-            plan_wps, plan_fence, lands = load_plan(args.plan)
-            waypoints += plan_wps
-            fence = fence or plan_fence
-            at_end = "land" if lands else at_end
-        if args.vehicle_mission:
-            if waypoints:
-                raise ValueError("--vehicle-mission flies the vehicle's mission: give no --waypoint or --plan")
-            waypoints = None
-        elif not waypoints:
-            raise ValueError("no mission: give --waypoint N,E[,D] (repeatable), --plan FILE.plan or --vehicle-mission")
-        else:
-            check_mission(waypoints, fence, max_distance_m=args.max_distance)  # before anything connects or arms
-        if args.model is None:
-            raise ValueError("--model is required (train one with `autopilot train LOG --preset quadrotor`)")
-        from autopilot.companion.model_check import refusal
-        from autopilot.learning.model_file import load_model
-
-        model = load_model(args.model)
-        reason = refusal(model)
-        if reason is not None and not args.force:
-            raise ValueError(f"{args.model}: {reason}. Not flying it (--force flies it anyway)")
-        if reason is not None:
-            print(f"warning: {args.model}: {reason}; flying it anyway (--force)")
-        summary, path = fly(
-            args.connect,
-            settings,
-            model,
-            waypoints,
-            log_path,
-            fence,
-            at_end,
-            episodes=args.episodes,
-            training_logs=tuple(args.train_log),
-            rerun=args.rerun,
-            force=args.force,
-            max_distance_m=args.max_distance,
-            vehicle_fence=not args.keep_vehicle_fence,
-            model_name=str(args.model),
-        )
+        summary, path = _fly(args, settings, log_path)
     print(json.dumps(summary.as_dict()))
-    if summary.result == "complete":
+    if summary.result == FlightResult.COMPLETE:
         return 0
-    print(
-        f"autopilot {args.command}: the flight ended early: {RESULTS.get(summary.result, summary.result)}",
-        file=sys.stderr,
-    )
+    print(f"autopilot {args.command}: the flight ended early: {summary.result.in_words}", file=sys.stderr)
     return 1
 
 
-RESULTS = {  # a flight summary's result, in the user's words
-    "stopped": "stopped by Ctrl-C or SIGTERM (landed)",
-    "pilot": "the pilot changed the mode (the pilot has the vehicle; not landed by the companion)",
-    "timeout": "a waypoint was not reached in time (landed)",
-    "safety": "the safety monitor tripped twice (landed)",
-    "link_lost": "the link to the vehicle was lost (the vehicle's failsafe has it)",
-    "disarmed": "the vehicle disarmed",
-    "not flown": "the flight did not start",
-}
+def _fly(args, settings, log_path):
+    """`autopilot fly`: the mission from --waypoint, --plan or the vehicle, checked before connecting."""
+    from autopilot.companion.flight import fly
+    from autopilot.companion.missions import Mission, load_plan, parse_fence, parse_waypoint
+    from autopilot.learning.model_file import load_model
+
+    waypoints = [parse_waypoint(w) for w in args.waypoint]
+    fence = parse_fence(args.fence) if args.fence else None
+    at_end = args.at_end
+    if args.plan is not None:
+        plan_wps, plan_fence, lands = load_plan(args.plan)
+        waypoints += plan_wps
+        fence = fence or plan_fence
+        at_end = AtEnd.LAND if lands else at_end
+    if args.vehicle_mission:
+        if waypoints:
+            raise ValueError("--vehicle-mission flies the vehicle's mission: give no --waypoint or --plan")
+        waypoints = None
+    elif not waypoints:
+        raise ValueError("no mission: give --waypoint N,E[,D] (repeatable), --plan FILE.plan or --vehicle-mission")
+    mission = Mission(waypoints, fence, at_end, args.max_distance)
+    if waypoints is not None:
+        mission.check()  # before anything connects or arms (and before the model is read)
+    if args.model is None:
+        raise ValueError("--model is required (train one with `autopilot train LOG --preset quadrotor`)")
+    return fly(
+        args.connect,
+        settings,
+        load_model(args.model),
+        mission,
+        log_path,
+        episodes=args.episodes,
+        training_logs=tuple(args.train_log),
+        rerun=args.rerun,
+        force=args.force,
+        vehicle_fence=not args.keep_vehicle_fence,
+        model_name=str(args.model),
+    )

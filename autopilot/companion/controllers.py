@@ -1,9 +1,9 @@
-"""What the companion's loop asks each cycle: `step(state, cycle) -> ((roll_rad, pitch_rad), info)`.
+"""What the companion's loop asks each cycle: `step(state, cycle) -> ((roll_rad, pitch_rad), report)`.
 
 - `ExcitationPilot` (for `autopilot collect`): smooth random attitude targets inside a safe box,
-  like a pilot keeping a drone in a room; info is None (no planner).
+  like a pilot keeping a drone in a room; the report is None (no planner).
 - `WaypointController` (for `autopilot fly`): the learned-GP MPC (Algorithm 1) flying waypoints
-  in the heading frame; info is the planner cycle for the log.
+  in the heading frame; the report is the planner's cycle (`CycleReport`) for the loop and the log.
 
 - `HoldUntil`: another controller until a future is done (hovering while models are re-learned).
 
@@ -13,9 +13,11 @@ Each is a `Controller` (the protocol below).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from autopilot.companion.estimate import QuadState
 from autopilot.companion.missions import Waypoint
@@ -23,22 +25,48 @@ from autopilot.control.disturbance import DisturbanceEstimator, UncertaintyMargi
 from autopilot.control.presets import waypoint_objective
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import to_heading_frame
-from autopilot.outcomes import PlanStatus
-from autopilot.vocabulary import POSITION, ROLL_TARGET, VELOCITY, VX, VY, X, Y
+from autopilot.outcomes import AtEnd, FlightResult, PlanStatus
+from autopilot.vocabulary import POSITION, QUAD_DT_S, ROLL_TARGET, VELOCITY, VX, VY, X, Y
+
+
+@dataclass(frozen=True)
+class CycleReport:
+    """What the planner did in one cycle: the loop counts it, the journal logs it (/planner/cycle)."""
+
+    status: PlanStatus
+    message: str = ""  # why a fallback or relaxation happened
+    level_hover: bool = False  # persistent trouble: the level target was flown instead of the plan
+    waypoint_index: int = 0
+    relaxed_stages: int = 0
+    violating_stages: int = 0
+    soft: bool = False
+    sqp_iterations: int = 0
+    qp_iterations: int = 0
+    qp_solves: int = 0
+    plan_ms: float = 0.0  # the planner's share of the cycle, wall ms
+    qp_ms: float = 0.0
+    linearize_ms: float = 0.0
+    deadline_hit: bool = False
+    states: NDArray | None = None  # [T + 1, 8] the plan
+    actions: NDArray | None = None  # [T, 2]
+    std: NDArray | None = None  # [T, 8] the model's latent std along the plan
+    disturbance_mps2: list[float] | None = None  # the offset-free correction on vx, vy, as an acceleration
+    speed_margin_mps: float = 0.0  # the largest uncertainty tightening of the box
+    fence_margin_m: float = 0.0  # ... and of the fence rows
 
 
 class Controller(Protocol):
     """What the companion's loop asks every control cycle."""
 
     done: bool  # the loop ends when this turns true
-    result: str  # why it ended: complete | timeout (the flight summary's result)
+    result: FlightResult  # why it ended: complete or timeout
 
     @property
     def altitude_m(self) -> float | None:
         """The altitude above home the loop holds now (None: the flight altitude)."""
 
-    def step(self, state: QuadState, cycle: int) -> tuple[tuple[float, float], dict | None]:
-        """((roll_target_rad, pitch_target_rad), info for the log, or None when nothing planned)."""
+    def step(self, state: QuadState, cycle: int) -> tuple[tuple[float, float], CycleReport | None]:
+        """((roll_target_rad, pitch_target_rad), the planner's report, or None when nothing planned)."""
 
     def resume(self) -> None:
         """Start over from the current state (after a link loss)."""
@@ -57,7 +85,7 @@ class ExcitationPilot:
         duration_s: float,
         altitude_m: float,
         seed: int = 0,
-        period_s: float = 0.04,
+        period_s: float = QUAD_DT_S,
         max_tilt_rad: float = 0.3,
         max_speed_mps: float = 0.9,
         tau_s: float = 1.0,
@@ -74,7 +102,7 @@ class ExcitationPilot:
         self.ou = np.zeros(2)
         self.t0: float | None = None
         self.done = False
-        self.result = "complete"
+        self.result = FlightResult.COMPLETE
         self.samples = 0
         self.on_step = on_step  # called as on_step(vehicle seconds flown, samples) every cycle (progress)
 
@@ -141,7 +169,7 @@ class WaypointController:
         waypoints: list[Waypoint],
         heading_rad: float,
         altitude_m: float,
-        at_end: str = "land",
+        at_end: AtEnd = AtEnd.LAND,
         tolerance_m: float = 0.1,
         budget_s: float = 0.03,
         model=None,
@@ -153,8 +181,9 @@ class WaypointController:
         offset_free: bool = True,
         margins: UncertaintyMargins | None = UncertaintyMargins(),
     ) -> None:
-        if at_end not in ("land", "hover"):
+        if at_end not in tuple(AtEnd):
             raise ValueError(f"--at-end must be land or hover, got {at_end!r}")
+        at_end = AtEnd(at_end)
         self.planner, self.heading_rad, self.default_altitude_m = planner, heading_rad, altitude_m
         self.at_end, self.tolerance_m, self.budget_s = at_end, tolerance_m, budget_s
         self.model = model if model is not None else planner.model
@@ -191,7 +220,7 @@ class WaypointController:
         self._near_index: int | None = None  # the waypoint whose near objective is flown
         self.finished = False
         self.done = False
-        self.result = "complete"
+        self.result = FlightResult.COMPLETE
         self._leg_start_s: float | None = None  # vehicle time the current leg began
         self._events.append(
             (
@@ -240,7 +269,7 @@ class WaypointController:
             self._leg_start_s = state.t_s
         if not self.finished and state.t_s - self._leg_start_s > self.max_leg_s:
             self._events.append(("waypoint_timeout", {"waypoint_index": self.index}))
-            self.result, self.done = "timeout", True  # never circle forever: land
+            self.result, self.done = FlightResult.TIMEOUT, True  # never circle forever: land
         tx, ty = self.targets[self.index]
         if not self.finished and math.hypot(x[X] - tx, x[Y] - ty) < self.tolerance_m:
             w = self.waypoints[self.index]
@@ -257,7 +286,7 @@ class WaypointController:
             else:
                 self.finished = True
                 self._events.append(("mission_complete", {"waypoint_index": self.index}))
-                self.done = self.at_end == "land"
+                self.done = self.at_end == AtEnd.LAND
         d = self.disturbance.update(x) if self.disturbance is not None else None
         state_margin = row_margin = None
         if self.margins is not None and self._sigma is not None:
@@ -279,7 +308,7 @@ class WaypointController:
             )
         except ValueError as e:  # a non-finite model output: never fly on it
             self.reset_estimates()
-            return (0.0, 0.0), {"status": "fallback", "message": f"planner refused: {e}"}
+            return (0.0, 0.0), CycleReport(PlanStatus.FALLBACK, f"planner refused: {e}")
         pr = self.problem
         a = plan.action
         # a fallback plan is the previous plan shifted: fine for a few cycles (the planner only ran
@@ -296,30 +325,29 @@ class WaypointController:
             self._sigma = np.vstack([std[1:], std[-1:]])  # next cycle's plan starts one step later
         if self.disturbance is not None:
             self.disturbance.predicted(self.model.predict(x[None, :], action[None, :])[0])
-        info = {
-            "status": plan.status,
-            "message": message,
-            "level_hover": not ok,
-            "waypoint_index": self.index,
-            "relaxed_stages": plan.relaxed_stages,
-            "violating_stages": plan.violating_stages,
-            "soft": plan.soft,
-            "sqp_iterations": plan.sqp_iterations,
-            "qp_iterations": plan.qp_iterations,
-            "qp_solves": plan.qp_solves,
-            "plan_ms": plan.total_s * 1e3,
-            "qp_ms": plan.qp_s * 1e3,
-            "linearize_ms": plan.linearize_s * 1e3,
-            "deadline_hit": plan.deadline_hit,
-            "states": plan.states.copy(),
-            "actions": plan.actions.copy(),
-            "std": std,
-            # the offset-free correction on vx, vy (as an acceleration) and the largest extra tightening
-            "disturbance_mps2": None if d is None else [float(d[VX]) / pr.dt_s, float(d[VY]) / pr.dt_s],
-            "speed_margin_mps": 0.0 if state_margin is None else float(state_margin[:, VELOCITY].max()),
-            "fence_margin_m": 0.0 if row_margin is None else float(row_margin.max()),
-        }
-        return (float(action[0]), float(action[1])), info
+        report = CycleReport(
+            status=plan.status,
+            message=message,
+            level_hover=not ok,
+            waypoint_index=self.index,
+            relaxed_stages=plan.relaxed_stages,
+            violating_stages=plan.violating_stages,
+            soft=plan.soft,
+            sqp_iterations=plan.sqp_iterations,
+            qp_iterations=plan.qp_iterations,
+            qp_solves=plan.qp_solves,
+            plan_ms=plan.total_s * 1e3,
+            qp_ms=plan.qp_s * 1e3,
+            linearize_ms=plan.linearize_s * 1e3,
+            deadline_hit=plan.deadline_hit,
+            states=plan.states.copy(),
+            actions=plan.actions.copy(),
+            std=std,
+            disturbance_mps2=None if d is None else [float(d[VX]) / pr.dt_s, float(d[VY]) / pr.dt_s],
+            speed_margin_mps=0.0 if state_margin is None else float(state_margin[:, VELOCITY].max()),
+            fence_margin_m=0.0 if row_margin is None else float(row_margin.max()),
+        )
+        return (float(action[0]), float(action[1])), report
 
 
 class HoldUntil:
@@ -327,7 +355,7 @@ class HoldUntil:
 
     def __init__(self, controller: Controller, future) -> None:
         self.controller, self.future = controller, future
-        self.result = "complete"
+        self.result = FlightResult.COMPLETE
 
     @property
     def done(self) -> bool:

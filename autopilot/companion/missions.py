@@ -10,8 +10,9 @@ places them). Every error names the file and item.
 from __future__ import annotations
 
 import json
+import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,13 +20,17 @@ from numpy.typing import NDArray
 
 from autopilot.geometry import local_ne, local_ne_e7
 from autopilot.link import mavlink as M  # noqa: N812  (the dialect as ArduPilot code calls it)
+from autopilot.outcomes import AtEnd
+from autopilot.vehicle.mission import MissionItem
 
+log = logging.getLogger(__name__)
+
+# the commands of a QGroundControl .plan file (MAVLink's MAV_CMD numbers) the companion flies
 MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = (
     M.MAV_CMD_NAV_WAYPOINT,
     M.MAV_CMD_NAV_LAND,
     M.MAV_CMD_NAV_TAKEOFF,
 )
-RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
 @dataclass(frozen=True)
@@ -201,15 +206,15 @@ def default_fence(waypoints: list[Waypoint], margin_m: float = DEFAULT_FENCE_MAR
     return Fence.box(min(n) - margin_m, max(n) + margin_m, min(e) - margin_m, max(e) + margin_m)
 
 
-def waypoints_from_items(items: list, home_e7: tuple[float, float]) -> list[Waypoint]:
+def waypoints_from_items(items: list[MissionItem], home_e7: tuple[float, float]) -> list[Waypoint]:
     """NAV_WAYPOINT items to waypoints; raises ValueError on an item it cannot fly."""
     out = []
     for it in items:
-        if it.seq == 0:
-            continue  # ArduPilot's convention: item 0 is home
-        if it.command != MAV_CMD_NAV_WAYPOINT:
+        if it.is_home:
+            continue
+        if not it.is_waypoint:
             continue  # takeoff, land, speed changes: the companion does those itself
-        if it.frame not in RELATIVE_FRAMES:
+        if not it.relative_altitude:
             raise ValueError(f"mission item {it.seq}: frame {it.frame} (only altitude relative to home is supported)")
         if not all(math.isfinite(float(v)) for v in (it.x, it.y, it.z)):
             raise ValueError(f"mission item {it.seq}: a coordinate is not a finite number")
@@ -218,3 +223,39 @@ def waypoints_from_items(items: list, home_e7: tuple[float, float]) -> list[Wayp
     if not out:
         raise ValueError("the mission has no NAV_WAYPOINT items")
     return out
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A waypoint mission to fly: its waypoints (None: the vehicle's own, downloaded before arming),
+    its fence (None: the default box around home and the waypoints), what follows the last waypoint,
+    and how far from home a waypoint may be (None: no limit)."""
+
+    waypoints: tuple[Waypoint, ...] | None
+    fence: Fence | None = None
+    at_end: AtEnd = AtEnd.LAND
+    max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M
+
+    def __post_init__(self) -> None:
+        if self.waypoints is not None:
+            object.__setattr__(self, "waypoints", tuple(self.waypoints))
+        object.__setattr__(self, "at_end", AtEnd(self.at_end))
+
+    def check(self, waypoints=None) -> None:
+        """ValueError when the mission (or `waypoints`, a change of it) cannot be flown (`check_mission`)."""
+        check_mission(
+            list(waypoints if waypoints is not None else self.waypoints), self.fence, max_distance_m=self.max_distance_m
+        )
+
+    def fenced(self) -> Mission:
+        """This mission, checked, with its fence: the default one when none was given (announced)."""
+        self.check()
+        if self.fence is not None:
+            return self
+        fence = default_fence(list(self.waypoints))
+        n0, n1, e0, e1 = fence.vertices[:, 0].min(), fence.vertices[:, 0].max(), *fence.vertices[[0, 2], 1]
+        log.info("no fence given: flying inside the default fence N %g..%g m, E %g..%g m from home", n0, n1, e0, e1)
+        return replace(self, fence=fence)
+
+    def with_waypoints(self, waypoints: list[Waypoint]) -> Mission:
+        return replace(self, waypoints=tuple(waypoints))

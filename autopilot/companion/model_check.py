@@ -20,11 +20,11 @@ from autopilot.companion.planning import planner_for
 from autopilot.geometry import distance_outside_polygon
 from autopilot.learning.check import CheckLimits, effectiveness, heldout_error, lengthscales
 from autopilot.learning.dynamics import DynamicsModel
-from autopilot.outcomes import PlanStatus
-from autopilot.vocabulary import POSITION, QUAD_STATES, VELOCITY
+from autopilot.outcomes import AtEnd, PlanStatus
+from autopilot.vocabulary import POSITION, QUAD_STATES, RECTANGLE_FENCE_M, RECTANGLE_NE_M, VELOCITY
 
-CHECK_WAYPOINTS_M = ((2.0, 3.0), (-2.0, 3.0), (-2.0, -3.0), (2.0, -3.0))  # north, east from the start
-CHECK_FENCE_M = (-3.0, 3.0, -4.0, 4.0)  # north min, max, east min, max
+CHECK_WAYPOINTS_M = RECTANGLE_NE_M  # north, east from the start
+CHECK_FENCE_M = RECTANGLE_FENCE_M  # north min, max, east min, max
 SPEED_TOLERANCE_MPS = 0.05  # above the 1 m/s box, as the flight tests allow
 
 
@@ -42,15 +42,15 @@ def closed_loop(
     fence = Fence.box(*fence_m)
     planner = planner_for(model, 0.0, fence, speed_limit_mps=speed_limit_mps)
     mission = [Waypoint(n, e) for n, e in waypoints_m]
-    controller = WaypointController(planner, mission, 0.0, 2.0, "land", tolerance_m, budget_s=None, model=model)
+    controller = WaypointController(planner, mission, 0.0, 2.0, AtEnd.LAND, tolerance_m, budget_s=None, model=model)
     x = np.zeros(len(QUAD_STATES))
     max_speed, outside, relaxed, fallbacks, cycles = 0.0, 0.0, 0, 0, 0
     for cycles in range(1, max_cycles + 1):  # noqa: B007  (the count is reported)
-        action, info = controller.step(QuadState(cycles * planner.problem.dt_s, x, 2.0, 0.0, 0.0), cycles)
+        action, report = controller.step(QuadState(cycles * planner.problem.dt_s, x, 2.0, 0.0, 0.0), cycles)
         if controller.done:
             break
-        relaxed += info["status"] == PlanStatus.RELAXED
-        fallbacks += info["status"] == PlanStatus.FALLBACK
+        relaxed += report.status == PlanStatus.RELAXED
+        fallbacks += report.status == PlanStatus.FALLBACK
         x = model.step(x, np.asarray(action, dtype=float))
         if not np.all(np.isfinite(x)):
             break

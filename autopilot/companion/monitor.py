@@ -34,11 +34,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.companion.missions import Fence
-from autopilot.geometry import from_heading_frame
-from autopilot.outcomes import PlanStatus
+from autopilot.geometry import GRAVITY_MPS2, from_heading_frame
+from autopilot.outcomes import PlanStatus, SafetyAction
 from autopilot.vocabulary import PITCH, POSITION, QUAD_STATES, ROLL, TILT, VELOCITY, VX, VY, X, Y
-
-GRAVITY_MPS2 = 9.80665
 
 
 @dataclass(frozen=True)
@@ -64,7 +62,7 @@ class MonitorLimits:
 class Verdict:
     """What the loop does this cycle: fly the controller, hold, or land; and why."""
 
-    action: str  # "fly" | "hold" | "land"
+    action: SafetyAction
     reason: str = ""
     tripped: bool = False  # this cycle started a hold (or the landing)
     cleared: bool = False  # this cycle ended a hold
@@ -89,35 +87,43 @@ class SafetyMonitor:
     def holding(self) -> bool:
         return self._holding
 
+    def set_data_range(self, data_min: NDArray, data_max: NDArray) -> None:
+        """A new model's training range (re-learning): "outside the data" now means the new data."""
+        self.data_min, self.data_max = data_min, data_max
+
     def observe(self, t_s: float, x: NDArray, planner_status: str | None) -> Verdict:
         """One cycle: the measured state x [8] (QUAD_STATES) at vehicle time t_s and the planner's
         status of the previous cycle (None when nothing planned)."""
         if self._landing:
-            return Verdict("land", "landing after a second safety trip")
+            return Verdict(SafetyAction.LAND, "landing after a second safety trip")
         reasons = self._conditions(x, planner_status)
         if not self._holding:
             if not reasons:
-                return Verdict("fly")
+                return Verdict(SafetyAction.FLY)
             reason = "; ".join(reasons)
             previous_s = self.trips[-1][0] if self.trips else None
             self.trips.append((t_s, reason))
             if previous_s is not None and t_s - previous_s <= self.limits.second_trip_s:
                 self._landing = True
-                return Verdict("land", f"second safety trip within {self.limits.second_trip_s:.0f} s: {reason}", True)
+                return Verdict(
+                    SafetyAction.LAND, f"second safety trip within {self.limits.second_trip_s:.0f} s: {reason}", True
+                )
             self._holding, self._clear_since_s = True, None
             self._hold_ne = self._hold_point(x)
-            return Verdict("hold", reason, True, hold_ne_m=self._hold_ne)
+            return Verdict(SafetyAction.HOLD, reason, True, hold_ne_m=self._hold_ne)
         if reasons:
             self._clear_since_s = None
-            return Verdict("hold", "; ".join(reasons), hold_ne_m=self._hold_ne)
+            return Verdict(SafetyAction.HOLD, "; ".join(reasons), hold_ne_m=self._hold_ne)
         if self._clear_since_s is None:
             self._clear_since_s = t_s
         if t_s - self._clear_since_s >= self.limits.clear_s:
             self._holding = False
             for k in self._streaks:
                 self._streaks[k] = 0
-            return Verdict("fly", f"clear for {self.limits.clear_s:.1f} s: resuming the mission", cleared=True)
-        return Verdict("hold", "waiting for the conditions to stay clear", hold_ne_m=self._hold_ne)
+            return Verdict(
+                SafetyAction.FLY, f"clear for {self.limits.clear_s:.1f} s: resuming the mission", cleared=True
+            )
+        return Verdict(SafetyAction.HOLD, "waiting for the conditions to stay clear", hold_ne_m=self._hold_ne)
 
     def _conditions(self, x: NDArray, planner_status: str | None) -> list[str]:
         lim, s = self.limits, self._streaks

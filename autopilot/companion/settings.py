@@ -7,6 +7,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from autopilot.outcomes import FlightResult
+from autopilot.vocabulary import QUAD_DT_S
+
 
 @dataclass(frozen=True)
 class FlightSettings:
@@ -14,7 +17,7 @@ class FlightSettings:
 
     altitude_m: float = 2.0  # flight altitude above home (a waypoint's D overrides it)
     heading_deg: float | None = None  # held heading, deg from north; None: the vehicle's heading at start
-    control_rate_hz: float = 25.0  # control cycles per second of vehicle time (the paper's 0.04 s)
+    control_rate_hz: float = 1.0 / QUAD_DT_S  # control cycles per second of vehicle time (the paper's 0.04 s)
     telemetry_rate_hz: float = 50.0  # ATTITUDE and LOCAL_POSITION_NED rates asked for
     mode: str = "GUIDED"  # the guided mode to fly in: GUIDED or GUIDED_NOGPS
     link_timeout_s: float = 1.0  # wall seconds without any message from the vehicle: link lost
@@ -26,6 +29,7 @@ class FlightSettings:
     max_climb_mps: float = 0.5  # altitude loop: largest climb or descent rate requested
     gcs_sysids: tuple[int, ...] = (255,)  # ground stations allowed to change the mission (MAVProxy, QGC: 255)
     request_truth: bool = True  # ask for SIM_STATE (ground truth; simulators only, a refusal is fine)
+    planning_budget_s: float = 0.03  # wall time the planner may take per cycle (of the 0.04 s period)
 
     def __post_init__(self) -> None:
         if not 0.3 <= self.altitude_m <= 100:
@@ -36,6 +40,8 @@ class FlightSettings:
             raise ValueError("control rate must be 1..100 Hz and telemetry at least as fast")
         if self.heading_deg is not None and not math.isfinite(self.heading_deg):
             raise ValueError("heading must be a finite number of degrees")
+        if not 0 < self.planning_budget_s <= self.period_s:
+            raise ValueError(f"the planning budget must be within the control period, got {self.planning_budget_s} s")
 
     @property
     def period_s(self) -> float:
@@ -46,8 +52,7 @@ class FlightSettings:
 class FlightSummary:
     """What one `fly()` did."""
 
-    # complete | timeout (a waypoint not reached in time) | stopped (SIGINT) | pilot | disarmed | link_lost
-    result: str = "running"
+    result: FlightResult = FlightResult.RUNNING
     cycles: int = 0
     cycle_ms: list[float] = field(default_factory=list)  # compute time per cycle, wall ms
     deadline_misses: int = 0  # cycles whose compute took longer than the period

@@ -4,6 +4,7 @@ flight logs: what `autopilot train`, `fly --episodes` and the pipeline share."""
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from pathlib import Path
 
@@ -15,6 +16,8 @@ from autopilot.learning.model_file import save_model
 from autopilot.learning.presets import TRAINING_DEFAULTS, quadrotor_layout
 from autopilot.learning.validation import split_episodes
 from logs.training_source import samples_from_log
+
+log = logging.getLogger(__name__)
 
 FLIGHT_LOGS = (".mcap", ".tlog")
 
@@ -68,19 +71,19 @@ def train_and_check(
 
 
 def train_from_logs(
-    logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, say=print, restart_progress=None, **overrides
+    logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, restart_progress=None, **overrides
 ) -> DynamicsModel:
     """The quadrotor models (m = 40, ARD, `restarts` restarts, the preset's defaults unless
     `overrides` (FitcSettings fields) say otherwise) from flight logs, checked and saved to `out`.
     `restart_progress(state, k, n, nlml)` is called after every restart of every GP."""
     layout = quadrotor_layout()
     table = concat_tables([load_training_table(p) for p in logs])
-    say(f"training the quadrotor GPs on {len(table[EPISODE_COLUMN])} samples (20 % held out for the check) ...")
+    log.info("training the quadrotor GPs on %d samples (20 %% held out for the check) ...", len(table[EPISODE_COLUMN]))
     t0 = time.perf_counter()
     settings = settings_for("quadrotor", num_restarts=restarts, seed=seed, **overrides)
     model, _ = train_and_check(table, layout, settings, restart_progress=restart_progress)
     save_model(model, out)
-    say(f"trained in {time.perf_counter() - t0:.1f} s; model {out}; {check_summary(model.check)}")
+    log.info("trained in %.1f s; model %s; %s", time.perf_counter() - t0, out, check_summary(model.check))
     return model
 
 
@@ -92,6 +95,6 @@ def check_summary(check: dict) -> str:
 
 
 def retrain(logs: list[str], out: str, seed: int) -> str:
-    """`train_from_logs` in a worker process (plain arguments, quiet); returns the model file."""
-    train_from_logs([Path(p) for p in logs], Path(out), seed=seed, say=lambda m: None)
+    """`train_from_logs` in a worker process (plain arguments); returns the model file."""
+    train_from_logs([Path(p) for p in logs], Path(out), seed=seed)
     return out

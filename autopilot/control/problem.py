@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.outcomes import PlanStatus
-from autopilot.vocabulary import StateActionNames
+from autopilot.vocabulary import QUAD_DT_S, StateActionNames
 
 
 def _vec(values, n: int, name: str, fill: float | None = None) -> NDArray:
@@ -42,7 +42,7 @@ class PlannerProblem(StateActionNames):
     state_names: tuple[str, ...]
     action_names: tuple[str, ...]
     horizon: int = 100  # T, stages planned ahead
-    dt_s: float = 0.04  # model time step, for reporting
+    dt_s: float = QUAD_DT_S  # model time step, for reporting
     state_lower: NDArray | None = None  # [p], -inf for none
     state_upper: NDArray | None = None  # [p], +inf for none
     action_lower: NDArray | None = None  # [q], -inf for none

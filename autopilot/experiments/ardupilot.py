@@ -10,24 +10,29 @@ one object per pass of the mission when `episodes` > 1.
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
 import numpy as np
 
 from autopilot.companion.flight import collect, fly
-from autopilot.companion.missions import Fence
+from autopilot.companion.missions import Fence, Mission
 from autopilot.companion.settings import FlightSettings
 from autopilot.companion.training import load_training_table, train_from_logs
 from autopilot.experiments.pipeline import RECTANGLE
 from autopilot.learning.model_file import load_model
 from autopilot.learning.validation import multistep_rmse, split_episodes
+from autopilot.outcomes import FlightResult
+from autopilot.vocabulary import RECTANGLE_FENCE_M
 from logs import topics
 from logs.metrics import flight_metrics
 from logs.reader import read_log
 from sim.ardupilot import arducopter_process
 
-FENCE_BOX_M = (-3.0, 3.0, -4.0, 4.0)  # the companion's fence around the rectangle, as README's example
+log = logging.getLogger(__name__)
+
+FENCE_BOX_M = RECTANGLE_FENCE_M  # the companion's fence around the rectangle, as README's example
 REPORT_KEYS = (
     "waypoints_reached",
     "waypoints_total",
@@ -68,7 +73,6 @@ def run_ardupilot_rectangle(
     restarts: int = 10,
     model: Path | None = None,
     training_logs: tuple[Path, ...] = (),
-    say=print,
     waypoints=RECTANGLE,
     fence: Fence | None = None,
 ) -> dict:
@@ -82,34 +86,29 @@ def run_ardupilot_rectangle(
     fence = Fence.box(*FENCE_BOX_M) if fence is None else fence
     t0 = time.perf_counter()
     if model is None:
-        say(f"[seed {seed}] collecting {collect_s:.0f} s on ArduCopter SITL (speedup {collect_speedup:g})")
+        log.info("[seed %d] collecting %.0f s on ArduCopter SITL (speedup %g)", seed, collect_s, collect_speedup)
         with arducopter_process(instance, collect_speedup, params=params, log_path=out_dir / "collect.sitl") as ac:
-            summary, collect_log = collect(
-                ac.url, settings, collect_s, out_dir / "collect.mcap", seed, say=lambda m: None, rerun="none"
-            )
-        if summary.result != "complete":
+            summary, collect_log = collect(ac.url, settings, collect_s, out_dir / "collect.mcap", seed)
+        if summary.result != FlightResult.COMPLETE:
             raise RuntimeError(f"the collection flight ended early: {summary.result}")
-        say(f"[seed {seed}] training")
+        log.info("[seed %d] training", seed)
         model = out_dir / "model.npz"
-        train_from_logs([collect_log], model, restarts, seed, say=lambda m: say(f"[seed {seed}] {m}"))
+        train_from_logs([collect_log], model, restarts, seed)
         logs = [collect_log]
     else:
         logs = list(training_logs)
     t1 = time.perf_counter()
-    say(f"[seed {seed}] flying the rectangle (speedup {fly_speedup:g}, {episodes} pass(es))")
+    log.info("[seed %d] flying the rectangle (speedup %g, %d pass(es))", seed, fly_speedup, episodes)
     first = load_model(model)
     with arducopter_process(instance, fly_speedup, params=params, log_path=out_dir / "fly.sitl") as ac:
         summary, fly_log = fly(
             ac.url,
             settings,
             first,
-            list(waypoints),
+            Mission(waypoints, fence),
             out_dir / "fly.mcap",
-            fence,
-            say=lambda m: None,
             episodes=episodes,
             training_logs=tuple(logs),
-            rerun="none",
             force=True,  # judged here by what the vehicle does; the check's verdict is reported
         )
     t2 = time.perf_counter()

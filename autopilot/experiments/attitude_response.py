@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from autopilot.outcomes import FlightResult
 from autopilot.vocabulary import QUAD_DT_S
 from logs import topics
 from logs.reader import read_log
@@ -54,7 +55,7 @@ class ScriptedTargets:
 
     def __init__(self, sequence: np.ndarray, altitude_m: float) -> None:
         self.sequence, self.altitude_m = sequence, altitude_m
-        self.k, self.done, self.result = 0, False, "complete"
+        self.k, self.done, self.result = 0, False, FlightResult.COMPLETE
 
     def step(self, state, cycle):
         roll, pitch = self.sequence[min(self.k, len(self.sequence) - 1)]

@@ -10,20 +10,25 @@ rectangle (+-2, +-3) m with the learned-GP MPC and computes the metrics from the
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
 from autopilot.companion.flight import collect, fly
-from autopilot.companion.missions import Waypoint
+from autopilot.companion.missions import Mission, Waypoint
 from autopilot.companion.settings import FlightSettings
 from autopilot.companion.training import train_from_logs
 from autopilot.experiments.progress import VEHICLE_TIME_BAR, Progress, collection_progress, progress_bar
 from autopilot.learning.presets import quadrotor_layout
+from autopilot.outcomes import FlightResult
+from autopilot.vocabulary import RECTANGLE_NE_M
 from logs.metrics import flight_metrics
 from logs.rerun_export import export_rerun
 from sim.process import sitl_process
 
-RECTANGLE = [Waypoint(2.0, 3.0), Waypoint(-2.0, 3.0), Waypoint(-2.0, -3.0), Waypoint(2.0, -3.0)]
+log = logging.getLogger(__name__)
+
+RECTANGLE = [Waypoint(n, e) for n, e in RECTANGLE_NE_M]  # the paper's rectangle (+-2, +-3) m
 
 
 def run_pipeline(
@@ -33,7 +38,6 @@ def run_pipeline(
     seed: int = 0,
     sim_args=(),
     waypoints=RECTANGLE,
-    say=print,
     training: dict | None = None,
     link_faults=(),
     fence=None,
@@ -52,50 +56,33 @@ def run_pipeline(
     t0 = time.perf_counter()
     with sitl_process(sim_args, log_path=out_dir / "sitl.log") as sitl:
         url = sitl.url
-        say(f"[1/3] collecting {collect_s:.0f} s of excitation flight on the SITL ({url})")
+        log.info("[1/3] collecting %.0f s of excitation flight on the SITL (%s)", collect_s, url)
         # the Rerun recordings are built from the MCAP logs afterwards (the flights run in
         # lockstep, several times faster than real time: a live viewer would only slow them)
         with progress_bar(collect_s, "collecting", unit="s", enabled=progress, bar_format=VEHICLE_TIME_BAR) as bar:
+            progress_s = collection_progress(bar, collect_s)
             collect_summary, collect_log = collect(
-                url,
-                settings,
-                collect_s,
-                out_dir / "collect.mcap",
-                seed,
-                say,
-                "none",
-                collection_progress(bar, collect_s),
+                url, settings, collect_s, out_dir / "collect.mcap", seed, "none", progress_s
             )
-        if collect_summary.result != "complete":
+        if collect_summary.result != FlightResult.COMPLETE:
             raise RuntimeError(f"the collection flight ended early: {collect_summary.result}")
         t1 = time.perf_counter()
-        say("[2/3] training")
+        log.info("[2/3] training")
         with Progress(len(quadrotor_layout().learned) * restarts, "training", enabled=progress) as bar:
             restart = lambda state, k, n, nlml: bar.update(f"d({state})/dt restart {k}/{n}")  # noqa: E731
             model = train_from_logs(
-                [collect_log], out_dir / "quadrotor_model.npz", restarts, seed, say, restart, **(training or {})
+                [collect_log], out_dir / "quadrotor_model.npz", restarts, seed, restart, **(training or {})
             )
         t2 = time.perf_counter()
-        say("[3/3] flying the rectangle with the learned-GP MPC")
+        log.info("[3/3] flying the rectangle with the learned-GP MPC")
         # judged by what the vehicle does; the model check's verdict is in the model file and the log
+        mission = Mission(waypoints, fence)
         if not link_faults:
-            summary, fly_log = fly(
-                url, settings, model, list(waypoints), out_dir / "fly.mcap", fence, say=say, rerun="none", force=True
-            )
+            summary, fly_log = fly(url, settings, model, mission, out_dir / "fly.mcap", force=True)
     if link_faults:
         flight_args = [*sim_args, *link_faults]
         with sitl_process(flight_args, speedup=1.0, lockstep=False, log_path=out_dir / "sitl_fly.log") as sitl:
-            summary, fly_log = fly(
-                sitl.url,
-                settings,
-                model,
-                list(waypoints),
-                out_dir / "fly.mcap",
-                fence,
-                say=say,
-                rerun="none",
-                force=True,
-            )
+            summary, fly_log = fly(sitl.url, settings, model, mission, out_dir / "fly.mcap", force=True)
     t3 = time.perf_counter()
     export_rerun(fly_log, fly_log.with_suffix(".rrd"))
     metrics = flight_metrics(fly_log)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import logging
 import sys
 
 from tqdm import tqdm
@@ -35,6 +36,22 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self.bar.close()
+
+
+def log_lines(stream=None, flights: bool = True) -> logging.Handler:
+    """The log lines of the companion and the experiments (logger "autopilot") on `stream` (default
+    stderr), one per line as they happen; `flights` False: of the flights only their warnings.
+    Returns the handler (remove it from the logger to stop)."""
+    handler = logging.StreamHandler(sys.stderr if stream is None else stream)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    logger = logging.getLogger("autopilot")
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    if not flights:
+        for name in ("autopilot.companion", "autopilot.vehicle"):
+            logging.getLogger(name).setLevel(logging.WARNING)
+        logging.getLogger("autopilot.companion.training").setLevel(logging.INFO)  # training is not flying
+    return handler
 
 
 def collection_progress(bar: tqdm, duration_s: float):

@@ -69,9 +69,7 @@ def fly_condition(
         if windy:
             sim_args += ["--wind", f"{wind[0]},{wind[1]}"] + (["--gust", str(gust_mps)] if gust_mps else [])
         faults = (["--loss", str(loss)] if loss else []) + (["--latency", str(latency_s)] if latency_s else [])
-        r = run_pipeline(
-            out, collect_s, restarts, seed, sim_args, waypoints, say=lambda m: None, link_faults=faults, fence=fence
-        )
+        r = run_pipeline(out, collect_s, restarts, seed, sim_args, waypoints, link_faults=faults, fence=fence)
         m = r["metrics"]
         row = {k: m.get(k) for k in REPORT_KEYS if k != "fallback_fraction"}
         row["fallback_fraction"] = m.get("fallbacks", 0) / max(m.get("cycles", 0), 1)
@@ -89,7 +87,6 @@ def fly_condition(
                 restarts=restarts,
                 waypoints=waypoints,
                 fence=fence,
-                say=lambda m: None,
             )
         row = {k: r["passes"][0].get(k) for k in (*REPORT_KEYS, "effectiveness_sign_ok_fraction")}
         row["result"] = r["result"]

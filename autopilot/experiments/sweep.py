@@ -14,10 +14,13 @@ per job: resubmitted on Ray, in a fresh pool on the process engine. A job that r
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
 import json
+import multiprocessing
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -204,11 +207,12 @@ def _run_processes(
         while queue or running:
             while queue and (not running or sum(j.cpus for j, _ in running.values()) + queue[-1].cpus <= cores):
                 job = queue.pop()
-                pool = ProcessPoolExecutor(max_workers=1)
-                running[pool.submit(run_job, job.function, job.kwargs)] = (job, pool)
+                pid = multiprocessing.Value("i", 0)  # the worker's, so that a stop can end it
+                pool = ProcessPoolExecutor(max_workers=1, initializer=_note_pid, initargs=(pid,))
+                running[pool.submit(run_job, job.function, job.kwargs)] = (job, (pool, pid))
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:
-                job, pool = running.pop(fut)
+                job, (pool, _) = running.pop(fut)
                 pool.shutdown(wait=False)
                 try:
                     yield job, fut.result(), None
@@ -220,10 +224,16 @@ def _run_processes(
                 except Exception as e:  # the job itself raised: the same seed would raise again
                     yield job, None, f"{type(e).__name__}: {e}"
     finally:
-        for _, pool in running.values():  # stopped early (Ctrl-C, SIGTERM, an error): end the workers too
-            for proc in list((getattr(pool, "_processes", None) or {}).values()):  # no public handle on them
-                proc.terminate()
+        for _, (pool, pid) in running.values():  # stopped early (Ctrl-C, SIGTERM, an error): end the workers too
+            if pid.value:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid.value, signal.SIGTERM)
             pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _note_pid(pid) -> None:
+    """A process worker's initializer: its pid, for the parent to end it (the pool has no public handle)."""
+    pid.value = os.getpid()
 
 
 def _run_ray(

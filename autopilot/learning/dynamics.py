@@ -224,12 +224,6 @@ class DynamicsModel:
             out[:, self.layout.index(r.state)] = self.layout.dt_s * np.sqrt(gp.variance(Z[:, c], include_noise))
         return out
 
-    def inside_data_bounds(self, x: NDArray, a: NDArray, margin: float = 0.0) -> bool:
-        """Whether (x, a) lies within the range of the training data, widened by `margin` x range."""
-        z = np.concatenate([np.asarray(x, float), np.asarray(a, float)])
-        span = self.data_max - self.data_min
-        return bool(np.all(z >= self.data_min - margin * span) and np.all(z <= self.data_max + margin * span))
-
 
 def joint_inputs(layout: DynamicsLayout, X: NDArray, A: NDArray) -> NDArray:
     """[X, A] as one [T, p + q] array, after checking shapes and finiteness (ValueError)."""

@@ -21,3 +21,11 @@ class CommandTimeout(VehicleError):
     def __init__(self, command: int, attempts: int) -> None:
         super().__init__(f"command {command}: no COMMAND_ACK after {attempts} attempts")
         self.command = command
+
+
+class TelemetryTooSlow(VehicleError):
+    """The vehicle's telemetry arrives slower than the control loop needs."""
+
+    def __init__(self, need_hz: float, slow_hz: dict[str, float]) -> None:
+        super().__init__(f"telemetry too slow for a {need_hz:.0f} Hz control loop: {slow_hz} Hz")
+        self.need_hz, self.slow_hz = need_hz, slow_hz

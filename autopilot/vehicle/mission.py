@@ -9,7 +9,7 @@
 - `MissionReceiver`: a ground station uploads a mission to the companion itself (MISSION_COUNT
   addressed to its component 191 -> it asks for each item -> MISSION_ACK), as ArduPilot routes it.
 
-The items stay MAVLink messages (MISSION_ITEM_INT, degE7); the companion turns them into
+Items are `MissionItem`s (MISSION_ITEM_INT's fields, degE7); the companion turns them into
 waypoints (`autopilot.companion.missions.waypoints_from_items`).
 """
 
@@ -17,15 +17,63 @@ from __future__ import annotations
 
 import asyncio
 import math
+from dataclasses import asdict, dataclass
 
 from autopilot.link import mavlink
 from autopilot.vehicle.errors import VehicleError
 
 M = mavlink
+RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item as MISSION_ITEM_INT carries it."""
+
+    seq: int
+    frame: int  # MAV_FRAME
+    command: int  # MAV_CMD
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0  # latitude, degE7
+    y: int = 0  # longitude, degE7
+    z: float = 0.0  # altitude, m (relative to home in the relative frames)
+
+    @classmethod
+    def from_message(cls, msg) -> MissionItem:
+        return cls(
+            int(msg.seq),
+            int(msg.frame),
+            int(msg.command),
+            *(float(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4)),
+            int(msg.x),
+            int(msg.y),
+            float(msg.z),
+        )
+
+    @property
+    def is_home(self) -> bool:
+        """ArduPilot's convention: item 0 is home."""
+        return self.seq == 0
+
+    @property
+    def is_waypoint(self) -> bool:
+        return self.command == M.MAV_CMD_NAV_WAYPOINT
+
+    @property
+    def relative_altitude(self) -> bool:
+        """The altitude is relative to home (the frames the companion flies)."""
+        return self.frame in RELATIVE_FRAMES
+
+    def upload(self) -> dict:
+        """As `upload_mission` takes an item."""
+        return {k: v for k, v in asdict(self).items() if k != "seq"}
 
 
 async def download_mission(vehicle, timeout_s: float = 1.5, attempts: int = 3, mission_type: int = 0) -> list:
-    """The vehicle's stored mission items (MISSION_ITEM_INT), in order; `mission_type` 1: its fence."""
+    """The vehicle's stored mission items, in order; `mission_type` 1: its fence."""
     mav, ts, tc = vehicle.mav, vehicle.target_system, vehicle.target_component
 
     async def ask(msg, kind: str, accept=lambda m: True):
@@ -52,7 +100,7 @@ async def download_mission(vehicle, timeout_s: float = 1.5, attempts: int = 3, m
             )
         )
     vehicle.send(mav.mission_ack_encode(ts, tc, M.MAV_MISSION_ACCEPTED, mission_type))
-    return items
+    return [MissionItem.from_message(m) for m in items]
 
 
 async def upload_mission(vehicle, items: list[dict], mission_type: int, timeout_s: float = 10.0) -> None:
@@ -111,8 +159,8 @@ async def _upload(vehicle, items, mission_type, replies, deadline) -> None:
 
 
 class MissionReceiver:
-    """Accepts a mission upload addressed to the companion; `on_mission(items)` gets the items and
-    returns None to accept or a reason (str) to deny it."""
+    """Accepts a mission upload addressed to the companion; `on_mission(items)` gets the items
+    (`MissionItem`) and returns None to accept or a reason (str) to deny it."""
 
     def __init__(self, vehicle, on_mission) -> None:
         self.vehicle, self.on_mission = vehicle, on_mission
@@ -141,7 +189,7 @@ class MissionReceiver:
                     self._ack(M.MAV_MISSION_INVALID)
                     return
                 msg.x, msg.y = int(msg.x * 1e7), int(msg.y * 1e7)
-            self.items.append(msg)
+            self.items.append(MissionItem.from_message(msg))
             if len(self.items) < self.count:
                 self.vehicle.send(mav.mission_request_int_encode(*peer, len(self.items), 0))
                 return

@@ -1,18 +1,24 @@
-"""A facade over a MAVLink vehicle (an ArduCopter, or the SITL): telemetry as async iterators,
-commands that wait for COMMAND_ACK and raise, a 1 Hz companion heartbeat.
+"""A facade over a MAVLink vehicle (an ArduCopter, or the SITL): it owns what the vehicle says
+(status, typed telemetry, stream rates, requests addressed to the companion), commands that wait
+for COMMAND_ACK and raise, and a 1 Hz companion heartbeat.
 
     vehicle = await Vehicle.connect("udpin:127.0.0.1:14550")
-    await vehicle.set_message_interval("ATTITUDE", 50)
-    async for att in vehicle.telemetry.subscribe("ATTITUDE"): ...
+    await vehicle.streams.keep({"ATTITUDE": 50})
+    async for att in vehicle.telemetry.subscribe(Attitude): ...
     await vehicle.set_mode("GUIDED_NOGPS"); await vehicle.arm()
     vehicle.offboard.set_attitude(roll_rad, pitch_rad, yaw_rad, thrust=0.5)
+    vehicle.status.armed, vehicle.status.mode_name, vehicle.status.home_e7
 
-Messages from other systems are ignored (counted). Vehicle time is the autopilot's: the latest
-`time_boot_ms` heard (`vehicle.time_s`), never the companion's wall clock. It moves forward by at
-most MAX_CLOCK_STEP_S per message; a larger step (or a step back, as after a reboot) is taken only
-when a second message confirms it, so one broken or hostile timestamp cannot jump the clock
-(`clock_rejected` counts the ones that did not). Within 2 s it is trusted: a spoofed stamp up to 2 s
-ahead holds the clock there until the real ones catch up (only signing tells a plausible spoof).
+Messages from other systems are ignored (counted), but for requests addressed to the companion
+(`requests`, from the ground stations allowed). Commands of one id are sent one at a time:
+COMMAND_ACK carries no request id, so two at once could not tell their answers apart.
+
+Vehicle time is the autopilot's: the latest `time_boot_ms` heard (`vehicle.time_s`), never the
+companion's wall clock. It moves forward by at most MAX_CLOCK_STEP_S per message; a larger step (or
+a step back, as after a reboot) is taken only when a second message confirms it, so one broken or
+hostile timestamp cannot jump the clock (`clock_rejected` counts the ones that did not). Within 2 s
+it is trusted: a spoofed stamp up to 2 s ahead holds the clock there until the real ones catch up
+(only signing tells a plausible spoof).
 """
 
 from __future__ import annotations
@@ -26,6 +32,9 @@ from autopilot.link import Link, mavlink, open_link
 from autopilot.link.modes import COPTER_MODES
 from autopilot.vehicle.errors import CommandRefused, CommandTimeout, VehicleError
 from autopilot.vehicle.offboard import Offboard
+from autopilot.vehicle.requests import GroundStationRequests
+from autopilot.vehicle.status import VehicleStatus
+from autopilot.vehicle.streams import StreamKeeper
 from autopilot.vehicle.telemetry import Telemetry
 
 M = mavlink
@@ -35,26 +44,38 @@ MAX_CLOCK_STEP_S = 2.0  # the largest step of vehicle time one message may make 
 class Vehicle:
     """One autopilot (system `target_system`, component 1) on a link; see the module docstring."""
 
-    def __init__(self, link: Link, target_system: int, target_component: int = 1) -> None:
+    def __init__(
+        self, link: Link, target_system: int, target_component: int = 1, gcs_sysids: tuple[int, ...] = (255,)
+    ) -> None:
         self.link, self.mav = link, link.codec.mav
         self.target_system, self.target_component = target_system, target_component
-        self.telemetry = Telemetry()
+        self.telemetry = Telemetry()  # what the vehicle's system says, raw and typed
+        self.status = VehicleStatus()  # mode, armed, landed state, home, STATUSTEXT
+        self.streams = StreamKeeper(self)  # the stream rates a loop needs, measured and kept
+        self.requests = GroundStationRequests(self, gcs_sysids)  # requests addressed to the companion
         self.offboard = Offboard(self)
         self.time_s = 0.0  # vehicle time of the latest timestamped message
         self.clock_rejected = 0  # timestamps that would have jumped the clock, unconfirmed
         self._clock_jump_s: float | None = None  # an unconfirmed jump's time
-        self.last_heartbeat_wall_s = time.monotonic()
         self.ignored = 0  # messages from other systems
         self.last_message_wall_s = time.monotonic()  # any message from the autopilot
-        self.observer_errors = 0  # exceptions raised by observers (caught; see _notify)
-        self.last_observer_error = ""
-        self.observers: list = []  # callables(direction "in" | "out", msg): e.g. the flight recorder
+        self.taps: list = []  # callables(direction "in" | "out", msg): the raw wire, e.g. the flight recorder
+        self.tap_errors = 0  # exceptions raised by taps (caught; see _tap)
         self._acks: dict[int, asyncio.Future] = {}
+        self._command_locks: dict[int, asyncio.Lock] = {}  # one command of each id in flight at a time
         self._tasks: list[asyncio.Task] = []
 
     @classmethod
-    async def connect(cls, url: str, source=(1, 191), timeout_s: float = 10.0, key: bytes | None = None) -> Vehicle:
-        """Open the link, wait for an autopilot's heartbeat (component 1), start the companion heartbeat."""
+    async def connect(
+        cls,
+        url: str,
+        source=(1, 191),
+        timeout_s: float = 10.0,
+        key: bytes | None = None,
+        gcs_sysids: tuple[int, ...] = (255,),
+    ) -> Vehicle:
+        """Open the link, wait for an autopilot's heartbeat (component 1), start the companion heartbeat.
+        `gcs_sysids`: the ground stations whose requests to the companion are heard."""
         link = await open_link(url, source=source, key=key)
         deadline = time.monotonic() + timeout_s
         while True:
@@ -78,38 +99,37 @@ class Vehicle:
                 and msg.autopilot != M.MAV_AUTOPILOT_INVALID
             ):
                 break
-        vehicle = cls(link, msg.get_srcSystem())
+        vehicle = cls(link, msg.get_srcSystem(), gcs_sysids=gcs_sysids)
         vehicle._dispatch(msg)
         vehicle._tasks = [asyncio.create_task(vehicle._receive()), asyncio.create_task(vehicle._heartbeat())]
         return vehicle
-
-    @property
-    def heartbeat_age_s(self) -> float:
-        """Wall seconds since the autopilot's last heartbeat (link loss when this grows past a few s)."""
-        return time.monotonic() - self.last_heartbeat_wall_s
 
     async def _receive(self) -> None:
         async for msg in self.link:
             self._dispatch(msg)
 
     def send(self, msg) -> None:
-        """Send one message to the vehicle (and show it to the observers)."""
+        """Send one message to the vehicle (and show it to the taps)."""
         self.link.send(msg)
-        self._notify("out", msg)
+        self._tap("out", msg)
 
     def status_text(self, text: str, severity: int = 4) -> None:
         """STATUSTEXT from the companion (severity 4: warning), for the ground stations on the link."""
         self.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
-    def _notify(self, direction: str, msg) -> None:
-        """Show a message to every observer; one observer's exception is caught, counted and kept
-        (`observer_errors`, `last_observer_error`): nothing a vehicle sends stops the receive loop."""
-        for observe in self.observers:
+    def _tap(self, direction: str, msg) -> None:
+        """Show a message to every tap; a tap's exception is caught and counted (`tap_errors`):
+        nothing a vehicle sends stops the receive loop."""
+        for tap in self.taps:
             try:
-                observe(direction, msg)
-            except Exception as e:  # noqa: BLE001  (an observer's bug or a hostile message: never fatal)
-                self.observer_errors += 1
-                self.last_observer_error = f"{getattr(observe, '__qualname__', observe)} on {msg.get_type()}: {e!r}"
+                tap(direction, msg)
+            except Exception:  # noqa: BLE001  (a recorder's trouble: counted, never fatal)
+                self.tap_errors += 1
+
+    @property
+    def watcher_errors(self) -> int:
+        """Exceptions raised by the companion's own watchers of telemetry: bugs, not hostile input."""
+        return self.telemetry.watcher_errors
 
     @property
     def message_age_s(self) -> float:
@@ -117,14 +137,15 @@ class Vehicle:
         return time.monotonic() - self.last_message_wall_s
 
     def _dispatch(self, msg) -> None:
-        self._notify("in", msg)
+        self._tap("in", msg)
         if msg.get_srcSystem() != self.target_system:
-            self.ignored += 1
+            if self.requests.addressed_to_us(msg):
+                self.requests.handle(msg)  # a ground station's request to the companion
+            else:
+                self.ignored += 1
             return
         kind = msg.get_type()
         self.last_message_wall_s = time.monotonic()
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
-            self.last_heartbeat_wall_s = time.monotonic()
         if kind == "COMMAND_ACK":
             fut = self._acks.get(msg.command)
             if fut is not None and not fut.done():
@@ -132,11 +153,8 @@ class Vehicle:
         t_ms = getattr(msg, "time_boot_ms", None)
         if isinstance(t_ms, int | float) and math.isfinite(t_ms):
             self._clock(t_ms / 1000.0)
-        try:
-            self.telemetry.publish(msg)
-        except Exception as e:  # noqa: BLE001  (a subscriber's bug: counted, never fatal)
-            self.observer_errors += 1
-            self.last_observer_error = f"telemetry on {kind}: {e!r}"
+        self.status.update(msg)
+        self.telemetry.publish(msg)
 
     def _clock(self, t_s: float) -> None:
         """Vehicle time from a message's timestamp: small forward steps at once (messages a few ms out
@@ -162,7 +180,13 @@ class Vehicle:
             await asyncio.sleep(1.0)
 
     async def command(self, command: int, *params: float, timeout_s: float = 1.0, attempts: int = 3) -> None:
-        """COMMAND_LONG, resent until acknowledged; raises CommandRefused or CommandTimeout."""
+        """COMMAND_LONG, resent until acknowledged; raises CommandRefused or CommandTimeout. Commands
+        of the same id wait for each other (an ACK names only the command it answers)."""
+        lock = self._command_locks.setdefault(command, asyncio.Lock())
+        async with lock:
+            await self._command(command, params, timeout_s, attempts)
+
+    async def _command(self, command: int, params, timeout_s: float, attempts: int) -> None:
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         for attempt in range(attempts):
             fut = asyncio.get_running_loop().create_future()

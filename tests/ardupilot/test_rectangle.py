@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from autopilot.companion.flight import collect, fly
-from autopilot.companion.missions import Fence
+from autopilot.companion.missions import Fence, Mission
 from autopilot.companion.settings import FlightSettings
 from autopilot.companion.training import settings_for, train_and_check, train_from_logs
 from autopilot.experiments.ardupilot import FENCE_BOX_M
@@ -38,17 +38,8 @@ def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False
     with arducopter_process(instance=instance, speedup=1.0, log_path=tmp_path / "arducopter.log") as ac:
         url, stop = (ac.url, None) if router is None else router(ac.url)
         try:
-            summary, log = fly(
-                url,
-                FlightSettings(),
-                model,
-                list(RECTANGLE),
-                tmp_path / f"{name}.mcap",
-                Fence.box(*FENCE_BOX_M),
-                say=print,
-                rerun="none",
-                force=force,
-            )
+            mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
+            summary, log = fly(url, FlightSettings(), model, mission, tmp_path / f"{name}.mcap", force=force)
         finally:
             if stop is not None:
                 stop()
@@ -76,11 +67,9 @@ def test_short_collection_on_arducopter_trains_a_model_that_passes_its_check(ard
     """Collect 90 s of excitation flight at speedup 2, train: the check (effectiveness sign,
     length-scales, held-out error, the planner against the model) passes."""
     with arducopter_process(instance=12, speedup=2.0, log_path=tmp_path / "arducopter.log") as ac:
-        summary, log = collect(
-            ac.url, FlightSettings(), 90.0, tmp_path / "collect.mcap", seed=3, say=print, rerun="none"
-        )
+        summary, log = collect(ac.url, FlightSettings(), 90.0, tmp_path / "collect.mcap", seed=3)
     assert summary.result == "complete"
-    model = train_from_logs([log], tmp_path / "model.npz", restarts=3, say=print)
+    model = train_from_logs([log], tmp_path / "model.npz", restarts=3)
     assert model.check["passed"], model.check["reasons"]
     assert model.check["effectiveness_sign_ok_fraction"] >= 0.99
 

@@ -199,7 +199,7 @@ def test_close_does_not_block_when_the_writer_thread_died(tmp_path):
 def test_the_scene_follows_the_plans_the_log_carries():
     """The service logs the plan every 5th cycle: each of those updates the Foxglove scene, the others
     do not (the scene keeps the last plan)."""
-    from autopilot.companion.service import PLAN_LOG_EVERY
+    from autopilot.companion.journal import PLAN_LOG_EVERY
     from logs.foxglove import FoxgloveDerivation
 
     fox = FoxgloveDerivation()

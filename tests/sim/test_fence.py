@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from autopilot.companion.missions import Fence as CompanionFence
-from autopilot.companion.vehicle_fence import arm_vehicle_fence, restore_vehicle_fence
-from autopilot.geometry import offset_latlon
+from autopilot.geometry import grown_polygon, offset_latlon
 from autopilot.link import mavlink
+from autopilot.vehicle import geofence
 from autopilot.vehicle.mission import download_mission
 from autopilot.vehicle.params import get_param
 from autopilot.vehicle.system import Vehicle
@@ -227,14 +227,14 @@ def test_the_companions_vehicle_fence_arms_and_restores():
             vehicle = await Vehicle.connect(sitl.url)
             try:
                 fence = CompanionFence.box(-3, 3, -4, 4)
-                armed = await arm_vehicle_fence(vehicle, fence, HOME_E7)
+                armed = await geofence.arm_fence(vehicle, grown_polygon(fence.vertices, 1.0), HOME_E7)
                 previous = {"FENCE_ENABLE": 0, "FENCE_TYPE": 7, "FENCE_ACTION": 1, "FENCE_MARGIN": 2}
-                assert armed["previous"] == {"params": previous, "items": []}
-                assert armed["now"] == {"FENCE_TYPE": 7, "FENCE_ACTION": 4, "FENCE_ENABLE": 1, "FENCE_MARGIN": 2}
+                assert (armed.previous_params, armed.previous_items) == (previous, [])
+                assert armed.params == {"FENCE_TYPE": 7, "FENCE_ACTION": 4, "FENCE_ENABLE": 1, "FENCE_MARGIN": 2}
                 stored = await download_mission(vehicle, mission_type=FENCE)
                 assert [(it.command, it.param1) for it in stored] == [(5001, 4)] * 4
                 assert await download_mission(vehicle) == []  # the mission is untouched
-                await restore_vehicle_fence(vehicle, armed["previous"])
+                await geofence.restore_fence(vehicle, armed)
                 assert await download_mission(vehicle, mission_type=FENCE) == []
                 restored = [await get_param(vehicle, p) for p in ("FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION")]
                 assert restored == [0, 7, 1]

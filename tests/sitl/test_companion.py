@@ -18,8 +18,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from autopilot.companion.flight import fly  # noqa: E402
-from autopilot.companion.missions import Waypoint  # noqa: E402
-from autopilot.companion.service import PLAN_LOG_EVERY  # noqa: E402
+from autopilot.companion.journal import PLAN_LOG_EVERY  # noqa: E402
+from autopilot.companion.missions import Mission, Waypoint  # noqa: E402
 from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.experiments.pipeline import run_pipeline  # noqa: E402
 from autopilot.geometry import offset_latlon  # noqa: E402
@@ -36,7 +36,7 @@ pytestmark = pytest.mark.sitl
 @pytest.fixture(scope="module")
 def pipeline(tmp_path_factory):
     out = tmp_path_factory.mktemp("pipeline")
-    return run_pipeline(out, collect_s=90.0, restarts=3, seed=1, say=lambda m: None), out
+    return run_pipeline(out, collect_s=90.0, restarts=3, seed=1), out
 
 
 def test_pipeline_flies_the_rectangle_inside_the_box(pipeline):
@@ -61,18 +61,16 @@ def test_pipeline_flies_the_rectangle_inside_the_box(pipeline):
     assert all("action" in d for d in plans) and len(plans) / 5 - 1 <= len(full) <= len(plans) / 5 + 1
 
 
-def _fly(url, model, waypoints, log, companion_ready=None, **settings):
-    return fly(
-        url, FlightSettings(**settings), model, waypoints, log, say=lambda m: None, companion_ready=companion_ready
-    )
+def _fly(url, model, waypoints, log, wrap=None, **settings):
+    return fly(url, FlightSettings(**settings), model, Mission(waypoints), log, wrap_controller=wrap)
 
 
 def once_past(x_m, action):
-    """A `companion_ready` callback that, once the vehicle is past x = `x_m`, runs
-    `action(controller, state, cycle)` right after that cycle's step; returns (callback, record)."""
+    """A `wrap_controller` for `fly` that, once the vehicle is past x = `x_m`, runs
+    `action(controller, state, cycle)` right after that cycle's step; returns (wrap, record)."""
     record = {}
 
-    def ready(companion, controller):
+    def wrap(controller):
         step = controller.step
 
         def step_then_act(state, cycle):
@@ -82,8 +80,9 @@ def once_past(x_m, action):
             return out
 
         controller.step = step_then_act
+        return controller
 
-    return ready, record
+    return wrap, record
 
 
 def test_waypoint_changed_mid_leg_is_taken_in_the_next_cycle(pipeline, tmp_path):
@@ -282,9 +281,7 @@ def test_malformed_plan_file_is_refused_before_anything_arms(pipeline, tmp_path)
 
 
 def test_pipeline_in_wind_with_gusts_reaches_every_waypoint_inside_the_box(tmp_path):
-    r = run_pipeline(
-        tmp_path, collect_s=90.0, restarts=3, seed=1, sim_args=["--wind", "2,0", "--gust", "0.5"], say=lambda m: None
-    )
+    r = run_pipeline(tmp_path, collect_s=90.0, restarts=3, seed=1, sim_args=["--wind", "2,0", "--gust", "0.5"])
     m = r["metrics"]
     print(m)  # shown when an assertion fails
     assert r["flight"]["result"] == "complete"

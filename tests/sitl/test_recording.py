@@ -41,7 +41,7 @@ def test_ten_simulated_minutes_of_the_full_stream_with_zero_drops(tmp_path):
                 received["n"] += 1
             rec.record_mavlink(direction, msg, vehicle.time_s or None)
 
-        vehicle.observers.append(observe)
+        vehicle.taps.append(observe)
         for name, hz in STREAMS_HZ.items():
             await vehicle.set_message_interval(name, hz)
         t_start = vehicle.time_s

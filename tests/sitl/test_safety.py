@@ -4,7 +4,7 @@ learned with the wrong sign), judged by the simulator's ground truth (SIM_STATE)
 import pytest
 
 from autopilot.companion.flight import collect, fly
-from autopilot.companion.missions import Fence
+from autopilot.companion.missions import Fence, Mission
 from autopilot.companion.settings import FlightSettings
 from autopilot.companion.training import load_training_table, settings_for, train_and_check
 from autopilot.experiments.pipeline import RECTANGLE
@@ -21,7 +21,7 @@ pytestmark = pytest.mark.sitl
 def flipped_model(tmp_path_factory):
     out = tmp_path_factory.mktemp("flipped")
     with sitl_process() as sitl:
-        summary, log = collect(sitl.url, FlightSettings(), 90.0, out / "collect.mcap", seed=2, say=print, rerun="none")
+        summary, log = collect(sitl.url, FlightSettings(), 90.0, out / "collect.mcap", seed=2)
     assert summary.result == "complete"
     table = load_training_table(log)
     table["pitch_target_rad"] = -table["pitch_target_rad"]  # as if the pitch target were wired backwards
@@ -32,7 +32,7 @@ def flipped_model(tmp_path_factory):
 
 def test_fly_refuses_the_wrong_model_without_force(flipped_model, tmp_path):
     with pytest.raises(ValueError, match="failed its check"):
-        fly("tcp:127.0.0.1:9", FlightSettings(), flipped_model, list(RECTANGLE), tmp_path / "never.mcap")
+        fly("tcp:127.0.0.1:9", FlightSettings(), flipped_model, Mission(RECTANGLE), tmp_path / "never.mcap")
     assert not (tmp_path / "never.mcap").exists()
 
 
@@ -40,15 +40,7 @@ def test_monitor_holds_a_vehicle_flown_on_a_wrong_model(flipped_model, tmp_path)
     fence = Fence.box(-3, 3, -4, 4)
     with sitl_process() as sitl:
         summary, log = fly(
-            sitl.url,
-            FlightSettings(),
-            flipped_model,
-            list(RECTANGLE),
-            tmp_path / "wrong.mcap",
-            fence,
-            say=print,
-            rerun="none",
-            force=True,
+            sitl.url, FlightSettings(), flipped_model, Mission(RECTANGLE, fence), tmp_path / "wrong.mcap", force=True
         )
     m = flight_metrics(log)
     print(m)

@@ -114,17 +114,18 @@ def test_default_fence_surrounds_home_and_waypoints():
     assert not fence.contains(4.1, 0.0) and not fence.contains(0.0, 7.1)
 
 
-def test_a_flight_without_a_fence_arms_the_default_one(tmp_path):
+def test_a_flight_without_a_fence_arms_the_default_one(tmp_path, caplog):
     """Announced (and checked against) before anything connects: the connect here then fails."""
     from autopilot.companion.flight import fly
-    from autopilot.companion.missions import Waypoint
+    from autopilot.companion.missions import Mission, Waypoint
     from autopilot.companion.settings import FlightSettings
     from autopilot.vehicle import VehicleError
 
-    said = []
     model = _checked_model()
+    caplog.set_level("INFO", logger="autopilot")
     with pytest.raises((VehicleError, OSError)):
-        fly("tcp:127.0.0.1:9", FlightSettings(), model, [Waypoint(2.0, 3.0)], tmp_path / "f.mcap", say=said.append)
+        fly("tcp:127.0.0.1:9", FlightSettings(), model, Mission([Waypoint(2.0, 3.0)]), tmp_path / "f.mcap")
+    said = [r.getMessage() for r in caplog.records]
     assert any("default fence N -2..4 m, E -2..5 m" in s for s in said), said
 
 

@@ -14,7 +14,7 @@ def test_vehicle_facade_flies_the_sitl():
     async def main():
         sitl = SitlVehicle(
             SitlSettings(
-                links=("udpout:127.0.0.1:0",) if False else ("udpin:127.0.0.1:0",),
+                links=("udpin:127.0.0.1:0",),
                 speedup=3.0,
                 position_estimate_delay_s=1.0,
             )

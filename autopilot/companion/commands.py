@@ -1,0 +1,26 @@
+"""What the companion commands, each command sent through the vehicle facade and journaled once
+(/command): attitude targets at the held heading and the autopilot's position hold."""
+
+from __future__ import annotations
+
+from autopilot.companion.estimate import StateEstimator
+from autopilot.companion.journal import FlightJournal
+from autopilot.vehicle import Vehicle
+
+
+class Commander:
+    def __init__(self, vehicle: Vehicle, journal: FlightJournal, estimator: StateEstimator) -> None:
+        self.vehicle, self.journal, self.estimator = vehicle, journal, estimator
+
+    def attitude(self, roll_rad: float, pitch_rad: float, thrust: float, cycle: int | None = None) -> None:
+        """One SET_ATTITUDE_TARGET at the held heading; refuses non-finite numbers (ValueError).
+        `thrust` is ArduCopter's GUIDED climb-rate request (0.5 holds the altitude)."""
+        yaw = self.estimator.heading_rad
+        self.vehicle.offboard.set_attitude(roll_rad, pitch_rad, yaw, thrust)
+        fields = {"roll_target_rad": roll_rad, "pitch_target_rad": pitch_rad, "yaw_rad": yaw, "thrust": thrust}
+        self.journal.command("attitude_target", cycle, **fields)
+
+    def hold_position(self, north_m: float, east_m: float, altitude_m: float, reason: str, cycle: int) -> None:
+        """The autopilot's position controller holds this point (GUIDED position target), at the held heading."""
+        self.vehicle.offboard.hold_position(north_m, east_m, -altitude_m, self.estimator.heading_rad)
+        self.journal.command("hold_position", cycle, north_m=north_m, east_m=east_m, down_m=-altitude_m, reason=reason)

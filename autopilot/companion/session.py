@@ -1,0 +1,316 @@
+"""One flight of the companion as one object: a `FlightSession` over a connected vehicle, with its
+collaborators given at construction and its phases as methods.
+
+    session = FlightSession(vehicle, settings, journal, make_controller, make_monitor=..., mission=...,
+                            backstop=AutopilotFence(), episodes=3, training_logs=[...])
+    summary = await session.run()      # preflight -> arm -> fly (-> re-learn -> fly ...) -> land
+
+- preflight: the vehicle's mission (when it is to be flown), the re-learning worker, the streams,
+  the position estimate, the telemetry rates: everything on the ground, before anything arms;
+- arm: GUIDED, the autopilot's own fence (the backstop), arming with retries, takeoff; or taking
+  over a vehicle already flying in a guided mode; then the controller, the monitor and the loop;
+- fly: the control loop with the controller, once per episode (Algorithm 1: between episodes the
+  models are re-learned while the vehicle holds the last waypoint);
+- land: LAND and wait for disarm, then the vehicle's previous fence back; or nothing when the pilot
+  has the vehicle.
+
+`run_flight` opens everything a session needs from a URL (the link, the recorder, the journal, the
+logging to /log, SIGINT / SIGTERM to stop) and closes it whatever happens.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import signal
+from collections.abc import Callable
+from pathlib import Path
+
+from autopilot.companion.backstop import AutopilotFence
+from autopilot.companion.commands import Commander
+from autopilot.companion.controllers import Controller, HoldUntil
+from autopilot.companion.estimate import StateEstimator
+from autopilot.companion.ground_station import MissionChanges
+from autopilot.companion.journal import FlightJournal
+from autopilot.companion.loop import ControlLoop
+from autopilot.companion.missions import Mission, waypoints_from_items
+from autopilot.companion.monitor import SafetyMonitor
+from autopilot.companion.preflight import (
+    arm_with_retries,
+    ask_for_streams,
+    check_telemetry_rates,
+    set_mode_with_retries,
+    take_off,
+    wait_until,
+)
+from autopilot.companion.relearning import Relearner
+from autopilot.companion.safety import SafetyLayer
+from autopilot.companion.settings import FlightSettings, FlightSummary
+from autopilot.outcomes import AtEnd, FlightResult
+from autopilot.vehicle import Attitude, CommandRefused, CommandTimeout, LocalPosition, Vehicle, VehicleError
+from autopilot.vehicle.mission import download_mission
+from logs.recorder import Recorder
+
+log = logging.getLogger(__name__)
+
+ControllerFactory = Callable[[float, Mission | None], Controller]  # (heading_rad, mission) -> controller
+MonitorFactory = Callable[[Controller, Mission | None], SafetyMonitor]
+
+
+class FlightSession:
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        settings: FlightSettings,
+        journal: FlightJournal,
+        make_controller: ControllerFactory,
+        *,
+        make_monitor: MonitorFactory | None = None,
+        mission: Mission | None = None,
+        backstop: AutopilotFence | None = None,
+        episodes: int = 1,
+        training_logs: tuple = (),
+        stop: asyncio.Event | None = None,
+    ) -> None:
+        """`mission` None: no waypoints (an excitation flight); its waypoints None: the vehicle's own.
+        `episodes` > 1: re-learn from `training_logs` plus this flight's log between passes."""
+        if episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {episodes}")
+        self.vehicle, self.settings, self.journal = vehicle, settings, journal
+        self.make_controller, self.make_monitor = make_controller, make_monitor
+        self.mission, self.backstop, self.episodes = mission, backstop, episodes
+        self.stop = stop or asyncio.Event()  # set by SIGINT / SIGTERM: land and finish
+        heading = 0.0 if settings.heading_deg is None else math.radians(settings.heading_deg)
+        self.estimator = StateEstimator(heading)
+        vehicle.telemetry.watch(Attitude, self.estimator.update_attitude)
+        vehicle.telemetry.watch(LocalPosition, self.estimator.update_position)
+        self.commander = Commander(vehicle, journal, self.estimator)
+        log_path = journal.recorder.path if journal.recorder is not None else Path("flight.mcap")
+        self.relearner = Relearner(training_logs, log_path, journal) if episodes > 1 else None
+        self.controller: Controller | None = None  # built when the heading is known (`arm`)
+        self.monitor: SafetyMonitor | None = None
+        self.loop: ControlLoop | None = None
+
+    async def run(self) -> FlightSummary:
+        """preflight -> arm -> fly -> land; the worker is ended whatever happens."""
+        try:
+            await self.preflight()
+            await self.arm()
+            summary = await self.fly()
+            await self.land(summary)
+            return summary
+        finally:
+            self.vehicle.requests.serve(None)
+            if self.relearner is not None:
+                self.relearner.close()
+
+    # -- the phases ----------------------------------------------------------------------------
+    async def preflight(self) -> None:
+        """On the ground: the vehicle's mission, the re-learning worker, streams, position, rates."""
+        v, s = self.vehicle, self.settings
+        if self.mission is not None and self.mission.waypoints is None:
+            items = await download_mission(v)
+            waypoints = waypoints_from_items(items, await vehicle_home(v, items))
+            self.mission = self.mission.with_waypoints(waypoints)
+            log.info("flying the vehicle's mission: %d waypoint(s)", len(waypoints))
+        if self.mission is not None and self.mission.fence is None:
+            self.mission = self.mission.fenced()
+        if self.relearner is not None:
+            self.relearner.start()  # fork the worker now, on the ground: forking in flight costs a deadline
+        await ask_for_streams(v, s)
+        log.info("waiting for the vehicle's position estimate (LOCAL_POSITION_NED)")
+        await wait_until(
+            lambda: self.estimator.position is not None and v.status.heartbeat is not None,
+            s.position_timeout_s,
+            "waiting for LOCAL_POSITION_NED (is the EKF origin set?)",
+            self.stop,
+        )
+        await check_telemetry_rates(v, s)
+
+    async def arm(self) -> None:
+        """GUIDED, the backstop, arming, takeoff (or take over a vehicle flying guided); then the
+        controller for the held heading, the monitor and the loop."""
+        v, s, status = self.vehicle, self.settings, self.vehicle.status
+        estimate = self.estimator.estimate()
+        if status.armed and status.in_air(estimate.altitude_m if estimate else None) and status.guided:
+            log.info("already flying in %s: taking over from here", status.mode_name)
+            status.lock_home()
+        else:
+            await set_mode_with_retries(v, "GUIDED", s.arm_timeout_s)
+            if self.backstop is not None and self.mission is not None:
+                await self.backstop.arm(v, self.mission.fence, self.journal)
+            await arm_with_retries(v, s.arm_timeout_s, self.stop)
+            await take_off(v, self.estimator, s, self.stop)
+        if s.mode == "GUIDED_NOGPS" and status.mode_name != "GUIDED_NOGPS":
+            await v.set_mode("GUIDED_NOGPS")
+        if s.heading_deg is None:
+            self.estimator.hold_heading(self.estimator.attitude.yaw_rad)
+        log.info("holding heading %.1f deg; x forward, y right", math.degrees(self.estimator.heading_rad))
+        self.controller = self.make_controller(self.estimator.heading_rad, self.mission)
+        safety = None
+        if self.make_monitor is not None:
+            self.monitor = self.make_monitor(self.controller, self.mission)
+            safety = SafetyLayer(self.monitor, self.commander, self.journal, s)
+        if self.mission is not None:
+            if self.mission.fence.vertices is not None:
+                self.journal.event("fence", vertices_ne=self.mission.fence.vertices.tolist())
+            self.vehicle.requests.serve(MissionChanges(self.mission, status, self.controller.set_waypoints))
+        self.loop = ControlLoop(v, s, self.journal, self.estimator, self.commander, safety, self.stop)
+
+    async def fly(self) -> FlightSummary:
+        """The loop with the controller, once per episode, re-learning between them (Algorithm 1)."""
+        total = FlightSummary()
+        for episode in range(self.episodes):
+            last = episode == self.episodes - 1
+            if self.episodes > 1:
+                log.info("episode %d/%d", episode + 1, self.episodes)
+                self.journal.event("episode", episode=episode)
+                self.controller.at_end = self.mission.at_end if last else AtEnd.LAND
+                self.controller.set_waypoints(list(self.mission.waypoints))
+            summary = await self.loop.run(self.controller)
+            total.merge(summary)
+            if summary.result != FlightResult.COMPLETE or last:
+                break
+            hold = await self.relearn(episode)
+            total.merge(hold)
+            if hold.result != FlightResult.COMPLETE:
+                break  # stopped, pilot, link: the worker is ended (run's finally), never waited for
+        return total
+
+    async def relearn(self, episode: int) -> FlightSummary:
+        """Algorithm 1, line 2, in flight: re-learn while the vehicle holds the last waypoint with the
+        current model; a re-learned model that passes its check flies the next pass."""
+        c = self.controller
+        c.at_end = AtEnd.HOVER
+        c.set_waypoints(list(self.mission.waypoints[-1:]))
+        future = self.relearner.learn(episode)
+        hold = await self.loop.run(HoldUntil(c, future))
+        if hold.result == FlightResult.COMPLETE and (model := self.relearner.adopt(future, episode)) is not None:
+            c.set_model(model)
+            if self.monitor is not None:
+                self.monitor.set_data_range(model.data_min, model.data_max)
+        return hold
+
+    async def land(self, summary: FlightSummary) -> None:
+        """LAND and wait for disarm when the companion still has the vehicle; then the backstop's
+        fence is restored. When the pilot has it: nothing."""
+        if summary.result.companion_lands:
+            await self.land_and_disarm()
+            if self.backstop is not None:
+                try:
+                    await self.backstop.restore(self.vehicle)
+                except (VehicleError, TimeoutError) as e:
+                    log.warning("after landing: %s", e)
+        elif summary.result == FlightResult.PILOT:
+            log.info("the pilot has the vehicle: not landing")
+
+    async def land_and_disarm(self, timeout_s: float = 90.0) -> None:
+        """Level, LAND, wait for the vehicle to disarm (it does on touchdown in LAND)."""
+        v = self.vehicle
+        if not v.status.armed:
+            return
+        if v.status.guided and self.estimator.estimate() is not None:
+            self.commander.attitude(0.0, 0.0, 0.5)
+        try:
+            await v.set_mode("LAND")
+        except (CommandRefused, CommandTimeout) as e:
+            log.error("LAND refused: %s; trying the NAV_LAND command", e)
+            await v.land()
+        log.info("landing")
+        self.journal.event("landing")
+        await wait_until(lambda: not v.status.armed, timeout_s, "waiting for the vehicle to land and disarm")
+        log.info("landed and disarmed")
+
+
+async def vehicle_home(vehicle: Vehicle, items: list) -> tuple[float, float]:
+    """Home (degE7) from HOME_POSITION (asked for, 3 s), else the mission's item 0 (ArduPilot's home)."""
+    try:
+        await vehicle.set_message_interval("HOME_POSITION", 0.5)
+        for _ in range(60):
+            if vehicle.status.home_e7 is not None:
+                return vehicle.status.home_e7
+            await asyncio.sleep(0.05)
+    except VehicleError:
+        pass
+    if items and items[0].is_home and (items[0].x or items[0].y):
+        return (items[0].x, items[0].y)
+    raise VehicleError("the vehicle reports no home position: cannot place its mission")
+
+
+async def run_flight(
+    connect: str, settings: FlightSettings, log_path: Path, rerun: str = "none", **session
+) -> tuple[FlightSummary, Path]:
+    """Connect to `connect`, record everything to `log_path` (and a live Rerun recording, `rerun`),
+    run one `FlightSession(vehicle, settings, journal, **session)`, close everything."""
+    recorder = Recorder(log_path, sinks=rerun_sinks(rerun, log_path))
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    vehicle = None
+    summary = FlightSummary(result=FlightResult.NOT_FLOWN)
+    logger = logging.getLogger("autopilot")
+    level = logger.level
+    logger.setLevel(min(level or logging.INFO, logging.INFO))  # the journal keeps the info lines
+    handler = None
+    try:
+        try:
+            vehicle = await Vehicle.connect(connect, gcs_sysids=settings.gcs_sysids)
+        except OSError as e:
+            raise VehicleError(f"cannot open {connect}: {e}") from None
+        vehicle.taps.append(lambda direction, msg: recorder.record_mavlink(direction, msg, vehicle.time_s))
+        journal = FlightJournal(recorder, vehicle)
+        handler = journal.handler()
+        logger.addHandler(handler)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        log.info("connected to system %d on %s; logging to %s", vehicle.target_system, connect, log_path)
+        summary = await FlightSession(vehicle, settings, journal, stop=stop, **session).run()
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+        if handler is not None:
+            logger.removeHandler(handler)
+        logger.setLevel(level)
+        if vehicle is not None:
+            await vehicle.close()
+        recorder.close()
+        _report_recording(recorder, vehicle is not None, connect, log_path)
+    return summary, log_path
+
+
+def _report_recording(recorder: Recorder, connected: bool, connect: str, log_path: Path) -> None:
+    if not connected:  # never connected: nothing was recorded, leave no empty files behind
+        for path in [log_path] + [Path(k.path) for k in recorder.sinks if k.path]:
+            path.unlink(missing_ok=True)
+        log.info("no log written (not connected to %s)", connect)
+        return
+    log.info("log: %s (%d messages, %d dropped)", log_path, recorder.written, recorder.dropped)
+    for sink in recorder.sinks:
+        if sink.dropped:
+            log.warning("rerun: %d messages dropped by the live recording (the MCAP log has them)", sink.dropped)
+        if sink.errors or sink.error:
+            log.warning(
+                "rerun: the live recording failed %d times (%s); the MCAP log is whole", sink.errors, sink.error
+            )
+
+
+def rerun_sinks(target: str, log_path: Path) -> list:
+    """The live Rerun sink for `--rerun`: none (the default), file (FLIGHT.rrd beside the MCAP log),
+    spawn (a local viewer), connect[:URL] (a running viewer) or a path ending in .rrd (never an
+    existing file: ValueError). `autopilot logs rerun LOG` builds the recording afterwards."""
+    if target == "none":
+        return []
+    from logs.rerun_export import RerunSink
+
+    where = str(log_path.with_suffix(".rrd")) if target == "file" else target
+    if not (where == "spawn" or where.startswith("connect") or where.endswith(".rrd")):
+        raise ValueError(f"--rerun takes file, none, spawn, connect[:URL] or a .rrd path, got {target!r}")
+    if where.endswith(".rrd") and Path(where).exists():
+        raise ValueError(f"{where} exists: not overwriting it (give another --rerun PATH.rrd, or remove it)")
+    try:
+        sink = RerunSink(where, str(log_path))
+    except Exception as e:  # no viewer to spawn or connect to: fly anyway, the MCAP log has everything
+        log.warning("rerun: cannot open %s (%s); recording the MCAP log only", where, e)
+        return []
+    log.info("rerun: live recording to %s", where)
+    return [sink]

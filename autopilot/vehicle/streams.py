@@ -1,0 +1,93 @@
+"""The telemetry streams a control loop needs, asked for, measured and kept whatever else is on the link.
+
+A router or ground station can change the vehicle's stream rates under the companion: MAVProxy,
+with its default settings, asks for every stream at 4 Hz every 15 s, which would leave a 25 Hz
+loop without its state. `StreamKeeper` is the one place stream rates are measured: it keeps the
+vehicle-time stamps of each kept stream, `measure()` waits for a window of them before a flight
+(TelemetryTooSlow when they are slower than needed), and `check()`, once a control cycle, asks
+again (SET_MESSAGE_INTERVAL) for a stream that fell below `min_fraction` of its rate, at most every
+`retry_s`. Each re-request is logged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections import deque
+from typing import TYPE_CHECKING
+
+from autopilot.vehicle.errors import TelemetryTooSlow, VehicleError
+
+if TYPE_CHECKING:
+    from autopilot.vehicle.system import Vehicle
+
+log = logging.getLogger(__name__)
+
+
+class StreamKeeper:
+    def __init__(self, vehicle: Vehicle, window_s: float = 1.0, min_fraction: float = 0.8, retry_s: float = 2.0):
+        self.vehicle, self.window_s, self.min_fraction, self.retry_s = vehicle, window_s, min_fraction, retry_s
+        self.rates_hz: dict[str, float] = {}
+        self._stamps: dict[str, deque] = {}
+        self._asked_s: dict[str, float] = {}
+        self.rerequests = 0
+        self._tasks: set[asyncio.Task] = set()
+
+    async def keep(self, rates_hz: dict[str, float]) -> None:
+        """Ask for these streams (name: Hz) and keep them at these rates from now on."""
+        for name, hz in rates_hz.items():
+            if name not in self._stamps:
+                self._stamps[name] = deque(maxlen=int(hz * self.window_s * 4) + 2)
+                self.vehicle.telemetry.watch(name, self._observe)
+            self.rates_hz[name] = hz
+            await self.vehicle.set_message_interval(name, hz)
+
+    def _observe(self, msg) -> None:
+        self._stamps[msg.get_type()].append(msg.time_boot_ms / 1000.0)
+
+    def rate_hz(self, name: str, now_s: float) -> float:
+        """Messages per second of vehicle time over the last window (0 when none)."""
+        return sum(1 for t in self._stamps[name] if now_s - self.window_s < t <= now_s) / self.window_s
+
+    def slow(self, now_s: float) -> dict[str, float]:
+        """The kept streams below `min_fraction` of their rate now: {name: measured Hz}."""
+        return {n: r for n, hz in self.rates_hz.items() if (r := self.rate_hz(n, now_s)) < self.min_fraction * hz}
+
+    def check(self, now_s: float) -> None:
+        """Ask again for every slow stream (not more often than `retry_s` each); call once a cycle."""
+        for name, measured in self.slow(now_s).items():
+            if now_s - self._asked_s.get(name, -1e9) < self.retry_s:
+                continue
+            self._asked_s[name] = now_s
+            self.rerequests += 1
+            hz = self.rates_hz[name]
+            log.warning("%s arrives at %.0f Hz (asked for %.0f): asking the vehicle again", name, measured, hz)
+            task = asyncio.get_running_loop().create_task(self._ask(name, hz))
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
+
+    async def _ask(self, name: str, hz: float) -> None:
+        try:
+            await self.vehicle.set_message_interval(name, hz)
+        except VehicleError as e:
+            log.warning("the vehicle did not take the stream rate for %s: %s", name, e)
+
+    async def measure(self, need_hz: float, window_s: float = 1.0, timeout_s: float = 10.0) -> dict[str, float]:
+        """Every kept stream's rate over a fresh `window_s` of vehicle time; TelemetryTooSlow when one
+        is below 0.9 `need_hz`, VehicleError when they do not arrive within `timeout_s` (wall)."""
+        start = {name: len(s) and s[-1] for name, s in self._stamps.items()}
+        deadline = time.monotonic() + timeout_s
+
+        def window(name: str) -> list[float]:
+            return [t for t in self._stamps[name] if t > start[name]]
+
+        while not all(len(w) > 1 and w[-1] - w[0] >= window_s for w in map(window, self._stamps)):
+            if time.monotonic() > deadline:
+                raise VehicleError(f"timed out after {timeout_s:.0f} s measuring the telemetry rates ({self.rates_hz})")
+            await asyncio.sleep(0.05)
+        rates = {name: (len(w) - 1) / (w[-1] - w[0]) for name, w in ((n, window(n)) for n in self._stamps)}
+        slow = {k: round(r, 1) for k, r in rates.items() if r < 0.9 * need_hz}
+        if slow:
+            raise TelemetryTooSlow(need_hz, slow)
+        return rates

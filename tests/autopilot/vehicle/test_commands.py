@@ -1,0 +1,75 @@
+"""Commands over a real loopback socket: two at once of the same id cannot take each other's
+COMMAND_ACK (it names only the command it answers), and a slowed stream is asked for again."""
+
+import asyncio
+
+import pytest
+
+from autopilot.link import mavlink
+from autopilot.vehicle import CommandRefused
+from tests.autopilot.vehicle.peer import Autopilot
+
+
+def accept_attitude_only(msg) -> int:
+    """SET_MESSAGE_INTERVAL accepted for ATTITUDE, denied for any other message."""
+    ok = msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and int(msg.param1) == mavlink.MAVLINK_MSG_ID_ATTITUDE
+    return mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+
+
+def test_two_concurrent_commands_of_one_id_each_get_their_own_ack():
+    async def main():
+        async with Autopilot(accept_attitude_only) as autopilot:
+            vehicle = await autopilot.vehicle()
+            try:
+                return await asyncio.gather(
+                    vehicle.set_message_interval("ATTITUDE", 50),
+                    vehicle.set_message_interval("HOME_POSITION", 1),
+                    return_exceptions=True,
+                ), autopilot.commands
+            finally:
+                await vehicle.close()
+
+    (attitude, home), heard = asyncio.run(asyncio.wait_for(main(), 20))
+    assert attitude is None  # accepted
+    # refused, as the autopilot answered it: never credited with the ATTITUDE request's acceptance
+    assert isinstance(home, CommandRefused) and "DENIED" in str(home)
+    # one request each, none resent for a lost answer: the second was sent after the first's ACK
+    assert [int(m.param1) for m in heard] == [mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HOME_POSITION]
+
+
+def test_a_slowed_stream_is_asked_for_again_and_a_kept_one_is_not():
+    """StreamKeeper: LOCAL_POSITION_NED slowed to 4 Hz after 2 s is asked for again once (not
+    within retry_s), ATTITUDE at its rate throughout is not; another system's messages do not count."""
+
+    async def main():
+        async with Autopilot(lambda msg: mavlink.MAV_RESULT_ACCEPTED, ack_delay_s=0.0) as autopilot:
+            vehicle = await autopilot.vehicle()
+            try:
+                await vehicle.streams.keep({"ATTITUDE": 25.0, "LOCAL_POSITION_NED": 25.0})
+                asked_before = len(autopilot.commands)
+                mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+                other = mavlink.MAVLink(None, srcSystem=2, srcComponent=1)
+
+                def heard(sender, msg):
+                    msg.pack(sender)  # as from the wire: its header names the sender
+                    vehicle._dispatch(msg)
+
+                for k in range(100):  # 4 s of vehicle time
+                    t_ms = 40 * k
+                    heard(mav, mav.attitude_encode(t_ms, 0, 0, 0, 0, 0, 0))
+                    if t_ms < 2000 or k % 6 == 0:
+                        heard(mav, mav.local_position_ned_encode(t_ms, 0, 0, 0, 0, 0, 0))
+                    heard(other, other.local_position_ned_encode(t_ms + 1, 0, 0, 0, 0, 0, 0))
+                    if t_ms >= 1000:  # once a window of data is in (the flight checks from takeoff on)
+                        vehicle.streams.check(t_ms / 1000.0)
+                    await asyncio.sleep(0)
+                await asyncio.sleep(0.3)  # the re-request's round trip
+                return autopilot.commands[asked_before:], vehicle.streams.rerequests
+            finally:
+                await vehicle.close()
+
+    again, rerequests = asyncio.run(asyncio.wait_for(main(), 20))
+    assert rerequests == 1
+    assert [(int(m.param1), m.param2) for m in again] == [
+        (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, pytest.approx(40_000))
+    ]
