@@ -23,8 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.companion.journal import planner_cycle_record
+from autopilot.companion.controllers import CycleReport  # noqa: E402
+from autopilot.companion.journal import planner_cycle_record  # noqa: E402
 from autopilot.link import mavlink
+from autopilot.outcomes import PlanStatus
 from logs import topics
 from logs.recorder import Recorder
 
@@ -111,8 +113,10 @@ def main() -> None:
                         },
                         t,
                     )
-                    info = {"status": "optimal", "states": states.copy(), "actions": actions.copy(), "std": std.copy()}
-                    rec.record(topics.PLANNER_CYCLE, planner_cycle_record(t, k, 10.0, info), t)
+                    report = CycleReport(
+                        PlanStatus.OPTIMAL, states=states.copy(), actions=actions.copy(), std=std.copy()
+                    )
+                    rec.record(topics.PLANNER_CYCLE, planner_cycle_record(t, k, 10.0, report), t)
                     per_cycle.append(time.perf_counter() - t0)
                 drops += rec.dropped
             sizes.append((Path(tmp) / f"cycle{run}.mcap").stat().st_size / (args.cycles * 0.04))

@@ -27,11 +27,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from autopilot.companion.training import settings_for  # noqa: E402
 from autopilot.control.presets import cartpole_objective, cartpole_problem, quadrotor_problem, waypoint_objective  # noqa: E402
 from autopilot.control.sqp import SqpPlanner  # noqa: E402
 from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
-from autopilot.learning.fitc import FitcSettings  # noqa: E402
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa: E402
 from autopilot.outcomes import AtEnd, PlanStatus
 from autopilot.vocabulary import POSITION, QUAD_DT_S, RECTANGLE_NE_M, VX, VY, X, Y  # noqa: E402  # noqa: E402
@@ -245,7 +245,8 @@ def main() -> None:
     X = np.concatenate([s[:-1] for s in S])
     A = np.concatenate([u[:-1] for u in U])
     Xn = np.concatenate([s[1:] for s in S])
-    cp_gp = train_dynamics(cartpole_layout("ard"), X, A, Xn, FitcSettings(seed=args.seed))
+    # each GP trained as `autopilot train` trains it for its preset (the preset's objective and prior mean)
+    cp_gp = train_dynamics(cartpole_layout("ard"), X, A, Xn, settings_for("cartpole", seed=args.seed))
     result["cartpole_gp_train_samples"] = len(X)
     result.update(bench_cartpole(args, "", cp_gp, cp_problem))
     log(f"cart pole done in {time.perf_counter() - t:.0f} s")
@@ -254,7 +255,7 @@ def main() -> None:
     result.update(bench_quad(args, "analytic_", QuadLateralModel(), quad_truth, quad_problem))
     X, A, Xn = quad_excitation(quad_truth, args.quad_samples, args.seed)
     t_train = time.perf_counter()
-    quad_gp = train_dynamics(quadrotor_layout(), X, A, Xn, FitcSettings(seed=args.seed))
+    quad_gp = train_dynamics(quadrotor_layout(), X, A, Xn, settings_for("quadrotor", seed=args.seed))
     result["quad_gp_train_samples"] = len(X)
     result["quad_gp_train_s"] = time.perf_counter() - t_train
     result.update(bench_quad(args, "", quad_gp, quad_truth, quad_problem))

@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from autopilot.outcomes import FlightResult
+
 
 def add_parser(sub) -> list[str]:
     demo = sub.add_parser(
@@ -103,4 +105,4 @@ def run_quad_demo(out_dir: Path, collect_s: float = 150.0, seed: int = 0, as_jso
     print(f"look at the flight: autopilot logs inspect {r['logs']['fly']}  |  rerun {r['logs']['rerun']}")
     if as_json:
         print(json.dumps(r))
-    return 0 if f["result"] == "complete" and m.get("waypoints_reached") == m.get("waypoints_total") else 1
+    return 0 if f["result"] == FlightResult.COMPLETE and m.get("waypoints_reached") == m.get("waypoints_total") else 1

@@ -130,28 +130,24 @@ class ExcitationPilot:
         return (float(a[0]), float(a[1])), None
 
 
-# the waypoint objective's weights (control.presets.waypoint_objective): the damping -w |v|^2 makes
-# the plan arrive slower. With the rate weight below, 1 s^2 made the approach crawl: the plan slowed
-# to 0.25-0.3 m/s a metre out and took 3 s for the last metre (leg ratios up to 1.69 in wind); 0.5
-# with the near weighting from 1 m (below): leg ratios <= 1.53 over 15 flights on our SITL (wind,
-# loss, latency), 1.30-1.35 on ArduCopter, whose corner overshoot is then <= 0.078 m (0.088 at
-# 0.25 s^2). Measurements: docs/quadrotor.md, "The approach"
+# the waypoint objective's weights (control.presets.waypoint_objective). The damping -w |v|^2 makes
+# the plan arrive slower: heavier, the approach crawls into every waypoint; lighter, the corners
+# overshoot. Measurements: docs/quadrotor.md, "The approach"
 VELOCITY_WEIGHT_S2 = 0.5
 # on changes of the attitude targets between steps (rad^-2, against 1 per m^2 of distance). Riding
 # the velocity box needs precise tilt, and the learned model is wrong about fast target changes
-# (it has no state for the flight controller's rate integrator, motor lag or input shaping): at 5
-# the plan rode the box with bang-bang targets (0.27-0.33 rad peak to peak at constant speed on
-# our SITL and on ArduCopter); at 1e5 they vary by < 0.01 rad. The price is a slower final
-# approach (the closed loop's bandwidth), which the offset-free estimate keeps from stalling
-# short of the waypoint. Measurements: docs/quadrotor.md, "Smooth commands"
+# (it has no state for the flight controller's rate integrator, motor lag or input shaping): light,
+# the plan rides the box with bang-bang targets; this heavy, the targets at constant speed are
+# smooth. The price is a slower final approach (the closed loop's bandwidth), which the offset-free
+# estimate keeps from stalling short of the waypoint. Measurements: docs/quadrotor.md, "Smooth commands"
 RATE_WEIGHT = 1.0e5
 # within NEAR_M of a waypoint the distance weighs NEAR_WEIGHT times more: with the rate weight above,
-# the last few centimetres were not worth a target change, and the vehicle hovered at the 10 cm
-# tolerance for seconds (one objective switch per waypoint, like reaching it); from 1 m (0.5 m
-# before) the last metre is flown at speed, not crawled
+# the last few centimetres are not worth a target change, and the vehicle would hover at the 10 cm
+# tolerance for seconds (one objective switch per waypoint, like reaching it); from 1 m the last
+# metre is flown at speed, not crawled (docs/quadrotor.md, "The approach")
 NEAR_M = 1.0
 NEAR_WEIGHT = 20.0
-DISTURBANCE_TIME_CONSTANT_S = 0.25  # the offset-free filter (0.5 s: slower to take up the wind near waypoints)
+DISTURBANCE_TIME_CONSTANT_S = 0.25  # the offset-free filter (slower takes up the wind late near waypoints)
 DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degrees of tilt)
 
 

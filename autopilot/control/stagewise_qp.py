@@ -315,7 +315,7 @@ class StagewiseQp:
             self._build()
             self._clock_excess_s = time.perf_counter() - t_build  # the setup counts in the first solve
         else:
-            # Python lists cross into Clarabel 2-3x faster than numpy arrays (measured: 0.35 vs 0.83 ms)
+            # Python lists cross into Clarabel faster than numpy arrays (scripts/bench_mpc.py, docs/quadrotor.md)
             self.solver.update(A=self.A_pat.data(self._A_vals).tolist(), b=self._b.tolist(), q=self._c.tolist())
         st = self.solver.get_settings()
         st.time_limit = max(time_limit_s, 1e-4) + self._clock_excess_s

@@ -15,6 +15,7 @@ from pathlib import Path
 from autopilot.companion.missions import Fence, Waypoint, load_plan
 from autopilot.experiments.ardupilot import run_ardupilot_rectangle
 from autopilot.experiments.pipeline import RECTANGLE, run_pipeline
+from autopilot.outcomes import FlightResult
 from sim.ardupilot import reserve_instance
 
 VEHICLES = ("sitl", "arducopter")
@@ -111,7 +112,7 @@ def summarize(rows: list[dict]) -> list[dict]:
     for (vehicle, wind, loss, latency_s), group in groups.items():
         entry = {"vehicle": vehicle, "wind": wind, "loss": loss, "latency_s": latency_s}
         entry["seeds"] = sorted(r["seed"] for r in group)
-        entry["completed"] = sum(r.get("result") == "complete" for r in group)
+        entry["completed"] = sum(r.get("result") == FlightResult.COMPLETE for r in group)
         for key in (*REPORT_KEYS, "effectiveness_sign_ok_fraction"):
             values = [r[key] for r in group if isinstance(r.get(key), int | float)]
             if not values:
