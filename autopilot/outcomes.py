@@ -44,11 +44,18 @@ class FlightResult(StrEnum):
     PILOT = "pilot"  # the mode left GUIDED: the pilot has the vehicle
     DISARMED = "disarmed"  # the vehicle disarmed under the companion
     LINK_LOST = "link_lost"  # no link for `link_lost_abort_s`: the vehicle's failsafe has it
+    FAULT = "fault"  # the companion's own code failed (a bug, not the vehicle): it lands
 
     @property
     def companion_lands(self) -> bool:
         """The companion lands the vehicle after a flight that ended this way (it still has it)."""
-        return self in (FlightResult.COMPLETE, FlightResult.STOPPED, FlightResult.TIMEOUT, FlightResult.SAFETY)
+        return self in (
+            FlightResult.COMPLETE,
+            FlightResult.STOPPED,
+            FlightResult.TIMEOUT,
+            FlightResult.SAFETY,
+            FlightResult.FAULT,
+        )
 
     @property
     def in_words(self) -> str:
@@ -66,4 +73,5 @@ _WORDS = {
     FlightResult.PILOT: "the pilot changed the mode (the pilot has the vehicle; not landed by the companion)",
     FlightResult.DISARMED: "the vehicle disarmed",
     FlightResult.LINK_LOST: "the link to the vehicle was lost (the vehicle's failsafe has it)",
+    FlightResult.FAULT: "the companion's own code failed, a bug to report (landed)",
 }

@@ -62,7 +62,10 @@ def summarize(path: str | Path) -> dict:
     for k, n in sorted(counts.items()):
         r, clock = rate(k, n)
         by_topic[k] = {"count": n, "rate_hz": r, "clock": clock}
-    vehicle_span = [last[k] - first[k] for k in last]
+    # the flight's span by the companion's own records (their times come from the gated state and
+    # the jump-protected vehicle clock), else by every topic's
+    own = [k for k in (topics.STATE, topics.MISSION, topics.COMMAND) if k in last]
+    vehicle_span = [last[k] - first[k] for k in (own or last)]
     out = {
         "file": str(path),
         "complete": bool(recorder),  # the recorder's closing counters made it to disk
@@ -170,5 +173,12 @@ def format_summary(s: dict) -> str:
         t = w["t_vehicle_s"]
         when = f"{t - t_mission:.2f} s after the mission started" if t_mission is not None else f"t = {t} s"
         lines.append(f"waypoint {w['index'] + 1} (index {w['index']}) reached {when}")
+    if f.get("counters"):  # the companion's own count, at the end of the flight
+        caught = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in f["counters"].items() if v)
+        lines.append(f"refused or caught in flight: {caught or 'nothing'}")
+    if f.get("refused"):
+        lines.append(
+            "not taken as ground truth: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in f["refused"].items())
+        )
     lines.append(f"recorder drops: {s['dropped'] if s['dropped'] is not None else 'unknown (file not closed)'}")
     return "\n".join(lines)

@@ -1,10 +1,13 @@
 """Flight metrics from a companion log: one module for `autopilot logs inspect`, the quadrotor
 experiment script and the flight tests.
 
-Ground truth comes from SIM_STATE in /mavlink/in (simulators send it; samples with non-finite
-fields are skipped), positions relative to the latest valid HOME_POSITION before the mission starts
-(both in degE7, converted with the equirectangular formula of
-`autopilot.mission`), rotated into the heading frame logged with /state. Without SIM_STATE the
+Ground truth comes from SIM_STATE in /mavlink/in (simulators send it), and only what is plausible
+counts: from the autopilot's own system and component (the first autopilot HEARTBEAT's), finite,
+and a track physics allows (`autopilot.plausibility.Track`: the same gate as the companion's state);
+the rest is refused and counted (`refused`, by kind). Positions are relative to home as the
+companion locked it at arming (its /mission "home" event; older logs: the latest valid
+HOME_POSITION before the mission starts), in degE7 converted with the equirectangular formula of
+`autopilot.geometry`, rotated into the heading frame logged with /state. Without SIM_STATE the
 metrics fall back to the estimated state (/state) and say so (`truth_source`).
 
 - max_speed_mps: the largest |v_x| or |v_y| (heading frame) between the mission start and its end;
@@ -29,12 +32,14 @@ metrics fall back to the estimated state (/state) and say so (`truth_source`).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from autopilot.geometry import GRAVITY_MPS2, distance_outside_polygon, local_ne_e7
 from autopilot.outcomes import PlanStatus
+from autopilot.plausibility import Track, kinematic_jump
 from logs import topics
 from logs.reader import read_log
 from logs.topics import plan_ms
@@ -49,10 +54,54 @@ def number(value) -> float:
         return math.nan
 
 
+MAV_AUTOPILOT_INVALID = 8  # a HEARTBEAT's autopilot field for a system that is not an autopilot
+TRUTH_ACCEL_MPS2 = 20.0  # what the truth track allows between samples (as the companion's gate)
+TRUTH_POSITION_NOISE_M, TRUTH_VELOCITY_NOISE_MPS = 0.3, 0.5
+MAX_SPEED_MPS = 100.0  # no multicopter's ground truth is faster
+
+
+@dataclass(frozen=True)
+class _Truth:
+    t_s: float
+    ne: tuple[float, float]
+    v: tuple[float, float]
+
+
+def _truth_jump(old: _Truth, new: _Truth) -> str | None:
+    return kinematic_jump(
+        old.ne,
+        old.v,
+        new.ne,
+        new.v,
+        new.t_s - old.t_s,
+        TRUTH_ACCEL_MPS2,
+        TRUTH_POSITION_NOISE_M,
+        TRUTH_VELOCITY_NOISE_MPS,
+    )
+
+
+def _vehicle_system(records) -> tuple[int, int] | None:
+    """(system, component) of the autopilot: the first HEARTBEAT from a component 1 that is one."""
+    for m in records:
+        if m.topic == topics.MAVLINK_IN and m.data.get("type") == "HEARTBEAT":
+            f = m.data.get("fields", {})
+            if m.data.get("src_component") == 1 and f.get("autopilot") not in (None, MAV_AUTOPILOT_INVALID):
+                return m.data.get("src_system"), 1
+    return None
+
+
 def flight_metrics(path: str | Path, records=None) -> dict:
     """Waypoints reached, max speed, overshoot, leg times, cycle times, relaxations, deadline misses."""
     records = list(read_log(path)) if records is None else records
-    heading, home = 0.0, None
+    heading, home, locked_home = 0.0, None, None
+    vehicle = _vehicle_system(records)
+    truth = Track(_truth_jump)
+    refused: dict[str, int] = {}
+    counters: dict = {}
+
+    def refuse(kind: str) -> None:
+        refused[kind] = refused.get(kind, 0) + 1
+
     truth_t, truth_ne, truth_v = [], [], []
     est_t, est_xy, est_v = [], [], []
     mission, mission_t0, mission_t1, reached = None, None, None, []
@@ -65,18 +114,32 @@ def flight_metrics(path: str | Path, records=None) -> dict:
         d = m.data
         if m.topic == topics.MAVLINK_IN:
             kind, f = d.get("type"), d.get("fields", {})
+            if kind in ("HOME_POSITION", "SIM_STATE", "FENCE_STATUS") and (
+                vehicle is None or (d.get("src_system"), d.get("src_component")) != vehicle
+            ):
+                refuse(f"{kind}_other_system")  # not the autopilot's: never evidence
+                continue
             if kind == "HOME_POSITION":
                 lat, lon = number(f.get("latitude")), number(f.get("longitude"))
                 # the latest valid home before the mission starts (the companion fixes home at arming)
                 if abs(lat) <= 90e7 and abs(lon) <= 180e7 and (home is None or mission is None):
-                    home = (lat, lon)
+                    home = locked_home or (lat, lon)
             elif kind == "SIM_STATE" and home is not None:
                 values = [number(f.get(k)) for k in ("lat_int", "lon_int", "vn", "ve")]
-                if not all(math.isfinite(v) for v in values):
-                    continue  # a broken truth sample is not evidence either way
-                truth_t.append(m.vehicle_ns / 1e9)
-                truth_ne.append(local_ne_e7(values[0], values[1], home))
-                truth_v.append((values[2], values[3]))
+                if not all(math.isfinite(v) for v in values) or abs(values[0]) > 90e7 or abs(values[1]) > 180e7:
+                    refuse("SIM_STATE_broken")  # a broken truth sample is not evidence either way
+                    continue
+                if max(abs(values[2]), abs(values[3])) > MAX_SPEED_MPS:
+                    refuse("SIM_STATE_impossible")
+                    continue
+                sample = _Truth(m.vehicle_ns / 1e9, local_ne_e7(values[0], values[1], home), (values[2], values[3]))
+                accepted, _, _ = truth.offer(sample)
+                if not accepted:
+                    refuse("SIM_STATE_implausible")  # physics does not allow it after the last one
+                    continue
+                truth_t.append(sample.t_s)
+                truth_ne.append(sample.ne)
+                truth_v.append(sample.v)
             elif kind == "FENCE_STATUS":
                 fence_status_t.append(m.vehicle_ns / 1e9)
         elif m.topic == topics.STATE:
@@ -90,7 +153,11 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 est_v.append((v["vx_mps"], v["vy_mps"]))
         elif m.topic == topics.MISSION:
             ev = d.get("event")
-            if ev == "mission":
+            if ev == "home" and d.get("home_e7") is not None:
+                home = locked_home = tuple(d["home_e7"])  # the companion's, locked at arming
+            elif ev == "counters":
+                counters = {k: v for k, v in d.items() if k not in ("t_vehicle_s", "event")}
+            elif ev == "mission":
                 mission, mission_t0, mission_t1, reached = d, d.get("t_vehicle_s"), None, []
                 limits = d
                 first_mission_t0 = d.get("t_vehicle_s") if first_mission_t0 is None else first_mission_t0
@@ -114,6 +181,8 @@ def flight_metrics(path: str | Path, records=None) -> dict:
             compute_ms.append(d.get("compute_ms", plan_ms(d)))
             statuses[d.get("status", "?")] = statuses.get(d.get("status", "?"), 0) + 1
     out: dict = {"cycles": len(compute_ms), "statuses": statuses, "safety_trips": safety_trips}
+    out["refused"] = refused  # what the judge did not take as ground truth, by kind
+    out["counters"] = counters  # what the companion refused or caught in flight (its "counters" event)
     if vehicle_fence:  # the companion armed the autopilot's fence: judge it over every pass of the mission
         end_s = mission_t1 if mission_t1 is not None else (est_t[-1] if est_t else None)
         out["vehicle_fence_gap_s"] = _longest_gap(fence_status_t, first_mission_t0, end_s)

@@ -15,7 +15,7 @@ import time
 from functools import partial
 from pathlib import Path
 
-from autopilot.companion.backstop import AutopilotFence
+from autopilot.companion.backstop import AutopilotBackstop
 from autopilot.companion.controllers import Controller, ExcitationPilot, WaypointController
 from autopilot.companion.missions import Mission
 from autopilot.companion.model_check import refusal
@@ -27,6 +27,10 @@ from autopilot.learning.dynamics import DynamicsModel
 from autopilot.vocabulary import VX
 
 log = logging.getLogger(__name__)
+
+# the speed limit of the autopilot's own holds (the monitor's), below the 1 m/s velocity box with the
+# margin of its position controller's overshoot
+HOLD_SPEED_MPS = 0.8
 
 
 def default_log_path(kind: str) -> Path:
@@ -67,7 +71,8 @@ def fly(
     check (`model_check.refusal`) is refused before connecting (ValueError) unless `force`; so is a
     mission that is not inside its fence or too far from home. `episodes` > 1: the paper's learning
     loop (re-learned from `training_logs` plus this flight between passes). `vehicle_fence`: the
-    autopilot's own fence 1 m outside the companion's while flying. `wrap_controller(controller)`:
+    autopilot's own fence 1 m outside the companion's while flying (its holds fly at HOLD_SPEED_MPS
+    at most either way). `wrap_controller(controller)`:
     a controller around the MPC's (tests)."""
     if (reason := refusal(model)) is not None and not force:
         raise ValueError(f"{model_name}: {reason}. Not flying it (--force flies it anyway)")
@@ -77,7 +82,8 @@ def fly(
         mission = mission.fenced()  # checked, and the default fence announced, before anything connects
     controller = partial(mpc_controller, model, settings, wrap_controller or (lambda c: c))
     session = dict(make_controller=controller, make_monitor=partial(mpc_monitor, model), mission=mission)
-    session.update(backstop=AutopilotFence() if vehicle_fence else None, episodes=episodes, training_logs=training_logs)
+    backstop = AutopilotBackstop(fence=vehicle_fence, hold_speed_mps=HOLD_SPEED_MPS)
+    session.update(backstop=backstop, episodes=episodes, training_logs=training_logs)
     return asyncio.run(run_flight(connect, settings, log_path, rerun, **session))
 
 

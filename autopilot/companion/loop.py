@@ -12,6 +12,12 @@ leaves GUIDED / GUIDED_NOGPS (a pilot took over: it never fights the pilot), whe
 disarms, and while the link is lost (the vehicle's GUID_TIMEOUT levels it); it resumes from the
 current state when the link returns in a guided mode. Compute longer than the period (wall time)
 is a deadline miss.
+
+Without a state the gate accepted (stale: samples keep being refused), every period of vehicle
+time is a cycle of its own: the safety layer holds (a level target when there is none), never a
+target from a broken number. A jump the gate took as the vehicle's own reset restarts the planner
+from the new state. An exception in the companion's own watchers of telemetry is a bug: the
+flight ends (FAULT) and the companion lands.
 """
 
 from __future__ import annotations
@@ -77,6 +83,8 @@ class ControlLoop:
         self.cycle = 0  # control cycles since start, all phases
         self._last_status: PlanStatus | None = None  # the planner's status in the previous cycle
         self._new_position = asyncio.Event()
+        self._watcher_errors = vehicle.watcher_errors  # before the loop: bugs found since end the flight
+        self._stale_cycle_s: float | None = None  # vehicle time of the last cycle without a state
         vehicle.telemetry.watch(LocalPosition, lambda _sample: self._new_position.set())
 
     async def run(self, controller: Controller) -> FlightSummary:
@@ -110,11 +118,20 @@ class ControlLoop:
                 log.warning("link back, vehicle in %s: resuming from the current state", self.vehicle.status.mode_name)
                 self.journal.event("link_back")
                 controller.resume()
-            if (result := self._vehicle_took_over()) is not None:
+            if (result := self._vehicle_took_over() or self._bug()) is not None:
                 break
             state = self.estimator.estimate()
             if state is None:
+                if (result := self._stale(controller, summary)) is not None:
+                    break
                 continue
+            self._stale_cycle_s = None
+            if self.estimator.take_reset():
+                log.warning("the state was reset by the vehicle (an EKF reset): planning again from the new state")
+                self.journal.event("state_reset", resets=self.estimator.resets)
+                summary.state_resets += 1
+                controller.resume()
+                clock.restart()
             self.vehicle.streams.check(state.t_s)
             due, skipped = clock.due(state.t_s)
             summary.late_cycles += skipped
@@ -139,6 +156,37 @@ class ControlLoop:
         if not status.armed:
             log.warning("the vehicle disarmed: stopped commanding")
             return FlightResult.DISARMED
+        return None
+
+    def _bug(self) -> FlightResult | None:
+        """An exception in the companion's own watchers: a bug; the flight ends (and lands)."""
+        if self.vehicle.watcher_errors == self._watcher_errors:
+            return None
+        log.error("a bug in the companion (%s): ending the flight", self.vehicle.telemetry.last_watcher_error)
+        self.journal.event("fault", error=self.vehicle.telemetry.last_watcher_error)
+        return FlightResult.FAULT
+
+    def _stale(self, controller: Controller, summary: FlightSummary) -> FlightResult | None:
+        """Once a period of vehicle time while the state is stale (after the first state of this
+        phase): the safety layer's hold, or a level target without one."""
+        t_s, last = self.vehicle.time_s, self.estimator.position
+        if last is None or (self._stale_cycle_s is not None and t_s - self._stale_cycle_s < self.settings.period_s):
+            return None
+        self._stale_cycle_s = t_s
+        cycle, self.cycle = self.cycle, self.cycle + 1
+        summary.cycles += 1
+        summary.stale_cycles += 1
+        why = f"{sum(self.estimator.refused.values())} samples refused, the last accepted {t_s - last.t_s:.2f} s ago"
+        if self.safety is None:
+            self.commander.attitude(0.0, 0.0, 0.5, cycle)  # level, holding the altitude
+            return None
+        verdict = self.safety.judge_stale(t_s, why)
+        summary.safety_trips += verdict.tripped
+        self._last_status = None
+        if verdict.action == SafetyAction.LAND:
+            return FlightResult.SAFETY
+        self.safety.hold(None, verdict, cycle)
+        summary.hold_cycles += 1
         return None
 
     def _cycle(self, controller: Controller, state: QuadState, summary: FlightSummary) -> FlightResult | None:

@@ -8,16 +8,22 @@ from ATTITUDE and LOCAL_POSITION_NED) and the planner's status, and trips on any
   tilt accelerates it further out by more than `trend_accel_mps2` (thrust tilted by theta
   accelerates g tan(theta): pitch up -x, roll right +y; physics, not the model);
 - fence: the point where the vehicle would stop, braking from its measured velocity after a
-  reaction time (p + v t_react + v |v| / (2 a_brake)), outside the companion's fence: physics,
-  not the model, so it trips before the fence, in time for the autopilot to brake;
+  reaction time (p + v t_react + v |v| / (2 a_brake)), outside the companion's fence for
+  `fence_cycles` cycles in a row: physics, not the model, so it trips before the fence, in time
+  for the autopilot to brake;
 - planner: `fallback_cycles` fallbacks in a row (the planner has lost the plot);
 - outside the data: tilt or velocity outside the range the model was trained on (widened by
-  `data_margin` of its span) for `data_cycles` cycles: the model's predictions there are guesses.
+  `data_margin` of its span) for `data_cycles` cycles: the model's predictions there are guesses;
+- stale: no state the gate accepted for a while (`observe_stale`): the companion cannot fly blind.
+
+Every condition is judged on the gated state (`estimate.StateEstimator`): a frame physics does not
+allow never reaches the monitor.
 
 A trip asks for a *hold*: the autopilot's own position controller holds a point (GUIDED position
 target with zero velocity, independent of the learned model and of the companion's planner; the
-mode stays GUIDED, so a pilot's mode change still wins). The point is where the vehicle is,
-pulled `hold_inset_m` inside the fence. The mission resumes when no condition has held for
+mode stays GUIDED, so a pilot's mode change still wins). The point is where the vehicle is by its
+recent accepted positions (`StateEstimator.trusted_position_ne`, never one frame's word), pulled
+`hold_inset_m` inside the fence. The mission resumes when no condition has held for
 `clear_s` of vehicle time; a second trip within `second_trip_s` of the first lands the vehicle.
 
 Why a GUIDED position target rather than BRAKE: BRAKE is a mode change (the companion would read it
@@ -36,7 +42,7 @@ from numpy.typing import NDArray
 from autopilot.companion.missions import Fence
 from autopilot.geometry import GRAVITY_MPS2, from_heading_frame
 from autopilot.outcomes import PlanStatus, SafetyAction
-from autopilot.vocabulary import PITCH, POSITION, QUAD_STATES, ROLL, TILT, VELOCITY, VX, VY, X, Y
+from autopilot.vocabulary import PITCH, QUAD_STATES, ROLL, TILT, VELOCITY, VX, VY, X, Y
 
 
 @dataclass(frozen=True)
@@ -48,6 +54,7 @@ class MonitorLimits:
     trend_accel_mps2: float = 1.0
     reaction_s: float = 0.3  # the autopilot's reaction to the hold (ArduCopter responds ~0.16 s late)
     brake_mps2: float = 2.5  # deceleration the autopilot's position controller achieves
+    fence_cycles: int = 2  # consecutive cycles with the stopping point outside the fence that trip
     fallback_cycles: int = 10  # consecutive planner fallbacks that trip
     # widening of the training data's range (fraction of its span) beyond which tilt or velocity
     # count as outside the data; the rates are not judged (differenced, spiky at every turn)
@@ -77,7 +84,7 @@ class SafetyMonitor:
     data_max: NDArray | None = None
     limits: MonitorLimits = MonitorLimits()
     trips: list[tuple[float, str]] = field(default_factory=list)  # (vehicle time, reason)
-    _streaks: dict = field(default_factory=lambda: {"speed": 0, "fallback": 0, "data": 0})
+    _streaks: dict = field(default_factory=lambda: {"speed": 0, "fence": 0, "fallback": 0, "data": 0})
     _holding: bool = False
     _hold_ne: tuple[float, float] | None = None
     _clear_since_s: float | None = None
@@ -91,12 +98,24 @@ class SafetyMonitor:
         """A new model's training range (re-learning): "outside the data" now means the new data."""
         self.data_min, self.data_max = data_min, data_max
 
-    def observe(self, t_s: float, x: NDArray, planner_status: str | None) -> Verdict:
-        """One cycle: the measured state x [8] (QUAD_STATES) at vehicle time t_s and the planner's
-        status of the previous cycle (None when nothing planned)."""
+    def observe(
+        self, t_s: float, x: NDArray, planner_status: str | None, position_ne: tuple[float, float] | None = None
+    ) -> Verdict:
+        """One cycle: the measured state x [8] (QUAD_STATES) at vehicle time t_s, the planner's
+        status of the previous cycle (None when nothing planned) and where the vehicle is by its
+        recent positions (north, east; default: x's)."""
+        if position_ne is None:
+            position_ne = from_heading_frame(x[X], x[Y], self.heading_rad)
+        return self._judge(t_s, self._conditions(x, planner_status), position_ne)
+
+    def observe_stale(self, t_s: float, why: str, position_ne: tuple[float, float] | None) -> Verdict:
+        """A cycle without a state the gate accepted (`why`): a condition of its own; the hold is
+        at the last trusted position (None: where the hold already is, or home)."""
+        return self._judge(t_s, [f"no trusted state estimate ({why})"], position_ne or self._hold_ne or (0.0, 0.0))
+
+    def _judge(self, t_s: float, reasons: list[str], position_ne: tuple[float, float]) -> Verdict:
         if self._landing:
             return Verdict(SafetyAction.LAND, "landing after a second safety trip")
-        reasons = self._conditions(x, planner_status)
         if not self._holding:
             if not reasons:
                 return Verdict(SafetyAction.FLY)
@@ -109,7 +128,7 @@ class SafetyMonitor:
                     SafetyAction.LAND, f"second safety trip within {self.limits.second_trip_s:.0f} s: {reason}", True
                 )
             self._holding, self._clear_since_s = True, None
-            self._hold_ne = self._hold_point(x)
+            self._hold_ne = self._hold_point(*position_ne)
             return Verdict(SafetyAction.HOLD, reason, True, hold_ne_m=self._hold_ne)
         if reasons:
             self._clear_since_s = None
@@ -144,7 +163,8 @@ class SafetyMonitor:
             reach = lim.reaction_s + v / (2.0 * lim.brake_mps2)  # stopping distance / speed
             stop_n, stop_e = n + vn * reach, e + ve * reach
             inside = self.fence.margin_m(stop_n, stop_e)
-            if inside < 0.0:
+            s["fence"] = s["fence"] + 1 if inside < 0.0 else 0
+            if s["fence"] >= lim.fence_cycles:
                 where = "is outside" if self.fence.margin_m(n, e) < 0 else "would stop outside"
                 reasons.append(f"the vehicle {where} the fence ({-inside:.2f} m beyond at its stopping point)")
         s["fallback"] = s["fallback"] + 1 if planner_status == PlanStatus.FALLBACK else 0
@@ -163,9 +183,8 @@ class SafetyMonitor:
                 reasons.append(f"the state is outside the range the model was trained on ({names})")
         return reasons
 
-    def _hold_point(self, x: NDArray) -> tuple[float, float]:
-        """Where the vehicle is (north, east), pulled inside the fence by at least `hold_inset_m`."""
-        n, e = from_heading_frame(x[POSITION][0], x[POSITION][1], self.heading_rad)
+    def _hold_point(self, n: float, e: float) -> tuple[float, float]:
+        """The point (north, east) pulled inside the fence by at least `hold_inset_m`."""
         if self.fence is None or self.fence.margin_m(n, e) >= self.limits.hold_inset_m:
             return (n, e)
         # towards the fence's centroid until inside by the inset (convex: the segment stays inside)

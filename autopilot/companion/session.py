@@ -2,12 +2,12 @@
 collaborators given at construction and its phases as methods.
 
     session = FlightSession(vehicle, settings, journal, make_controller, make_monitor=..., mission=...,
-                            backstop=AutopilotFence(), episodes=3, training_logs=[...])
+                            backstop=AutopilotBackstop(), episodes=3, training_logs=[...])
     summary = await session.run()      # preflight -> arm -> fly (-> re-learn -> fly ...) -> land
 
 - preflight: the vehicle's mission (when it is to be flown), the re-learning worker, the streams,
   the position estimate, the telemetry rates: everything on the ground, before anything arms;
-- arm: GUIDED, the autopilot's own fence (the backstop), arming with retries, takeoff; or taking
+- arm: GUIDED, the autopilot's own fence and hold speed (the backstop), arming with retries, takeoff; or taking
   over a vehicle already flying in a guided mode; then the controller, the monitor and the loop;
 - fly: the control loop with the controller, once per episode (Algorithm 1: between episodes the
   models are re-learned while the vehicle holds the last waypoint);
@@ -27,7 +27,7 @@ import signal
 from collections.abc import Callable
 from pathlib import Path
 
-from autopilot.companion.backstop import AutopilotFence
+from autopilot.companion.backstop import AutopilotBackstop
 from autopilot.companion.commands import Commander
 from autopilot.companion.controllers import Controller, HoldUntil
 from autopilot.companion.estimate import StateEstimator
@@ -68,7 +68,7 @@ class FlightSession:
         *,
         make_monitor: MonitorFactory | None = None,
         mission: Mission | None = None,
-        backstop: AutopilotFence | None = None,
+        backstop: AutopilotBackstop | None = None,
         episodes: int = 1,
         training_logs: tuple = (),
         stop: asyncio.Event | None = None,
@@ -82,7 +82,7 @@ class FlightSession:
         self.mission, self.backstop, self.episodes = mission, backstop, episodes
         self.stop = stop or asyncio.Event()  # set by SIGINT / SIGTERM: land and finish
         heading = 0.0 if settings.heading_deg is None else math.radians(settings.heading_deg)
-        self.estimator = StateEstimator(heading)
+        self.estimator = StateEstimator(heading, clock=lambda: vehicle.time_s)
         vehicle.telemetry.watch(Attitude, self.estimator.update_attitude)
         vehicle.telemetry.watch(LocalPosition, self.estimator.update_position)
         self.commander = Commander(vehicle, journal, self.estimator)
@@ -94,6 +94,7 @@ class FlightSession:
 
     async def run(self) -> FlightSummary:
         """preflight -> arm -> fly -> land; the worker is ended whatever happens."""
+        summary = FlightSummary(result=FlightResult.NOT_FLOWN)
         try:
             await self.preflight()
             await self.arm()
@@ -104,6 +105,27 @@ class FlightSession:
             self.vehicle.requests.serve(None)
             if self.relearner is not None:
                 self.relearner.close()
+            summary.counters = self.counters()
+            self.journal.event("counters", **summary.counters)
+
+    def counters(self) -> dict[str, int]:
+        """What was refused or failed on the way, by kind: nothing swallowed goes unreported."""
+        v, link = self.vehicle, self.vehicle.link.stats
+        return {
+            "bad_frames": link.bad_data,  # garbage, bad CRC, truncated
+            "bad_signature": link.bad_signature,  # unsigned or wrongly signed, with signing on
+            "unknown_messages": link.unknown,
+            "rx_dropped": link.rx_dropped,  # read too slowly
+            "other_systems": v.ignored,
+            "refused_ground_station": v.requests.refused,
+            "refused_messages": sum(v.telemetry.refused.values()),  # non-finite or impossible fields
+            "refused_home": v.status.home_refused,
+            "clock_rejected": v.clock_rejected,
+            **{f"refused_{k}": n for k, n in sorted(self.estimator.refused.items())},  # the physics gate
+            "state_resets": self.estimator.resets,
+            "watcher_errors": v.watcher_errors,  # bugs
+            "tap_errors": v.tap_errors,
+        }
 
     # -- the phases ----------------------------------------------------------------------------
     async def preflight(self) -> None:
@@ -141,6 +163,7 @@ class FlightSession:
             if self.backstop is not None and self.mission is not None:
                 await self.backstop.arm(v, self.mission.fence, self.journal)
             await arm_with_retries(v, s.arm_timeout_s, self.stop)
+            self.journal.event("home", home_e7=status.home_e7)  # locked at arming: the mission's frame
             await take_off(v, self.estimator, s, self.stop)
         if s.mode == "GUIDED_NOGPS" and status.mode_name != "GUIDED_NOGPS":
             await v.set_mode("GUIDED_NOGPS")
@@ -151,7 +174,7 @@ class FlightSession:
         safety = None
         if self.make_monitor is not None:
             self.monitor = self.make_monitor(self.controller, self.mission)
-            safety = SafetyLayer(self.monitor, self.commander, self.journal, s)
+            safety = SafetyLayer(self.monitor, self.commander, self.journal, s, self.estimator)
         if self.mission is not None:
             if self.mission.fence.vertices is not None:
                 self.journal.event("fence", vertices_ne=self.mission.fence.vertices.tolist())

@@ -62,6 +62,11 @@ class FlightSummary:
     relaxations: int = 0  # cycles whose plan relaxed constraints
     safety_trips: int = 0  # times the safety monitor took the vehicle (hold or land)
     hold_cycles: int = 0  # cycles the autopilot held position for the monitor
+    stale_cycles: int = 0  # cycles without a state the gate accepted (the safety layer held)
+    state_resets: int = 0  # jumps the gate took as the vehicle's own resets (EKF resets)
+    # what was refused or failed on the way, by kind (the link's bad frames, the gate's refusals, other
+    # systems' messages, bugs caught): filled in at the end of the flight
+    counters: dict[str, int] = field(default_factory=dict)
     waypoints_reached: list[tuple[int, float]] = field(default_factory=list)  # (index, vehicle time s)
 
     def merge(self, other: FlightSummary) -> None:
@@ -77,6 +82,8 @@ class FlightSummary:
             "relaxations",
             "safety_trips",
             "hold_cycles",
+            "stale_cycles",
+            "state_resets",
         ):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         self.waypoints_reached += other.waypoints_reached
@@ -95,5 +102,8 @@ class FlightSummary:
             "relaxations": self.relaxations,
             "safety_trips": self.safety_trips,
             "hold_cycles": self.hold_cycles,
+            "stale_cycles": self.stale_cycles,
+            "state_resets": self.state_resets,
+            "counters": dict(self.counters),
             "waypoints_reached": [i for i, _ in self.waypoints_reached],
         }

@@ -15,9 +15,10 @@ COMMAND_ACK carries no request id, so two at once could not tell their answers a
 
 Vehicle time is the autopilot's: the latest `time_boot_ms` heard (`vehicle.time_s`), never the
 companion's wall clock. It moves forward by at most MAX_CLOCK_STEP_S per message; a larger step (or
-a step back, as after a reboot) is taken only when a second message confirms it, so one broken or
-hostile timestamp cannot jump the clock (`clock_rejected` counts the ones that did not). Within 2 s
-it is trusted: a spoofed stamp up to 2 s ahead holds the clock there until the real ones catch up
+a step back, as after a reboot) is taken only once messages on the new time base have run on for
+CLOCK_CONFIRM_S of their own stamps, so broken or hostile timestamps (one, or many that do not run
+on like a clock) cannot jump it (`clock_rejected` counts them). Within MAX_CLOCK_STEP_S it is
+trusted: a spoofed stamp that little ahead holds the clock there until the real ones catch up
 (only signing tells a plausible spoof).
 """
 
@@ -38,7 +39,8 @@ from autopilot.vehicle.streams import StreamKeeper
 from autopilot.vehicle.telemetry import Telemetry
 
 M = mavlink
-MAX_CLOCK_STEP_S = 2.0  # the largest step of vehicle time one message may make (beyond: a confirmed jump)
+MAX_CLOCK_STEP_S = 0.25  # the largest step of vehicle time one message may make (beyond: a confirmed jump)
+CLOCK_CONFIRM_S = 0.2  # a jump is taken once the new time base has run this long on its own stamps
 
 
 class Vehicle:
@@ -56,7 +58,7 @@ class Vehicle:
         self.offboard = Offboard(self)
         self.time_s = 0.0  # vehicle time of the latest timestamped message
         self.clock_rejected = 0  # timestamps that would have jumped the clock, unconfirmed
-        self._clock_jump_s: float | None = None  # an unconfirmed jump's time
+        self._clock_jump: tuple[float, float] | None = None  # an unconfirmed jump's (first, latest) stamps
         self.ignored = 0  # messages from other systems
         self.last_message_wall_s = time.monotonic()  # any message from the autopilot
         self.taps: list = []  # callables(direction "in" | "out", msg): the raw wire, e.g. the flight recorder
@@ -158,17 +160,25 @@ class Vehicle:
 
     def _clock(self, t_s: float) -> None:
         """Vehicle time from a message's timestamp: small forward steps at once (messages a few ms out
-        of order do not move it back), jumps only when the next message confirms them."""
+        of order do not move it back); a jump only once messages on the new time base have run on for
+        CLOCK_CONFIRM_S of their own time with none on the old one between them (a reboot, a long
+        outage). Stamps that do not run on (a spoofer's constant or random ones) never confirm."""
         step = t_s - self.time_s
         if self.time_s == 0.0 or 0.0 <= step <= MAX_CLOCK_STEP_S:
-            self.time_s, self._clock_jump_s = max(self.time_s, t_s), None
-        elif -MAX_CLOCK_STEP_S <= step < 0.0:
-            pass  # a message a little older than the last: the clock stays
-        elif self._clock_jump_s is not None and abs(t_s - self._clock_jump_s) <= MAX_CLOCK_STEP_S:
-            self.time_s, self._clock_jump_s = t_s, None  # confirmed: a reboot or a long outage
+            self.time_s, self._clock_jump = max(self.time_s, t_s), None
+            return
+        if -MAX_CLOCK_STEP_S <= step < 0.0:
+            self._clock_jump = None  # a message a little older than the last: the old base lives
+            return
+        jump = self._clock_jump
+        if jump is not None and 0.0 <= t_s - jump[1] <= MAX_CLOCK_STEP_S:
+            self._clock_jump = (jump[0], t_s)
+            if t_s - jump[0] >= CLOCK_CONFIRM_S - 1e-6:  # (stamps are whole ms)
+                self.time_s, self._clock_jump = t_s, None  # confirmed
+                return
         else:
-            self._clock_jump_s = t_s
-            self.clock_rejected += 1
+            self._clock_jump = (t_s, t_s)
+        self.clock_rejected += 1
 
     async def _heartbeat(self) -> None:
         while True:

@@ -50,16 +50,37 @@ def test_stopping_point_outside_the_fence_trips_before_the_fence():
     m = SafetyMonitor(0.0, FENCE)
     # 1 m/s towards north at 2.5 m: stops 0.3 + 1 / 5 = 0.5 m later, at 3.0 m: just inside
     assert m.observe(0.0, state(vx=1.0, x=2.45), None).action == "fly"
-    v = m.observe(DT, state(vx=1.0, x=2.6), None)
+    assert m.observe(DT, state(vx=1.0, x=2.6), None).action == "fly"  # the evidence of one cycle
+    v = m.observe(2 * DT, state(vx=1.0, x=2.64), None)  # ... and of a second: the stopping point stays out
     assert v.action == "hold" and "would stop outside the fence" in v.reason
     assert FENCE.contains(*v.hold_ne_m, margin_m=0.5)
 
 
 def test_outside_the_fence_holds_at_a_point_pulled_inside():
     m = SafetyMonitor(0.0, FENCE)
-    v = m.observe(0.0, state(x=5.0, y=6.0), None)
+    v = run(m, [state(x=5.0, y=6.0)] * 2)[-1]
     assert v.action == "hold" and "is outside the fence" in v.reason
     assert FENCE.contains(*v.hold_ne_m, margin_m=0.5)
+
+
+def test_one_frame_outside_the_fence_does_not_trip_and_a_hold_is_where_the_vehicle_was():
+    """The fence needs the evidence of consecutive cycles; the hold point is the one the caller's
+    trusted positions give (the estimator's median of its accepted positions), not the frame's."""
+    m = SafetyMonitor(0.0, FENCE)
+    assert [v.action for v in run(m, [state(x=1.0), state(x=99_996.0), state(x=1.0)])] == ["fly"] * 3
+    m2 = SafetyMonitor(0.0, FENCE)
+    run(m2, [state(x=5.0)])
+    trip = m2.observe(DT, state(x=5.0), None, position_ne=(1.0, 1.0))
+    assert trip.tripped and trip.hold_ne_m == (1.0, 1.0)  # inside: held where the vehicle is
+
+
+def test_a_stale_state_holds_at_the_last_trusted_position_and_a_second_lands():
+    m = SafetyMonitor(0.0, FENCE, limits=MonitorLimits(clear_s=0.5))
+    v = m.observe_stale(0.0, "samples refused", (1.5, -2.0))
+    assert v.action == "hold" and v.tripped and v.hold_ne_m == (1.5, -2.0) and "no trusted state" in v.reason
+    run(m, [state()] * 20, t0=1.0)
+    assert not m.holding
+    assert m.observe_stale(3.0, "samples refused", (0.0, 0.0)).action == "land"
 
 
 def test_heading_frame_is_rotated_into_north_east():

@@ -73,3 +73,35 @@ def test_a_slowed_stream_is_asked_for_again_and_a_kept_one_is_not():
     assert [(int(m.param1), m.param2) for m in again] == [
         (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, pytest.approx(40_000))
     ]
+
+
+def test_a_statustext_with_escape_sequences_prints_escaped(capsys):
+    """Text from the link is data: the vehicle's STATUSTEXT reaches the console (the command line's
+    handler) with its control bytes shown escaped, never as terminal control."""
+    import logging
+
+    from autopilot.cli import console_log
+
+    async def main():
+        async with Autopilot(lambda msg: mavlink.MAV_RESULT_ACCEPTED) as autopilot:
+            vehicle = await autopilot.vehicle()
+            try:
+                heard = vehicle.telemetry.listen(("STATUSTEXT",))
+                hostile = b"PreArm: \x1b[2J\x1b[31mred\x07\x00\x00"
+                autopilot.link.send(autopilot.link.codec.mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING, hostile))
+                await asyncio.wait_for(heard.get(), 5)
+                return vehicle.status.last_statustext
+            finally:
+                await vehicle.close()
+
+    console_log()
+    try:
+        text = asyncio.run(asyncio.wait_for(main(), 20))
+    finally:
+        logger = logging.getLogger("autopilot")
+        for h in [h for h in logger.handlers if getattr(h, "console", False)]:
+            logger.removeHandler(h)
+    out = capsys.readouterr().out
+    assert text == "PreArm: \\x1b[2J\\x1b[31mred\\x07"
+    assert "vehicle: PreArm: \\x1b[2J\\x1b[31mred\\x07" in out
+    assert "\x1b" not in out and "\x07" not in out

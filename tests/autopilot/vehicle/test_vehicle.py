@@ -97,9 +97,14 @@ def test_one_hostile_timestamp_cannot_move_the_vehicle_clock():
             assert heard(10_020) == 10.04  # a little out of order: the clock does not go back
             assert heard(3_461_071_276) == 10.04  # one spoofed timestamp: refused
             assert heard(10_080) == 10.08 and vehicle.clock_rejected == 1
-            assert heard(500) == 10.08  # the vehicle rebooted ...
-            assert heard(540) == 0.54  # ... confirmed by the next message
-            assert heard(40_540) == 0.54 and heard(40_580) == 40.58  # a 40 s outage, confirmed
+            for _ in range(20):  # spoofed stamps that do not run on like a clock never confirm a jump
+                assert heard(2**32 - 1) == 10.08
+            assert heard(10_120) == 10.12
+            assert heard(500) == 10.12  # the vehicle rebooted ...
+            assert [heard(t) for t in (540, 580, 620, 660)] == [10.12] * 4
+            assert heard(700) == 0.70  # ... confirmed by 0.2 s of messages on the new base
+            assert [heard(t) for t in range(40_700, 40_900, 40)] == [0.70] * 5  # a 40 s outage ...
+            assert heard(40_900) == 40.90  # ... confirmed the same way
         finally:
             await link.close()
 
