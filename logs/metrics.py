@@ -115,8 +115,8 @@ def flight_metrics(path: str | Path, records=None) -> dict:
         if m.topic == topics.MAVLINK_IN:
             kind, f = d.get("type"), d.get("fields", {})
             if kind in ("HOME_POSITION", "SIM_STATE", "FENCE_STATUS") and (
-                vehicle is None or (d.get("src_system"), d.get("src_component")) != vehicle
-            ):
+                vehicle is not None and (d.get("src_system"), d.get("src_component")) != vehicle
+            ):  # (a log without an autopilot's HEARTBEAT cannot tell systems apart: all are taken)
                 refuse(f"{kind}_other_system")  # not the autopilot's: never evidence
                 continue
             if kind == "HOME_POSITION":

@@ -60,9 +60,10 @@ def main(argv: list[str] | None = None) -> int:
 def console_log() -> None:
     """The companion's log lines (logger "autopilot") on standard output, as they happen."""
     logger = logging.getLogger("autopilot")
-    if not any(getattr(h, "console", False) for h in logger.handlers):
-        handler = logging.StreamHandler(sys.stdout)
-        handler.setFormatter(logging.Formatter("%(message)s"))
-        handler.console = True
-        logger.addHandler(handler)
+    for old in [h for h in logger.handlers if getattr(h, "console", False)]:
+        logger.removeHandler(old)  # (a command run before in this process: the stream may have changed)
+    handler = logging.StreamHandler(sys.stdout)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.console = True
+    logger.addHandler(handler)
     logger.setLevel(logging.INFO)
