@@ -6,7 +6,8 @@ Lockstep (when enabled): while a guided mode is active, the vehicle is armed and
 started, time advances in frames of `frame_s`, each released by the next accepted SET_ATTITUDE_TARGET
 (or after `timeout_s` of wall time). A target stamped with the vehicle time it answers (time_boot_ms)
 releases time up to that stamp + `frame_s`, so the frame ends where the companion's next cycle is due and
-no later telemetry is sent before the next target; an unstamped one (0) releases `frame_s` from now.
+no later telemetry is sent before the next target; an unstamped one (0), or one that answers a state half a
+frame or more behind the vehicle (a target resent after a loss), releases `frame_s` from now.
 """
 
 from __future__ import annotations
@@ -100,7 +101,9 @@ class Clock:
         released, ls.released = ls.released, False
         now_s, t_s = sim.time_s, ls.target_time_s
         if released and t_s is not None and now_s - STALE_TARGET_S < t_s <= now_s + sim.period_s / 2:
-            end_s = t_s + ls.frame_s  # up to the next cycle; nothing when time is past it already (a stale target)
+            end_s = t_s + ls.frame_s  # up to the next cycle
+            if end_s <= now_s + ls.frame_s / 2:  # the target answers an older state (it was late or lost,
+                end_s = now_s + ls.frame_s  # or resent): a whole frame, so that the next state is sent
         else:
             end_s = now_s + ls.frame_s
         while sim.time_s + sim.period_s / 2 < end_s:  # whole periods, the last one nearest end_s

@@ -168,11 +168,11 @@ def mission(v: SitlVehicle, ls: LinkState, msg) -> None:
 
 # -- attitude and position targets ---------------------------------------------------------
 def set_attitude_target(v: SitlVehicle, ls: LinkState, msg) -> None:
-    if not _attitude_target(v, msg):
+    if not _attitude_target(v, msg, ls.faults.latency_s):
         ls.dropped += 1
 
 
-def _attitude_target(v: SitlVehicle, msg) -> bool:
+def _attitude_target(v: SitlVehicle, msg, latency_s: float = 0.0) -> bool:
     """ArduCopter's handle_message_set_attitude_target: silent rejects, then the target."""
     if v.fc.mode not in GUIDED_MODES:
         return False
@@ -192,13 +192,23 @@ def _attitude_target(v: SitlVehicle, msg) -> bool:
     target = AttitudeTarget(euler_rad, None if all(rate_ignored) else rates_radps, float(msg.thrust), v.time_s)
     if not v.fc.set_attitude_target(target):
         return False
-    v.lockstep.target_accepted(msg.time_boot_ms / 1000.0 or None)  # 0: unstamped
+    _release_frame(v, msg, latency_s)
     return True
+
+
+def _release_frame(v: SitlVehicle, msg, latency_s: float) -> None:
+    """In lockstep, a target releases a frame. A stamped one answers the state of its stamp, which
+    reached the companion `latency_s` (this link's delay of telemetry) later: its frame ends one frame
+    after that."""
+    stamp_s = msg.time_boot_ms / 1000.0
+    v.lockstep.target_accepted(stamp_s + latency_s if stamp_s else None)  # 0: unstamped
 
 
 def set_position_target_local_ned(v: SitlVehicle, ls: LinkState, msg) -> None:
     if not _position_target(v, msg):
         ls.dropped += 1
+    elif v.lockstep.targets:  # a hold among attitude targets releases its frame like them
+        _release_frame(v, msg, ls.faults.latency_s)
 
 
 def _position_target(v: SitlVehicle, msg) -> bool:

@@ -11,6 +11,7 @@ from autopilot.vehicle import Vehicle
 class Commander:
     def __init__(self, vehicle: Vehicle, journal: FlightJournal, estimator: StateEstimator) -> None:
         self.vehicle, self.journal, self.estimator = vehicle, journal, estimator
+        self._last = None  # (method, args) of the last command, for `resend`
 
     def attitude(self, roll_rad: float, pitch_rad: float, thrust: float, cycle: int | None = None) -> None:
         """One SET_ATTITUDE_TARGET at the held heading; refuses non-finite numbers (ValueError).
@@ -19,8 +20,23 @@ class Commander:
         self.vehicle.offboard.set_attitude(roll_rad, pitch_rad, yaw, thrust)
         fields = {"roll_target_rad": roll_rad, "pitch_target_rad": pitch_rad, "yaw_rad": yaw, "thrust": thrust}
         self.journal.command("attitude_target", cycle, **fields)
+        self._last = (self.attitude, (roll_rad, pitch_rad, thrust, cycle))
 
     def hold_position(self, north_m: float, east_m: float, altitude_m: float, reason: str, cycle: int) -> None:
         """The autopilot's position controller holds this point (GUIDED position target), at the held heading."""
         self.vehicle.offboard.hold_position(north_m, east_m, -altitude_m, self.estimator.heading_rad)
         self.journal.command("hold_position", cycle, north_m=north_m, east_m=east_m, down_m=-altitude_m, reason=reason)
+        self._last = (self.hold_position, (north_m, east_m, altitude_m, reason, cycle))
+
+    def resend(self) -> bool:
+        """The last command again, stamped now (a lost one stalls a lockstep simulator; an autopilot
+        just hears its setpoint again); False when nothing was sent yet."""
+        if self._last is None:
+            return False
+        method, args = self._last
+        method(*args)
+        return True
+
+    def forget(self) -> None:
+        """Nothing to resend (a phase ended: the next one starts with its own first command)."""
+        self._last = None

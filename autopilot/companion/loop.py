@@ -93,11 +93,13 @@ class ControlLoop:
         summary = FlightSummary()
         clock = CycleClock(self.settings.period_s, 0.6 / self.settings.telemetry_rate_hz)
         link_lost = False
+        self.commander.forget()
         while (result := self._ended(controller)) is None:
             try:
-                await asyncio.wait_for(self._new_position.wait(), timeout=0.25)
+                await asyncio.wait_for(self._new_position.wait(), timeout=self.settings.resend_s)
             except TimeoutError:
-                pass
+                if not link_lost and self.vehicle.status.guided and self.commander.resend():
+                    summary.resends += 1
             self._new_position.clear()
             if self.vehicle.message_age_s > self.settings.link_timeout_s:
                 if self.vehicle.message_age_s > self.settings.link_lost_abort_s:

@@ -101,6 +101,9 @@ class FlightSession:
             summary = await self.fly()
             await self.land(summary)
             return summary
+        except (VehicleError, TimeoutError, ValueError) as e:
+            await self._land_after_failure(e)
+            raise
         finally:
             self.vehicle.requests.serve(None)
             if self.relearner is not None:
@@ -227,6 +230,17 @@ class FlightSession:
                     log.warning("after landing: %s", e)
         elif summary.result == FlightResult.PILOT:
             log.info("the pilot has the vehicle: not landing")
+
+    async def _land_after_failure(self, error: Exception) -> None:
+        """A flight that failed with the vehicle armed: the companion lands it, or says plainly that it
+        could not (the pilot must take it). Never a silent exit with an armed vehicle."""
+        if not self.vehicle.status.armed:
+            return
+        log.error("the flight failed with the vehicle armed (%s): landing it", error)
+        try:
+            await self.land_and_disarm()
+        except (VehicleError, TimeoutError) as e:
+            log.error("could not land the vehicle (%s): it is still armed, the pilot must take it", e)
 
     async def land_and_disarm(self, timeout_s: float = 90.0) -> None:
         """Level, LAND, wait for the vehicle to disarm (it does on touchdown in LAND)."""

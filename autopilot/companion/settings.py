@@ -22,6 +22,9 @@ class FlightSettings:
     mode: str = "GUIDED"  # the guided mode to fly in: GUIDED or GUIDED_NOGPS
     link_timeout_s: float = 1.0  # wall seconds without any message from the vehicle: link lost
     link_lost_abort_s: float = 30.0  # wall seconds of link loss after which the flight is given up
+    # wall seconds without new telemetry before the last target is sent again: a lost target stalls a
+    # lockstep simulator until then (a real autopilot only hears its setpoint again)
+    resend_s: float = 0.05
     arm_timeout_s: float = 120.0  # wall seconds of arming retries before giving up
     position_timeout_s: float = 120.0  # wall seconds to wait for LOCAL_POSITION_NED (the EKF origin)
     takeoff_timeout_s: float = 60.0  # wall seconds to reach the flight altitude
@@ -63,6 +66,7 @@ class FlightSummary:
     safety_trips: int = 0  # times the safety monitor took the vehicle (hold or land)
     hold_cycles: int = 0  # cycles the autopilot held position for the monitor
     stale_cycles: int = 0  # cycles without a state the gate accepted (the safety layer held)
+    resends: int = 0  # targets sent again after `resend_s` without new telemetry
     state_resets: int = 0  # jumps the gate took as the vehicle's own resets (EKF resets)
     # what was refused or failed on the way, by kind (the link's bad frames, the gate's refusals, other
     # systems' messages, bugs caught): filled in at the end of the flight
@@ -84,6 +88,7 @@ class FlightSummary:
             "hold_cycles",
             "stale_cycles",
             "state_resets",
+            "resends",
         ):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         self.waypoints_reached += other.waypoints_reached
@@ -103,6 +108,7 @@ class FlightSummary:
             "safety_trips": self.safety_trips,
             "hold_cycles": self.hold_cycles,
             "stale_cycles": self.stale_cycles,
+            "resends": self.resends,
             "state_resets": self.state_resets,
             "counters": dict(self.counters),
             "waypoints_reached": [i for i, _ in self.waypoints_reached],

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import math
 import time
 
@@ -36,9 +37,10 @@ from autopilot.vehicle.offboard import Offboard
 from autopilot.vehicle.requests import GroundStationRequests
 from autopilot.vehicle.status import VehicleStatus
 from autopilot.vehicle.streams import StreamKeeper
-from autopilot.vehicle.telemetry import Telemetry
+from autopilot.vehicle.telemetry import LocalPosition, Telemetry
 
 M = mavlink
+log = logging.getLogger(__name__)
 MAX_CLOCK_STEP_S = 0.25  # the largest step of vehicle time one message may make (beyond: a confirmed jump)
 CLOCK_CONFIRM_S = 0.2  # a jump is taken once the new time base has run this long on its own stamps
 
@@ -213,21 +215,47 @@ class Vehicle:
             return
         raise CommandTimeout(command, attempts)
 
+    async def judged(self, done, settle_s: float, command: int, *params: float, refused_settle_s: float = 0.2) -> None:
+        """A command whose effect the vehicle's state shows (`done()`): when its answers were lost
+        (or it was refused: an earlier copy may have been executed), the state decides: if `done()`
+        within `settle_s` (wall; `refused_settle_s` after a refusal), it was done, else the error stands."""
+        try:
+            await self.command(command, *params)
+        except (CommandTimeout, CommandRefused) as e:
+            deadline = time.monotonic() + (settle_s if isinstance(e, CommandTimeout) else refused_settle_s)
+            while not done():
+                if time.monotonic() > deadline:
+                    raise
+                await asyncio.sleep(0.02)
+            log.info("%s; the vehicle's state shows it done (an answer lost on the link)", e)
+
     async def set_mode(self, mode: str | int) -> None:
-        """An ArduCopter mode by name ('GUIDED') or number (4)."""
+        """An ArduCopter mode by name ('GUIDED') or number (4); judged by the HEARTBEAT's mode."""
         number = COPTER_MODES.get(mode) if isinstance(mode, str) else int(mode)
         if number is None:
             raise ValueError(f"unknown ArduCopter mode {mode!r}; known: {sorted(COPTER_MODES)}")
-        await self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
+        done = lambda: self.status.mode == number  # noqa: E731
+        await self.judged(done, 1.5, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
 
     async def arm(self) -> None:
-        await self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        """Arm; judged by the HEARTBEAT's armed flag."""
+        await self.judged(lambda: self.status.armed, 1.5, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     async def disarm(self, force: bool = False) -> None:
         await self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
 
     async def takeoff(self, altitude_m: float) -> None:
-        await self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m)
+        """GUIDED takeoff; judged by the vehicle taking off (its landed state, or 0.2 m of climb): a
+        copy whose ACK was lost may have started it, and ArduCopter refuses the next while climbing."""
+        start = self.telemetry.latest.get(LocalPosition)
+
+        def taking_off() -> bool:
+            if self.status.landed_state in (M.MAV_LANDED_STATE_TAKEOFF, M.MAV_LANDED_STATE_IN_AIR):
+                return True
+            now = self.telemetry.latest.get(LocalPosition)
+            return start is not None and now is not None and now.down_m < start.down_m - 0.2
+
+        await self.judged(taking_off, 3.0, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m, refused_settle_s=3.0)
 
     async def land(self) -> None:
         await self.command(M.MAV_CMD_NAV_LAND)
