@@ -81,6 +81,6 @@ def test_a_stamped_target_runs_up_to_its_stamp_plus_one_frame():
     lockstep.target_accepted(0.019)  # the companion's stamp, a millisecond short
     asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
     assert sim.steps == 6  # up to 0.06, where its next cycle is due
-    lockstep.target_accepted(0.01)  # stale: answers telemetry time has already run past
+    lockstep.target_accepted(0.01)  # late: answers telemetry time has already run past (a resent target)
     asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
-    assert sim.steps == 6 and not lockstep.released
+    assert sim.steps == 10 and not lockstep.released  # a whole frame, so that the next state is sent
