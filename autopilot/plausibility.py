@@ -3,9 +3,12 @@ the companion's gate on its state (`companion.estimate`) and the log's judge of 
 (`logs.metrics`).
 
 `kinematic_jump` says why a position and velocity cannot follow the last ones; a `Track` keeps the
-last accepted sample of a stream, refuses what cannot follow it, and takes a jump that
-`reset_samples` samples in a row agree on (each able to follow the one before) as the vehicle's own
-reset (an EKF reset, a simulator's new start). Samples carry their vehicle time as `t_s`.
+last accepted sample of a stream, refuses what cannot follow it, and takes a jump as the vehicle's
+own reset (an EKF reset, a simulator's new start) only when the old track has fallen silent: at
+least `reset_samples` samples in a row, over at least `reset_span_s` of their own time, each able to
+follow the one before, and none on the old track between them. Frames injected between the
+vehicle's own, however well they agree with each other, never last that long. Samples carry their
+vehicle time as `t_s`.
 """
 
 from __future__ import annotations
@@ -33,10 +36,11 @@ class Track:
     """The accepted samples of one stream. `why_not(old, new)` says why `new` cannot follow `old`
     (None: it can); it is called only with new.t_s > old.t_s."""
 
-    def __init__(self, why_not: Callable, reset_samples: int = 5) -> None:
-        self.why_not, self.reset_samples = why_not, reset_samples
+    def __init__(self, why_not: Callable, reset_samples: int = 5, reset_span_s: float = 0.2) -> None:
+        self.why_not, self.reset_samples, self.reset_span_s = why_not, reset_samples, reset_span_s
         self.last = None  # the last accepted sample
         self._candidate, self._agreeing = None, 0  # a jump later samples may confirm as a reset
+        self._since_s = 0.0  # the vehicle time the candidate's run began
 
     def offer(self, sample) -> tuple[bool, str | None, bool]:
         """(accepted, why refused, accepted as a reset)."""
@@ -50,9 +54,12 @@ class Track:
             self.last, self._candidate, self._agreeing = sample, None, 0
             return True, None, False
         agrees = self._candidate is not None and sample.t_s > self._candidate.t_s
-        self._agreeing = self._agreeing + 1 if agrees and self.why_not(self._candidate, sample) is None else 1
+        if agrees and self.why_not(self._candidate, sample) is None:
+            self._agreeing += 1
+        else:
+            self._agreeing, self._since_s = 1, sample.t_s
         self._candidate = sample
-        if self._agreeing >= self.reset_samples:
+        if self._agreeing >= self.reset_samples and sample.t_s - self._since_s >= self.reset_span_s - 1e-6:
             self.last, self._candidate, self._agreeing = sample, None, 0
             return True, None, True
         return False, why, False

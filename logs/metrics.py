@@ -11,6 +11,7 @@ HOME_POSITION before the mission starts), in degE7 converted with the equirectan
 metrics fall back to the estimated state (/state) and say so (`truth_source`).
 
 - max_speed_mps: the largest |v_x| or |v_y| (heading frame) between the mission start and its end;
+  max_speed_flight_mps the same over the whole log (by SIM_STATE only);
 - overshoot: for the leg that ends at waypoint i (direction u from the previous waypoint, or from
   where the mission started), the largest (p - w_i) . u after w_i was reached, until the next
   waypoint is reached (or the data ends);
@@ -203,6 +204,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
         xy = np.stack([c * ne[:, 0] + s * ne[:, 1], -s * ne[:, 0] + c * ne[:, 1]], axis=1)
         vxy = np.stack([c * vne[:, 0] + s * vne[:, 1], -s * vne[:, 0] + c * vne[:, 1]], axis=1)
         out["truth_source"] = "SIM_STATE"
+        out["max_speed_flight_mps"] = float(np.abs(vxy).max())  # every phase: takeoff, mission, holds, landing
     elif est_t:
         t, xy, vxy = np.asarray(est_t), np.asarray(est_xy), np.asarray(est_v)
         out["truth_source"] = "estimate"

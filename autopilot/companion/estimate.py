@@ -14,7 +14,8 @@ a_max dt^2 / 2 plus noise from where the last velocity carried it, a velocity ch
 plus noise, an angle by the largest body rate times dt plus noise; a sample stamped later than the
 vehicle's (jump-protected) clock, or not after the last one, is refused too. What fails is refused
 and counted by kind. A jump that `reset_samples` samples in a row agree on (each within the gate
-of the one before) is the vehicle's own: an EKF reset or lane switch. It is taken as a reset
+of the one before) over `reset_span_s`, with none on the old track between them, is the vehicle's
+own: an EKF reset or lane switch. It is taken as a reset
 (counted, reported once by `take_reset`), after which the planner starts over from the new state.
 One bad frame, or a stream of frames that do not agree with each other, never becomes the state.
 """
@@ -62,7 +63,8 @@ class GateLimits:
     angle_noise_rad: float = 0.05
     rate_noise_radps: float = 1.0
     clock_ahead_s: float = 0.5  # a sample stamped this far past the vehicle's clock is refused
-    reset_samples: int = 5  # a jump this many samples in a row agree on is taken as a reset
+    reset_samples: int = 5  # a jump this many samples in a row agree on ...
+    reset_span_s: float = 0.2  # ... over this long, with nothing on the old track between: a reset
     log_every: int = 100  # a refusal is logged the 1st, 100th, 200th ... time of its kind
 
 
@@ -72,7 +74,7 @@ class Gate:
 
     def __init__(self, kind: str, limits: GateLimits) -> None:
         self.kind, self.limits = kind, limits
-        self.track = Track(self.why_not, limits.reset_samples)
+        self.track = Track(self.why_not, limits.reset_samples, limits.reset_span_s)
 
     def why_not(self, old, new) -> str | None:
         """Why `new` cannot follow `old` (None: it can)."""
@@ -151,8 +153,8 @@ class StateEstimator:
         if reset:
             self.resets += 1
             self._reset_pending = True
-            agree = self.limits.reset_samples
-            log.warning("the vehicle's %s jumped and stayed (%d samples agree): taken as a reset", kind, agree)
+            span = self.limits.reset_span_s
+            log.warning("the vehicle's %s jumped and stayed (%.1f s of samples agree): taken as a reset", kind, span)
         if not accepted:
             self.refused[kind] += 1
             n = self.refused[kind]

@@ -481,20 +481,23 @@ def test_flight_through_mavproxy_with_default_stream_settings(pipeline, tmp_path
     assert any("asking the vehicle again" in t or "asking for the streams again" in t for t in texts)
 
 
-def _hostile_frames(seed: int, n: int):
+def _hostile_frames(seed: int, n: int, now_ms=lambda: 0):
     """`n` hostile byte strings: garbage, frames with a bad CRC, truncated frames, the vehicle's own
     message types spoofed as system 1 with NaN, inf and out-of-range fields (ATTITUDE,
     LOCAL_POSITION_NED, HOME_POSITION, GLOBAL_POSITION_INT, EXTENDED_SYS_STATE enums, PARAM_VALUE,
-    STATUSTEXT that is not text), and other systems' messages and commands for the companion. (Valid
-    in-range messages spoofed as the vehicle are not hostile input a companion can tell apart without
+    STATUSTEXT that is not text), huge-but-finite ones stamped with the vehicle's own time (`now_ms()`,
+    the latest time_boot_ms it sent: a position 100 km away, ground truth at 3.4e38 m/s or 300 m off,
+    a clock at 2^32 - 1 ms), and other systems' messages and commands for the companion. (Valid
+    plausible messages spoofed as the vehicle are not hostile input a companion can tell apart without
     signing, so they are left out.)"""
     import random
 
     rnd = random.Random(seed)
     spoof = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     bad = [float("nan"), float("inf"), float("-inf"), 1e30, -1e30]
+    huge = 3.4e38  # float32's largest: finite
     while n > 0:
-        kind = rnd.randrange(12)
+        kind = rnd.randrange(15)
         other = mavutil.mavlink.MAVLink(None, srcSystem=rnd.randrange(2, 255), srcComponent=rnd.randrange(256))
         b = rnd.choice(bad)
         if kind == 0:
@@ -524,6 +527,17 @@ def _hostile_frames(seed: int, n: int):
             v = rnd.choice([2**31 - 1, -(2**31)])
             frame = spoof.global_position_int_encode(rnd.randrange(2**32), v, v, v, v, 32767, -32768, 32767, 65535)
             frame = frame.pack(spoof)
+        elif kind == 12:  # huge but finite, within the fields' limits, at the vehicle's own time
+            t = now_ms() + rnd.randrange(1, 20)
+            x = rnd.choice([99_996.0, -99_996.0, 50.0])
+            frame = spoof.local_position_ned_encode(t, x, -x, -2.0, 0.9, -0.9, 0.0).pack(spoof)
+        elif kind == 13:  # ground truth that is no truth: at 3.4e38 m/s, or 300 m away
+            lat = rnd.choice([473977420, 474004420])
+            v = rnd.choice([huge, 0.5])
+            frame = spoof.sim_state_encode(1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, v, v, 0, lat, 85455940)
+            frame = frame.pack(spoof)
+        elif kind == 14:  # a clock at its end, again and again
+            frame = spoof.attitude_encode(2**32 - 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(spoof)
         else:  # a valid frame, corrupted (CRC) or cut short
             frame = bytearray(spoof.attitude_encode(0, 0.1, 0.1, 0, 0, 0, 0).pack(spoof))
             if kind == 6:
@@ -555,8 +569,11 @@ class HostileLink:
         self.armed = threading.Event()  # the companion sent MAV_CMD_COMPONENT_ARM_DISARM
         self.stop = threading.Event()
         self.sent, self.finished_wall_s = 0, None
+        self.vehicle_ms = 0  # the latest time_boot_ms the vehicle sent (what spoofs stamp themselves with)
         self._parser = mavutil.mavlink.MAVLink(None)
         self._parser.robust_parsing = True
+        self._vehicle_parser = mavutil.mavlink.MAVLink(None)
+        self._vehicle_parser.robust_parsing = True
         self._threads = [threading.Thread(target=self._forward, daemon=True)]
         self._threads.append(threading.Thread(target=self._inject, daemon=True))
 
@@ -582,6 +599,9 @@ class HostileLink:
                 if sock is self.from_vehicle:
                     self.vehicle = addr
                     self.to_companion.sendto(data, self.companion)
+                    for msg in self._vehicle_parser.parse_buffer(data) or []:
+                        if msg.get_type() == "LOCAL_POSITION_NED":
+                            self.vehicle_ms = msg.time_boot_ms
                 elif self.vehicle is not None:
                     self.from_vehicle.sendto(data, self.vehicle)
                     for msg in self._parser.parse_buffer(data) or []:
@@ -593,7 +613,7 @@ class HostileLink:
         if not self.armed.wait(timeout=120):
             return
         t0 = time.monotonic()
-        for frame in _hostile_frames(7, 100_000):
+        for frame in _hostile_frames(7, 100_000, lambda: self.vehicle_ms):
             if self.stop.is_set():
                 return
             self.to_companion.sendto(frame, self.companion)
@@ -632,6 +652,17 @@ def test_companion_fuzz_100k_hostile_frames_in_flight(pipeline, tmp_path):
     m = flight_metrics(log)
     print(m)
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    assert m["max_speed_flight_mps"] <= 1.05  # by SIM_STATE in every phase: commanding, holding, landing
+    assert m["refused"].get("SIM_STATE_implausible", 0) + m["refused"].get("SIM_STATE_impossible", 0) > 100
+    counters = m["counters"]
+    assert counters["refused_position"] > 100 and counters["bad_frames"] > 1000 and counters["watcher_errors"] == 0
+    inspect = [sys.executable, "-m", "autopilot.cli", "logs", "inspect", str(log)]
+    text = subprocess.run(inspect, capture_output=True, text=True, cwd=ROOT).stdout
+    print(text)
+    assert "refused or caught in flight:" in text and "refused position" in text
+    assert "not taken as ground truth:" in text
+    s = summarize(log)
+    assert s["vehicle_duration_s"] < 600 and s["flight"]["max_overshoot_m"] < 1.0  # true figures, none absurd
     reached = [d.data for d in records if d.topic == "/mission" and d.data["event"] == "waypoint_reached"]
     assert [(w["north_m"], w["east_m"]) for w in reached] == [(w.north_m, w.east_m) for w in RECTANGLE]
     texts = [d.data["text"] for d in records if d.topic == "/log"]

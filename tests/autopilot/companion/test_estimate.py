@@ -98,25 +98,28 @@ def test_a_jump_that_persists_and_agrees_with_itself_is_taken_as_a_reset():
     clock = Clock()
     est = StateEstimator(clock=clock)
     t, _ = fly_straight(est, clock, 0.0, 0.0, 0.0, 10)
-    for k in range(1, GateLimits().reset_samples + 1):
+    needed = round(GateLimits().reset_span_s / DT) + 1  # 0.2 s of agreeing samples: 11 at 50 Hz
+    for k in range(1, needed + 1):
         clock.t = t + k * DT
         est.update_position(position(clock.t, 3.0))
         est.update_attitude(attitude(clock.t))
-    assert est.resets == 1 and est.refused["position"] == GateLimits().reset_samples - 1
+        assert est.resets == (k == needed)
+    assert est.refused["position"] == needed - 1
     assert est.estimate().values[6] == pytest.approx(3.0)
     assert est.take_reset() and not est.take_reset()
 
 
 def test_jumps_interleaved_with_the_real_stream_never_become_a_reset():
-    """Hostile frames that agree with each other, between the vehicle's own: each real sample keeps
-    the track, so no run of agreeing jumps forms."""
+    """Hostile frames that agree with each other, many between each two of the vehicle's own: each
+    real sample keeps the track, so no run of agreeing jumps lasts."""
     clock = Clock()
     est = StateEstimator(clock=clock)
     t, n = 0.0, 0.0
-    for k in range(100):
+    for _ in range(100):
         t, n = fly_straight(est, clock, t, n, 0.5, 1)
-        est.update_position(position(t + 0.001, 50.0 + 0.01 * k))
-    assert est.resets == 0 and est.refused["position"] == 100
+        for j in range(1, 10):  # nine at 50 m, each a plausible 2 ms after the one before
+            est.update_position(position(t + 0.002 * j, 50.0, vn=0.5))
+    assert est.resets == 0 and est.refused["position"] == 900
     assert est.estimate().values[6] == pytest.approx(n)
 
 
