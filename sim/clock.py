@@ -5,9 +5,9 @@ periods, reading the links between them; when it cannot keep up it rebases inste
 Lockstep (when enabled): while a guided mode is active, the vehicle is armed and attitude targets have
 started, time advances in frames of `frame_s`, each released by the next accepted SET_ATTITUDE_TARGET
 (or after `timeout_s` of wall time). A target stamped with the vehicle time it answers (time_boot_ms)
-releases time up to that stamp + `frame_s`, so the frame ends where the companion's next cycle is due and
-no later telemetry is sent before the next target; an unstamped one (0), or one that answers a state half a
-frame or more behind the vehicle (a target resent after a loss), releases `frame_s` from now.
+releases time up to that stamp + `frame_s` (so the frame ends where the companion's next cycle is due and
+no later telemetry is sent before the next target), and always at least `frame_s` from now: a target that
+answers an older state (late, or resent after a loss) still lets the next state be sent.
 """
 
 from __future__ import annotations
@@ -100,11 +100,8 @@ class Clock:
             sim.poll()
         released, ls.released = ls.released, False
         now_s, t_s = sim.time_s, ls.target_time_s
+        end_s = now_s + ls.frame_s  # at least a whole frame: the state the next cycle answers is then sent
         if released and t_s is not None and now_s - STALE_TARGET_S < t_s <= now_s + sim.period_s / 2:
-            end_s = t_s + ls.frame_s  # up to the next cycle
-            if end_s <= now_s + ls.frame_s / 2:  # the target answers an older state (it was late or lost,
-                end_s = now_s + ls.frame_s  # or resent): a whole frame, so that the next state is sent
-        else:
-            end_s = now_s + ls.frame_s
+            end_s = max(end_s, t_s + ls.frame_s)  # up to the next cycle
         while sim.time_s + sim.period_s / 2 < end_s:  # whole periods, the last one nearest end_s
             sim.step()

@@ -70,6 +70,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="sign every link with SHA-256(passphrase), as MAVProxy's 'signing setup' does (default: unsigned)",
     )
     add(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="sign every link with the key in FILE (32 bytes or 64 hex digits; default: unsigned; SETUP_SIGNING "
+        "from a client sets one too)",
+    )
+    add(
         "--controller-hz",
         type=float,
         default=100.0,
@@ -96,7 +103,7 @@ def _numbers(text: str, n: int, option: str) -> tuple[float, ...]:
 
 def settings_from_args(args):
     """The SitlSettings of parsed options; raises ValueError naming a malformed option."""
-    from autopilot.link.codec import signing_key
+    from autopilot.link.codec import key_from_options
     from sim.quadrotor_fdm import WindSettings
     from sim.sitl import LinkFaults, SensorNoise, SitlSettings
 
@@ -114,7 +121,7 @@ def settings_from_args(args):
         wind=WindSettings(north_mps=north, east_mps=east, gust_std_mps=args.gust),
         controller_rate_hz=args.controller_hz,
         lockstep=args.lockstep,
-        signing_key=None if args.signing_passphrase is None else signing_key(args.signing_passphrase),
+        signing_key=key_from_options(args.signing_key, args.signing_passphrase),
     )
 
 

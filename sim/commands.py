@@ -166,6 +166,16 @@ def mission(v: SitlVehicle, ls: LinkState, msg) -> None:
     v.mission_link = ls  # where the store's retries go
 
 
+# -- signing ------------------------------------------------------------------------------------
+def setup_signing(v: SitlVehicle, ls: LinkState, msg) -> None:
+    """ArduPilot's SETUP_SIGNING: the key for every link from now on, no answer; all zeros (key and
+    timestamp) remove signing."""
+    key = bytes(msg.secret_key)
+    off = not any(key) and msg.initial_timestamp == 0
+    for link in v.links:
+        link.link.set_key(None if off else key)
+
+
 # -- attitude and position targets ---------------------------------------------------------
 def set_attitude_target(v: SitlVehicle, ls: LinkState, msg) -> None:
     if not _attitude_target(v, msg, ls.faults.latency_s):
@@ -284,6 +294,7 @@ MESSAGE_HANDLERS: dict[str, Handler] = {
     "COMMAND_INT": command_int,
     "SET_MODE": set_mode_message,
     "SET_ATTITUDE_TARGET": set_attitude_target,
+    "SETUP_SIGNING": setup_signing,
     "SET_POSITION_TARGET_LOCAL_NED": set_position_target_local_ned,
     "REQUEST_DATA_STREAM": request_data_stream,
     "PARAM_REQUEST_LIST": param_request_list,

@@ -21,7 +21,7 @@ COMMA_OPTIONS = ("--waypoint", "--fence", "--wind", "--noise", "--outage")
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     """The parser with every command; returns it and {command: run function}."""
-    from autopilot.cli import demo, flight, logs, sim, train
+    from autopilot.cli import demo, flight, logs, signing, sim, train
 
     parser = argparse.ArgumentParser(
         prog="autopilot",
@@ -30,7 +30,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     runs = {}
-    for module in (demo, train, sim, flight, logs):
+    for module in (demo, train, sim, flight, logs, signing):
         for name in module.add_parser(sub):
             runs[name] = module.run
     return parser, runs

@@ -30,6 +30,21 @@ def _common(p: argparse.ArgumentParser) -> None:
     add("--log", type=Path, default=None, help="the MCAP flight log to write (default runs/flights/KIND-TIME.mcap)")
     add("--config", type=Path, default=None, help="a TOML file with any of these options (default none)")
     add(
+        "--signing-key",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="sign the link with MAVLink 2 signing (the key: 32 bytes or 64 hex digits) and refuse unsigned frames "
+        "(default: unsigned; `autopilot signing setup` makes a key and gives it to the vehicle)",
+    )
+    add(
+        "--signing-passphrase",
+        default=None,
+        metavar="TEXT",
+        help="sign the link with SHA-256(TEXT) as the key, as MAVProxy's `signing setup` derives it "
+        "(default: unsigned)",
+    )
+    add(
         "--gcs-sysid",
         default="255",
         metavar="ID[,ID]",
@@ -162,10 +177,12 @@ def settings_from_args(args):
 
 def run(args) -> int:
     from autopilot.companion.flight import collect, default_log_path
+    from autopilot.link.codec import key_from_options
 
     if args.config is not None:
         args = _apply_config(args.parser, _SUBPARSERS[args.command], args.argv, args)
     settings = settings_from_args(args)
+    key = key_from_options(args.signing_key, args.signing_passphrase)
     log_path = args.log or default_log_path(args.command)
     if args.command == "collect":
         from autopilot.experiments.progress import VEHICLE_TIME_BAR, collection_progress, progress_bar
@@ -173,10 +190,10 @@ def run(args) -> int:
         with progress_bar(args.duration, "collecting", unit="s", bar_format=VEHICLE_TIME_BAR) as bar:
             progress = collection_progress(bar, args.duration)
             summary, path = collect(
-                args.connect, settings, args.duration, log_path, args.seed, rerun=args.rerun, progress=progress
+                args.connect, settings, args.duration, log_path, args.seed, args.rerun, progress, key=key
             )
     else:
-        summary, path = _fly(args, settings, log_path)
+        summary, path = _fly(args, settings, log_path, key)
     print(json.dumps(summary.as_dict()))
     if summary.result == FlightResult.COMPLETE:
         return 0
@@ -184,7 +201,7 @@ def run(args) -> int:
     return 1
 
 
-def _fly(args, settings, log_path):
+def _fly(args, settings, log_path, key):
     """`autopilot fly`: the mission from --waypoint, --plan or the vehicle, checked before connecting."""
     from autopilot.companion.flight import fly
     from autopilot.companion.missions import Mission, load_plan, parse_fence, parse_waypoint
@@ -221,4 +238,5 @@ def _fly(args, settings, log_path):
         force=args.force,
         vehicle_fence=not args.keep_vehicle_fence,
         model_name=str(args.model),
+        key=key,
     )

@@ -45,11 +45,12 @@ def collect(
     seed: int = 0,
     rerun="none",
     progress=None,
+    key: bytes | None = None,
 ) -> tuple[FlightSummary, Path]:
     """Fly the excitation pattern for `duration_s` of vehicle time; returns (summary, log path).
-    `progress(seconds flown, samples)` is called every control cycle."""
+    `progress(seconds flown, samples)` is called every control cycle; `key`: MAVLink 2 signing."""
     pilot = partial(excitation_pilot, duration_s, settings, seed, progress)
-    return asyncio.run(run_flight(connect, settings, log_path, rerun, make_controller=pilot))
+    return asyncio.run(run_flight(connect, settings, log_path, rerun, key, make_controller=pilot))
 
 
 def fly(
@@ -66,13 +67,14 @@ def fly(
     model_name: str = "the model",
     vehicle_fence: bool = True,
     wrap_controller=None,
+    key: bytes | None = None,
 ) -> tuple[FlightSummary, Path]:
     """Fly `mission` with the learned-GP MPC; returns (summary, log path). A model that failed its
     check (`model_check.refusal`) is refused before connecting (ValueError) unless `force`; so is a
     mission that is not inside its fence or too far from home. `episodes` > 1: the paper's learning
     loop (re-learned from `training_logs` plus this flight between passes). `vehicle_fence`: the
     autopilot's own fence 1 m outside the companion's while flying (its holds fly at HOLD_SPEED_MPS
-    at most either way). `wrap_controller(controller)`:
+    at most either way). `key`: MAVLink 2 signing (unsigned frames refused). `wrap_controller(controller)`:
     a controller around the MPC's (tests)."""
     if (reason := refusal(model)) is not None and not force:
         raise ValueError(f"{model_name}: {reason}. Not flying it (--force flies it anyway)")
@@ -84,7 +86,7 @@ def fly(
     session = dict(make_controller=controller, make_monitor=partial(mpc_monitor, model), mission=mission)
     backstop = AutopilotBackstop(fence=vehicle_fence, hold_speed_mps=HOLD_SPEED_MPS)
     session.update(backstop=backstop, episodes=episodes, training_logs=training_logs)
-    return asyncio.run(run_flight(connect, settings, log_path, rerun, **session))
+    return asyncio.run(run_flight(connect, settings, log_path, rerun, key, **session))
 
 
 def excitation_pilot(duration_s, settings: FlightSettings, seed: int, progress, heading_rad: float, mission):

@@ -276,10 +276,11 @@ async def vehicle_home(vehicle: Vehicle, items: list) -> tuple[float, float]:
 
 
 async def run_flight(
-    connect: str, settings: FlightSettings, log_path: Path, rerun: str = "none", **session
+    connect: str, settings: FlightSettings, log_path: Path, rerun: str = "none", key: bytes | None = None, **session
 ) -> tuple[FlightSummary, Path]:
-    """Connect to `connect`, record everything to `log_path` (and a live Rerun recording, `rerun`),
-    run one `FlightSession(vehicle, settings, journal, **session)`, close everything."""
+    """Connect to `connect` (signed with `key`: unsigned frames are refused), record everything to
+    `log_path` (and a live Rerun recording, `rerun`), run one `FlightSession(vehicle, settings,
+    journal, **session)`, close everything."""
     recorder = Recorder(log_path, sinks=rerun_sinks(rerun, log_path))
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
@@ -291,7 +292,7 @@ async def run_flight(
     handler = None
     try:
         try:
-            vehicle = await Vehicle.connect(connect, gcs_sysids=settings.gcs_sysids)
+            vehicle = await Vehicle.connect(connect, key=key, gcs_sysids=settings.gcs_sysids)
         except OSError as e:
             raise VehicleError(f"cannot open {connect}: {e}") from None
         vehicle.taps.append(lambda direction, msg: recorder.record_mavlink(direction, msg, vehicle.time_s))

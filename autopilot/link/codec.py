@@ -32,6 +32,36 @@ def signing_key(passphrase: str) -> bytes:
     return hashlib.sha256(passphrase.encode()).digest()
 
 
+def read_signing_key(path) -> bytes:
+    """A 32-byte signing key from a key file: 32 raw bytes, or 64 hex digits (a line, as
+    `autopilot signing setup` writes it); ValueError saying what is wrong."""
+    from pathlib import Path
+
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read the signing key: {e}") from None
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    try:
+        key = bytes.fromhex(text.decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        key = b""
+    if len(key) != 32:
+        raise ValueError(f"{path}: a signing key file holds 32 bytes or 64 hex digits, not {len(data)} bytes")
+    return key
+
+
+def key_from_options(key_file, passphrase: str | None) -> bytes | None:
+    """The key of --signing-key FILE or --signing-passphrase TEXT (None: unsigned); ValueError for both."""
+    if key_file is not None and passphrase is not None:
+        raise ValueError("give --signing-key or --signing-passphrase, not both")
+    if key_file is not None:
+        return read_signing_key(key_file)
+    return None if passphrase is None else signing_key(passphrase)
+
+
 class MavCodec:
     """One parser and packer per peer: `decode(bytes) -> [messages]`, `encode(msg) -> bytes`."""
 
@@ -39,15 +69,22 @@ class MavCodec:
         self.mav = mavlink.MAVLink(None, srcSystem=source[0], srcComponent=source[1])
         self.mav.robust_parsing = True
         self.stats = CodecStats()
-        if key is not None:
-            if len(key) != 32:
-                raise ValueError(f"a MAVLink signing key has 32 bytes, got {len(key)}")
-            s = self.mav.signing
-            s.secret_key = key
-            s.sign_outgoing = True
-            s.link_id = link_id
-            s.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)
-            s.allow_unsigned_callback = None
+        self.link_id = link_id
+        self.set_key(key)
+
+    def set_key(self, key: bytes | None) -> None:
+        """Sign with `key` from now on and refuse unsigned frames (None: unsigned, nothing refused)."""
+        s = self.mav.signing
+        if key is None:
+            s.secret_key, s.sign_outgoing = None, False
+            return
+        if len(key) != 32:
+            raise ValueError(f"a MAVLink signing key has 32 bytes, got {len(key)}")
+        s.secret_key = key
+        s.sign_outgoing = True
+        s.link_id = self.link_id
+        s.timestamp = max(s.timestamp, int((time.time() - SIGNING_EPOCH_S) * 1e5))
+        s.allow_unsigned_callback = None
 
     @property
     def signed(self) -> bool:

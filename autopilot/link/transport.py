@@ -115,6 +115,13 @@ class Link:
                 if self.address.kind in ("tcpin", "tcp"):
                     self._peers.pop(peer, None)
 
+    def set_key(self, key: bytes | None) -> None:
+        """MAVLink 2 signing with `key` from now on, both ways (None: unsigned)."""
+        self.key = key
+        self.codec.set_key(key)
+        for decoder in self._decoders.values():
+            decoder.set_key(key)
+
     async def close(self) -> None:
         self.closed = True
         for task in self._tasks:

@@ -31,6 +31,7 @@ import math
 import time
 
 from autopilot.link import Link, mavlink, open_link
+from autopilot.link.codec import SIGNING_EPOCH_S
 from autopilot.link.modes import COPTER_MODES
 from autopilot.vehicle.errors import CommandRefused, CommandTimeout, VehicleError
 from autopilot.vehicle.offboard import Offboard
@@ -263,6 +264,31 @@ class Vehicle:
     async def set_message_interval(self, message: str | int, rate_hz: float) -> None:
         mid = message if isinstance(message, int) else getattr(M, f"MAVLINK_MSG_ID_{message}")
         await self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / rate_hz if rate_hz > 0 else -1)
+
+    async def setup_signing(self, key: bytes, timeout_s: float = 4.0) -> None:
+        """Give the vehicle `key` (SETUP_SIGNING, sent 3 times: it has no answer), then sign this link
+        with it and wait for the vehicle's signed frames; VehicleError (and this link unsigned again)
+        when none come. An all-zero key removes signing on an ArduPilot vehicle. Only over a link
+        you trust: the key crosses it in the clear."""
+        stamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)
+        for _ in range(3):
+            self.send(self.mav.setup_signing_encode(self.target_system, self.target_component, list(key), stamp))
+            await asyncio.sleep(0.2)
+        removing = not any(key)
+        self.link.set_key(None if removing else key)
+        if removing:
+            return
+        heard = self.telemetry.listen(("HEARTBEAT",))
+        try:
+            for _ in range(2):  # only signed frames pass the link now (the first may be from before)
+                await asyncio.wait_for(heard.get(), timeout_s / 2)
+        except TimeoutError:
+            self.link.set_key(None)
+            raise VehicleError(
+                f"the vehicle sent no signed frame within {timeout_s:.0f} s of SETUP_SIGNING: it keeps its old key"
+            ) from None
+        finally:
+            self.telemetry.unlisten(heard)
 
     async def close(self) -> None:
         for t in self._tasks:

@@ -75,12 +75,15 @@ def test_run_advances_until_stopped():
     assert 0.5 <= sim.time_s < 0.5 + MAX_BURST * sim.period_s and sim.polls >= 1
 
 
-def test_a_stamped_target_runs_up_to_its_stamp_plus_one_frame():
+def test_a_stamped_target_runs_up_to_its_stamp_plus_one_frame_and_at_least_a_frame():
     sim, lockstep = FakeSim(), Lockstep(enabled=True, frame_s=0.04)
-    sim.steps, sim.time_s = 3, 0.03  # the vehicle ran on past the telemetry the target answers
-    lockstep.target_accepted(0.019)  # the companion's stamp, a millisecond short
+    sim.steps, sim.time_s = 3, 0.03
+    lockstep.target_accepted(0.029)  # the companion's stamp, a millisecond short of the vehicle's time
     asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
-    assert sim.steps == 6  # up to 0.06, where its next cycle is due
-    lockstep.target_accepted(0.01)  # late: answers telemetry time has already run past (a resent target)
+    assert sim.steps == 7  # up to 0.07, where its next cycle is due
+    lockstep.target_accepted(0.045)  # answers a state 25 ms behind the vehicle
     asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
-    assert sim.steps == 10 and not lockstep.released  # a whole frame, so that the next state is sent
+    assert sim.steps == 11  # a whole frame from now
+    lockstep.target_accepted(0.05)  # late: answers telemetry time has already run past (a resent target)
+    asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
+    assert sim.steps == 15 and not lockstep.released  # a whole frame, so that the next state is sent

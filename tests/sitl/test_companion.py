@@ -27,7 +27,7 @@ from autopilot.learning.model_file import load_model  # noqa: E402
 from logs.inspect import summarize  # noqa: E402
 from logs.metrics import flight_metrics  # noqa: E402
 from logs.reader import read_log  # noqa: E402
-from sim.process import sitl_process  # noqa: E402
+from sim.process import client_url, sitl_process  # noqa: E402
 from tests.sitl.conftest import ROOT, free_udp_port  # noqa: E402
 
 pytestmark = pytest.mark.sitl
@@ -555,7 +555,7 @@ class HostileLink:
     stream from the vehicle's address: what a broken radio or an attacker on the vehicle's side of
     the link would deliver, garbage and bad CRCs included (nothing in between filters it)."""
 
-    def __init__(self, companion_port: int) -> None:
+    def __init__(self, companion_port: int, frames: int = 100_000) -> None:
         import socket
         import threading
 
@@ -568,7 +568,7 @@ class HostileLink:
         self.vehicle = None
         self.armed = threading.Event()  # the companion sent MAV_CMD_COMPONENT_ARM_DISARM
         self.stop = threading.Event()
-        self.sent, self.finished_wall_s = 0, None
+        self.frames, self.sent, self.finished_wall_s = frames, 0, None
         self.vehicle_ms = 0  # the latest time_boot_ms the vehicle sent (what spoofs stamp themselves with)
         self._parser = mavutil.mavlink.MAVLink(None)
         self._parser.robust_parsing = True
@@ -609,11 +609,11 @@ class HostileLink:
                             self.armed.set()
 
     def _inject(self, rate_hz: float = 4000.0) -> None:
-        """100 000 frames from arming on, at most `rate_hz` (a fast telemetry radio's worth)."""
+        """`frames` frames from arming on, at most `rate_hz` (a fast telemetry radio's worth)."""
         if not self.armed.wait(timeout=120):
             return
         t0 = time.monotonic()
-        for frame in _hostile_frames(7, 100_000, lambda: self.vehicle_ms):
+        for frame in _hostile_frames(7, self.frames, lambda: self.vehicle_ms):
             if self.stop.is_set():
                 return
             self.to_companion.sendto(frame, self.companion)
@@ -682,3 +682,39 @@ def test_companion_fuzz_100k_hostile_frames_in_flight(pipeline, tmp_path):
             roll, pitch, _ = quaternion_to_euler(f["q"])
             assert abs(roll) <= 0.35 + 1e-6 and abs(pitch) <= 0.35 + 1e-6, f  # the planner's action limit
     assert targets > 500
+
+
+def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(pipeline, tmp_path):
+    """`autopilot signing setup` gives our SITL a new key over its own TCP link (the trusted one);
+    `autopilot fly --signing-key` then flies the rectangle through the hostile hop: its 20 000
+    unsigned frames are refused as unsigned (bad_signature) before anything reads them, so no trip,
+    no hold, no other refusal (garbage that is not a frame counts as bad frames, as without signing)."""
+    from autopilot.experiments.pipeline import RECTANGLE
+
+    r, _ = pipeline
+    log, key = tmp_path / "signed.mcap", tmp_path / "companion.key"
+    companion_port = free_udp_port()
+    with HostileLink(companion_port, frames=20_000) as link:
+        hop = f"udpout:127.0.0.1:{link.vehicle_port}"
+        with sitl_process(["--link", "tcpin:127.0.0.1:0"], speedup=1.0, lockstep=False, link=hop) as sitl:
+            trusted = client_url(sitl.served[1])  # the direct TCP link: the trusted one
+            setup = [sys.executable, "-m", "autopilot.cli", "signing", "setup", "--connect", trusted]
+            done = subprocess.run(
+                setup + ["--key-file", str(key)], cwd=ROOT, capture_output=True, text=True, timeout=60
+            )
+            assert done.returncode == 0 and "signs with the key" in done.stdout, done.stdout + done.stderr
+            cmd = [sys.executable, "-m", "autopilot.cli", "fly", "--connect", f"udpin:127.0.0.1:{companion_port}"]
+            cmd += ["--model", r["model"], "--fence", "-3,3,-4,4", "--log", str(log), "--signing-key", str(key)]
+            for w in RECTANGLE:
+                cmd += ["--waypoint", f"{w.north_m},{w.east_m}"]
+            out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    print(out.stdout[-3000:], out.stderr[-3000:])
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert link.sent == 20_000
+    m = flight_metrics(log)
+    print(m)
+    assert m["waypoints_reached"] == 4 and m["safety_trips"] == [] and m["max_speed_flight_mps"] <= 1.05
+    c = m["counters"]
+    assert c["bad_signature"] > 5_000  # the fuzz's frames, refused unsigned
+    untouched = {k: v for k, v in c.items() if k not in ("bad_signature", "bad_frames") and v}
+    assert untouched == {}, untouched

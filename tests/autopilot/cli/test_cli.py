@@ -15,7 +15,7 @@ def test_help_lists_commands(capsys):
         assert e.code == 0
     out = capsys.readouterr().out
     listed = {line.split()[0] for line in out.splitlines() if line.startswith("    ") and line[4] != " "}
-    assert listed == {"demo", "train", "sim", "collect", "fly", "logs"}
+    assert listed == {"demo", "train", "sim", "collect", "fly", "logs", "signing"}
 
 
 def test_train_from_csv_writes_a_model_that_predicts(tmp_path, capsys):
