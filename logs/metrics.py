@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.geometry import GRAVITY_MPS2, distance_outside_polygon, local_ne_e7
+from autopilot.link import mavlink
 from autopilot.outcomes import PlanStatus
 from autopilot.plausibility import Track, kinematic_jump
 from logs import topics
@@ -55,7 +56,6 @@ def number(value) -> float:
         return math.nan
 
 
-MAV_AUTOPILOT_INVALID = 8  # a HEARTBEAT's autopilot field for a system that is not an autopilot
 TRUTH_ACCEL_MPS2 = 20.0  # what the truth track allows between samples (as the companion's gate)
 TRUTH_POSITION_NOISE_M, TRUTH_VELOCITY_NOISE_MPS = 0.3, 0.5
 MAX_SPEED_MPS = 100.0  # no multicopter's ground truth is faster
@@ -86,7 +86,7 @@ def _vehicle_system(records) -> tuple[int, int] | None:
     for m in records:
         if m.topic == topics.MAVLINK_IN and m.data.get("type") == "HEARTBEAT":
             f = m.data.get("fields", {})
-            if m.data.get("src_component") == 1 and f.get("autopilot") not in (None, MAV_AUTOPILOT_INVALID):
+            if m.data.get("src_component") == 1 and f.get("autopilot") not in (None, mavlink.MAV_AUTOPILOT_INVALID):
                 return m.data.get("src_system"), 1
     return None
 

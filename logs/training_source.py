@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.geometry import quaternion_to_euler, to_heading_frame
+from autopilot.link import mavlink
 from autopilot.link.modes import COPTER_MODE_NAMES, GUIDED_MODES
 from autopilot.link.tlog import read_tlog
 from autopilot.vocabulary import QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
@@ -26,7 +27,7 @@ from logs import topics
 from logs.reader import read_log
 
 GUIDED = {COPTER_MODE_NAMES[m] for m in GUIDED_MODES}
-ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # in HEARTBEAT.base_mode
 TIME_COLUMN = "t_vehicle_s"
 
 
