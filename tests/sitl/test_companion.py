@@ -688,7 +688,8 @@ def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(pipe
     """`autopilot signing setup` gives our SITL a new key over its own TCP link (the trusted one);
     `autopilot fly --signing-key` then flies the rectangle through the hostile hop: its 20 000
     unsigned frames are refused as unsigned (bad_signature) before anything reads them, so no trip,
-    no hold, no other refusal (garbage that is not a frame counts as bad frames, as without signing)."""
+    no hold, no other refusal (garbage that is not a frame counts as bad or unknown frames, as without
+    signing)."""
     from autopilot.experiments.pipeline import RECTANGLE
 
     r, _ = pipeline
@@ -716,5 +717,34 @@ def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(pipe
     assert m["waypoints_reached"] == 4 and m["safety_trips"] == [] and m["max_speed_flight_mps"] <= 1.05
     c = m["counters"]
     assert c["bad_signature"] > 5_000  # the fuzz's frames, refused unsigned
-    untouched = {k: v for k, v in c.items() if k not in ("bad_signature", "bad_frames") and v}
+    # garbage that is no frame (bad_frames) or frames of ids no dialect knows (unknown_messages: their
+    # signature cannot even be checked) are counted as without signing; nothing else may move
+    untouched = {k: v for k, v in c.items() if k not in ("bad_signature", "bad_frames", "unknown_messages") and v}
     assert untouched == {}, untouched
+
+
+def test_an_exception_in_the_companions_own_watcher_ends_the_flight_and_lands(pipeline, tmp_path, monkeypatch):
+    """A bug, not hostile input: the estimator's attitude watcher raises mid-leg. The flight ends at
+    once with `fault` (the reason in the log) and the companion lands the vehicle."""
+    from autopilot.companion.estimate import StateEstimator
+    from autopilot.outcomes import FlightResult
+
+    r, _ = pipeline
+    update = StateEstimator.update_attitude
+
+    def buggy(self, sample):
+        if self.position is not None and self.position.north_m > 0.8:  # mid-leg towards (3, 0)
+            raise ZeroDivisionError("a bug in the companion")
+        update(self, sample)
+
+    monkeypatch.setattr(StateEstimator, "update_attitude", buggy)
+    with sitl_process() as sitl:
+        summary, log = _fly(sitl.url, load_model(r["model"]), [Waypoint(3.0, 0.0)], tmp_path / "bug.mcap")
+    assert summary.result == FlightResult.FAULT and summary.counters["watcher_errors"] >= 1
+    events = [m.data for m in read_log(log, topics=["/mission"])]
+    names = [e["event"] for e in events]
+    fault = next(e for e in events if e["event"] == "fault")
+    assert "ZeroDivisionError" in fault["error"] and names.index("fault") < names.index("landing")
+    assert "waypoint_reached" not in names  # it ended there, mid-leg
+    m = flight_metrics(log)
+    assert m["max_speed_flight_mps"] <= 1.05 and m["fence_breach_m"] == 0.0

@@ -55,34 +55,3 @@ def test_monitor_holds_a_vehicle_flown_on_a_wrong_model(flipped_model, tmp_path)
     text = format_summary(summarize(log))
     assert "monitor interventions" in text and "intervention at t =" in text
     assert "(armed throughout)" in text
-
-
-def test_an_exception_in_the_companions_own_watcher_ends_the_flight_and_lands(flipped_model, tmp_path, monkeypatch):
-    """A bug, not hostile input: the estimator's attitude watcher raises mid-mission. The flight ends
-    at once with `fault` (the reason in the log) and the companion lands the vehicle; SIM_STATE shows
-    it on the ground, disarmed, inside the box."""
-    from autopilot.companion.estimate import StateEstimator
-    from autopilot.companion.missions import Waypoint
-    from autopilot.outcomes import FlightResult
-
-    calls = {"n": 0}
-    update = StateEstimator.update_attitude
-
-    def buggy(self, sample):
-        calls["n"] += 1
-        if calls["n"] > 1500:  # well after takeoff, mid-mission
-            raise ZeroDivisionError("a bug in the companion")
-        update(self, sample)
-
-    monkeypatch.setattr(StateEstimator, "update_attitude", buggy)
-    with sitl_process() as sitl:
-        summary, log = fly(
-            sitl.url, FlightSettings(), flipped_model, Mission([Waypoint(3.0, 0.0)]), tmp_path / "bug.mcap", force=True
-        )
-    assert summary.result == FlightResult.FAULT
-    events = [r.data for r in read_log(log, topics=["/mission"])]
-    fault = next(e for e in events if e["event"] == "fault")
-    assert "ZeroDivisionError" in fault["error"]
-    assert [e["event"] for e in events].index("landing") > [e["event"] for e in events].index("fault")
-    m = flight_metrics(log)
-    assert m["max_speed_flight_mps"] <= 1.5 and summary.counters["watcher_errors"] >= 1
