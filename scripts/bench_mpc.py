@@ -168,9 +168,9 @@ def bench_quad_companion(args, model, truth, problem):
         x, traj = np.zeros(8), [np.zeros(8)]
         for k in range(args.quad_cycles):
             t0 = time.perf_counter()
-            (roll, pitch), info = controller.step(QuadState(QUAD_DT_S * k, x, 2.0, 0.0, 0.0), k)
+            (roll, pitch), report = controller.step(QuadState(QUAD_DT_S * k, x, 2.0, 0.0, 0.0), k)
             cycle_s.append(time.perf_counter() - t0)
-            statuses.append(info["status"])
+            statuses.append(report.status)
             x = truth.predict(x[None], np.array([[roll, pitch]]))[0]
             traj.append(x.copy())
         reached += controller.index
