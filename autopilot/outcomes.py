@@ -23,6 +23,9 @@ class SafetyAction(StrEnum):
     FLY = "fly"  # the controller commands
     HOLD = "hold"  # the autopilot's own position hold (GUIDED) or a level target (GUIDED_NOGPS)
     LAND = "land"  # the companion lands the vehicle
+    # the autopilot's position estimate is degraded: zero horizontal velocity and down to the ground
+    # (a velocity target: a position target would follow the drifting estimate); the flight ends there
+    DESCEND = "descend"
 
 
 class AtEnd(StrEnum):

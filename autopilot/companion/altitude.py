@@ -18,3 +18,8 @@ def climb_thrust(altitude_error_m: float, settings) -> float:
     climb_mps = min(max(settings.climb_gain_per_s * altitude_error_m, -settings.max_climb_mps), settings.max_climb_mps)
     scale = CLIMB_AT_FULL_MPS if climb_mps > 0 else DESCENT_AT_ZERO_MPS
     return HOLD + climb_mps / (2 * scale)
+
+
+def descent_thrust(descent_mps: float) -> float:
+    """The thrust (climb-rate request) that descends at `descent_mps` (> 0)."""
+    return HOLD - min(descent_mps, DESCENT_AT_ZERO_MPS) / (2 * DESCENT_AT_ZERO_MPS)

@@ -13,7 +13,7 @@ from autopilot.companion.missions import Fence
 from autopilot.companion.preflight import wait_until
 from autopilot.geometry import grown_polygon
 from autopilot.vehicle import Vehicle, VehicleError
-from autopilot.vehicle.geofence import ArmedFence, NoVehicleFence, arm_fence, restore_fence
+from autopilot.vehicle.geofence import ArmedFence, NoVehicleFence, arm_fence, fence_report_only, restore_fence
 from autopilot.vehicle.params import get_param, set_param
 
 log = logging.getLogger(__name__)
@@ -69,6 +69,16 @@ class AutopilotBackstop:
             p["FENCE_ACTION"],
         )
         journal.event("vehicle_fence", vertices_ne=self.armed.vertices_ne, params=p)
+
+    async def stand_down_fence(self, vehicle: Vehicle, journal: FlightJournal, why: str) -> None:
+        """The autopilot's fence judges the same position estimate the companion no longer trusts (a GPS
+        glitch being fused): its breach would switch to BRAKE, which flies the real vehicle along with
+        the sliding estimate. Its action is report-only until `restore` (after landing)."""
+        if self.armed is None:
+            return
+        await fence_report_only(vehicle)
+        log.warning("the autopilot's fence reports only until landed: it judges the same degraded estimate")
+        journal.event("vehicle_fence_report_only", reason=why)
 
     async def restore(self, vehicle: Vehicle) -> None:
         """What the vehicle had before: its fence, its hold speed."""

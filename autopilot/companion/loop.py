@@ -185,10 +185,21 @@ class ControlLoop:
         verdict = self.safety.judge_stale(t_s, why)
         summary.safety_trips += verdict.tripped
         self._last_status = None
+        if (result := self._safety_ends(verdict, None)) is not None:
+            return result
+        self.safety.act(None, verdict, cycle)
+        summary.hold_cycles += 1
+        return None
+
+    def _safety_ends(self, verdict, state: QuadState | None) -> FlightResult | None:
+        """The flight ends here: the safety layer lands, or its descent has reached the ground."""
         if verdict.action == SafetyAction.LAND:
             return FlightResult.SAFETY
-        self.safety.hold(None, verdict, cycle)
-        summary.hold_cycles += 1
+        if verdict.action == SafetyAction.DESCEND and self.vehicle.status.on_ground(
+            None if state is None else state.altitude_m
+        ):
+            log.warning("on the ground after the descent: landing and disarming")
+            return FlightResult.SAFETY
         return None
 
     def _cycle(self, controller: Controller, state: QuadState, summary: FlightSummary) -> FlightResult | None:
@@ -202,12 +213,13 @@ class ControlLoop:
             if verdict.cleared:
                 controller.resume()
             if verdict.action != SafetyAction.FLY:
-                if verdict.action == SafetyAction.HOLD:
-                    self.safety.hold(state, verdict, cycle)
+                ended = self._safety_ends(verdict, state)
+                if ended is None:
+                    self.safety.act(state, verdict, cycle)
                 self._last_status = None
                 summary.hold_cycles += 1
                 self.journal.cycle(state, cycle, (time.perf_counter() - wall0) * 1e3, None, **self._status(state))
-                return FlightResult.SAFETY if verdict.action == SafetyAction.LAND else None
+                return ended
         (roll, pitch), report = controller.step(state, cycle)
         if not (math.isfinite(roll) and math.isfinite(pitch)):
             roll, pitch = 0.0, 0.0

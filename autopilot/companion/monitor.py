@@ -14,7 +14,11 @@ from ATTITUDE and LOCAL_POSITION_NED) and the planner's status, and trips on any
 - planner: `fallback_cycles` fallbacks in a row (the planner has lost the plot);
 - outside the data: tilt or velocity outside the range the model was trained on (widened by
   `data_margin` of its span) for `data_cycles` cycles: the model's predictions there are guesses;
-- stale: no state the gate accepted for a while (`observe_stale`): the companion cannot fly blind.
+- stale: no state the gate accepted for a while (`observe_stale`): the companion cannot fly blind;
+- the autopilot's own estimate degraded (`observe_estimator`, `observe_gps`): EKF_STATUS_REPORT's
+  horizontal position or velocity innovation ratio at `estimator_ratio_limit` of the EKF's gate or
+  more, or its flags without a GPS-aided position, or the GPS without a 3D fix, in
+  `estimator_reports` reports in a row.
 
 Every condition is judged on the gated state (`estimate.StateEstimator`): a frame physics does not
 allow never reaches the monitor.
@@ -25,6 +29,16 @@ mode stays GUIDED, so a pilot's mode change still wins). The point is where the 
 recent accepted positions (`StateEstimator.trusted_position_ne`, never one frame's word), pulled
 `hold_inset_m` inside the fence. The mission resumes when no condition has held for
 `clear_s` of vehicle time; a second trip within `second_trip_s` of the first lands the vehicle.
+
+A degraded estimate has its own response, and it ends the flight: *descend*. A GPS glitch moves the
+EKF's position smoothly (ArduCopter 4.7 SITL, 3 m north: the estimate slid 3 m in about 3 s, its
+velocity 0.5 m/s off meanwhile, no single step above 4 cm); every position target, the companion's
+hold as much as ArduCopter's own LAND or BRAKE and even its GUIDED velocity targets (which its
+position controller integrates into a position), follows that slide with the real vehicle (measured:
+1.9 m/s true under a zero-velocity target), and once the glitch is fused the whole frame is off by
+it. So the companion brakes with attitude targets on the measured velocity (`brake_gain_per_s`,
+at most `brake_tilt_rad`) while descending at `descend_mps`, until the vehicle is on the ground, and
+lands and disarms it there; it never resumes the mission on a frame it cannot trust.
 
 Why a GUIDED position target rather than BRAKE: BRAKE is a mode change (the companion would read it
 as the pilot taking over), it holds wherever the vehicle stops (outside the fence, possibly) and
@@ -42,6 +56,7 @@ from numpy.typing import NDArray
 from autopilot.companion.missions import Fence
 from autopilot.geometry import GRAVITY_MPS2, from_heading_frame
 from autopilot.outcomes import PlanStatus, SafetyAction
+from autopilot.vehicle.telemetry import EstimatorStatus, GpsFix
 from autopilot.vocabulary import PITCH, QUAD_STATES, ROLL, TILT, VELOCITY, VX, VY, X, Y
 
 
@@ -63,6 +78,14 @@ class MonitorLimits:
     clear_s: float = 2.0  # vehicle time without any condition before the mission resumes
     second_trip_s: float = 60.0  # a second trip within this long after the first lands
     hold_inset_m: float = 0.5  # the hold point is at least this far inside the fence
+    # EKF_STATUS_REPORT innovation ratio (1: the gate's edge) that counts as a degraded estimate: in
+    # flight on ArduCopter SITL it stays below 0.05; a 3 m GPS glitch shows 0.6-0.7, a 1.5 m one about
+    # 0.3 (the rectangle's corners are 1 m inside its fence: less than that must not go unnoticed)
+    estimator_ratio_limit: float = 0.3
+    estimator_reports: int = 2  # consecutive degraded reports (EKF or GPS) that trip
+    descend_mps: float = 0.5  # the descent on a degraded estimate (ArduCopter's LAND_SPEED default)
+    brake_gain_per_s: float = 1.0  # its braking: deceleration per unit of measured velocity
+    brake_tilt_rad: float = 0.15  # and the largest tilt it asks for
 
 
 @dataclass
@@ -89,6 +112,9 @@ class SafetyMonitor:
     _hold_ne: tuple[float, float] | None = None
     _clear_since_s: float | None = None
     _landing: bool = False
+    # per source ("ekf", "gps"): (degraded reports in a row, the latest one's words)
+    _estimate: dict = field(default_factory=dict)
+    _descending: str | None = None  # why the vehicle is descending (a degraded estimate; terminal)
 
     @property
     def holding(self) -> bool:
@@ -113,7 +139,39 @@ class SafetyMonitor:
         at the last trusted position (None: where the hold already is, or home)."""
         return self._judge(t_s, [f"no trusted state estimate ({why})"], position_ne or self._hold_ne or (0.0, 0.0))
 
+    def observe_estimator(self, status: EstimatorStatus) -> None:
+        """One EKF_STATUS_REPORT from the autopilot: judged at the next cycle."""
+        problems = []
+        if not status.position_flags_ok:
+            problems.append(f"EKF flags: {status.flag_names()}")
+        ratio = max(status.position_horizontal_ratio, status.velocity_ratio)
+        if ratio >= self.limits.estimator_ratio_limit:
+            which = "position" if status.position_horizontal_ratio >= status.velocity_ratio else "velocity"
+            problems.append(f"EKF horizontal {which} innovation at {ratio:.2f} of its gate")
+        self._estimate_report("ekf", "; ".join(problems) or None)
+
+    def observe_gps(self, fix: GpsFix) -> None:
+        """One GPS_RAW_INT from the autopilot: judged at the next cycle."""
+        words = f"GPS without a 3D fix (fix type {fix.fix_type}, {fix.satellites} satellites)"
+        self._estimate_report("gps", None if fix.has_3d_fix else words)
+
+    def _estimate_report(self, source: str, problem: str | None) -> None:
+        streak, _ = self._estimate.get(source, (0, None))
+        self._estimate[source] = (streak + 1, problem) if problem is not None else (0, None)
+
+    @property
+    def estimate_degraded(self) -> bool:
+        """The autopilot's estimate was judged degraded: the vehicle descends on velocity."""
+        return self._descending is not None
+
     def _judge(self, t_s: float, reasons: list[str], position_ne: tuple[float, float]) -> Verdict:
+        if self._descending is not None:
+            return Verdict(SafetyAction.DESCEND, self._descending)
+        degraded = [p for n, p in self._estimate.values() if n >= self.limits.estimator_reports]
+        if degraded:
+            self._descending = f"the autopilot's position estimate is degraded ({'; '.join(degraded)})"
+            self.trips.append((t_s, self._descending))
+            return Verdict(SafetyAction.DESCEND, self._descending, True)
         if self._landing:
             return Verdict(SafetyAction.LAND, "landing after a second safety trip")
         if not self._holding:

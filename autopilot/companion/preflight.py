@@ -33,11 +33,15 @@ def kept_streams(settings: FlightSettings) -> dict[str, float]:
 
 async def ask_for_streams(vehicle: Vehicle, settings: FlightSettings) -> None:
     """The loop's streams (kept at their rates for the whole flight: a router may change them), the
-    landed state, and what only helps the log: home, FENCE_STATUS (sent only while the autopilot's
-    fence is enabled, so the log shows it stayed armed) and SIM_STATE (simulators only)."""
+    landed state, the autopilot's own word on its estimate (EKF_STATUS_REPORT, GPS_RAW_INT: the
+    monitor judges them where the vehicle sends them), and what only helps the log: home,
+    FENCE_STATUS (sent only while the autopilot's fence is enabled, so the log shows it stayed armed)
+    and SIM_STATE (simulators only)."""
     await vehicle.streams.keep(kept_streams(settings))
     await vehicle.set_message_interval("EXTENDED_SYS_STATE", 5)
     optional = (
+        ("EKF_STATUS_REPORT", 10.0),
+        ("GPS_RAW_INT", 2.0),
         ("HOME_POSITION", 0.5),
         ("FENCE_STATUS", 1.0),
         ("SIM_STATE", settings.control_rate_hz if settings.request_truth else 0),

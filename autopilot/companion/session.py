@@ -177,7 +177,8 @@ class FlightSession:
         safety = None
         if self.make_monitor is not None:
             self.monitor = self.make_monitor(self.controller, self.mission)
-            safety = SafetyLayer(self.monitor, self.commander, self.journal, s, self.estimator)
+            stand_down = self.stand_down_fence if self.backstop is not None else None
+            safety = SafetyLayer(self.monitor, self.commander, self.journal, s, self.estimator, stand_down)
         if self.mission is not None:
             if self.mission.fence.vertices is not None:
                 self.journal.event("fence", vertices_ne=self.mission.fence.vertices.tolist())
@@ -217,6 +218,11 @@ class FlightSession:
             if self.monitor is not None:
                 self.monitor.set_data_range(model.data_min, model.data_max)
         return hold
+
+    async def stand_down_fence(self, reason: str) -> None:
+        """The descent on a degraded estimate has begun: the autopilot's fence, which judges the same
+        estimate, only reports until the backstop is restored after landing."""
+        await self.backstop.stand_down_fence(self.vehicle, self.journal, reason)
 
     async def land(self, summary: FlightSummary) -> None:
         """LAND and wait for disarm when the companion still has the vehicle; then the backstop's

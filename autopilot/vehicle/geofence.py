@@ -21,6 +21,7 @@ from autopilot.vehicle.params import get_param, set_param
 
 FENCE_PARAMS = ("FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION", "FENCE_MARGIN")
 ARDUCOPTER_FENCE_ACTION_BRAKE = 4  # ArduCopter's FENCE_ACTION 4: brake, or land without a position
+FENCE_ACTION_REPORT_ONLY = 0  # FENCE_ACTION 0: a breach is reported, nothing else
 
 
 class NoVehicleFence(VehicleError):
@@ -80,3 +81,9 @@ async def restore_fence(vehicle, armed: ArmedFence) -> None:
     await upload_mission(vehicle, [it.upload() for it in armed.previous_items], M.MAV_MISSION_TYPE_FENCE)
     for name in ("FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION"):
         await set_param(vehicle, name, armed.previous_params[name])
+
+
+async def fence_report_only(vehicle) -> float:
+    """The armed fence's breaches reported only (FENCE_ACTION 0); `restore_fence` restores the
+    action the vehicle had. Returns the value read back."""
+    return await set_param(vehicle, "FENCE_ACTION", FENCE_ACTION_REPORT_ONLY)

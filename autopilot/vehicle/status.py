@@ -77,3 +77,9 @@ class VehicleStatus:
         if self.landed_state is not None:
             return self.landed_state == M.MAV_LANDED_STATE_IN_AIR
         return altitude_m is not None and altitude_m > 0.3
+
+    def on_ground(self, altitude_m: float | None = None) -> bool:
+        """EXTENDED_SYS_STATE says landed; without it, within 0.1 m of home's altitude."""
+        if self.landed_state is not None:
+            return self.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+        return altitude_m is not None and altitude_m < 0.1

@@ -1,9 +1,10 @@
 """What the vehicle says, typed: the samples the companion flies on, and one registry of watchers.
 
 `Attitude` and `LocalPosition` are ATTITUDE and LOCAL_POSITION_NED as numbers with units and the
-vehicle time they were taken at; a message with a non-finite field, or a field beyond what any
-multicopter can show (`PHYSICAL_LIMITS`), never becomes a sample (counted in `refused` by message
-type). Nothing above `vehicle/` reads a MAVLink field.
+vehicle time they were taken at; `EstimatorStatus` and `GpsFix` are the autopilot's own word on its
+position estimate (EKF_STATUS_REPORT) and its GPS (GPS_RAW_INT). A message with a non-finite field,
+or a field beyond what any multicopter can show (`PHYSICAL_LIMITS`), never becomes a sample (counted
+in `refused` by message type). Nothing above `vehicle/` reads a MAVLink field.
 
 One registry for everything that wants messages as they arrive: `watch(key, callback)` with a
 message type name ("PARAM_VALUE", for the protocols of this package) or a sample class
@@ -16,6 +17,8 @@ import asyncio
 import math
 from collections import Counter
 from dataclasses import dataclass
+
+from autopilot.link import mavlink as M  # noqa: N812  (the dialect as ArduPilot code calls it)
 
 # the largest magnitude each field can have on a multicopter (beyond: a broken or hostile message)
 PHYSICAL_LIMITS = {
@@ -69,7 +72,81 @@ def position_sample(msg) -> LocalPosition | None:
     return None if v is None else LocalPosition(*v)
 
 
-SAMPLES = {"ATTITUDE": (Attitude, attitude_sample), "LOCAL_POSITION_NED": (LocalPosition, position_sample)}
+# the EKF_STATUS_REPORT flags a horizontal position needs (ArduPilot's EKF3 sets them all while it
+# trusts its GPS-aided position), and those that say it does not
+POSITION_FLAGS = M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_POS_HORIZ_ABS
+DISTRUST_FLAGS = M.EKF_CONST_POS_MODE | M.EKF_UNINITIALIZED | M.EKF_GPS_GLITCHING
+RATIO_LIMIT = 1e3  # an innovation test ratio beyond this is a broken number (1 is the edge of the gate)
+
+
+@dataclass(frozen=True)
+class EstimatorStatus:
+    """EKF_STATUS_REPORT: the autopilot's EKF on its own health. ArduPilot sends its innovation test
+    ratios in the "variance" fields (sqrt(innovation^2 / (gate^2 * innovation variance)), EKF3's
+    `getVariances`): 0 agrees with the sensor, 1 is the edge of the gate at which the EKF starts to
+    refuse it; ArduCopter's EKF failsafe acts at FS_EKF_THRESH (0.8)."""
+
+    flags: int
+    velocity_ratio: float
+    position_horizontal_ratio: float
+    position_vertical_ratio: float
+    compass_ratio: float
+
+    @property
+    def position_flags_ok(self) -> bool:
+        """The EKF says it has a GPS-aided horizontal position (not dead reckoning, not glitching)."""
+        return self.flags & POSITION_FLAGS == POSITION_FLAGS and not self.flags & DISTRUST_FLAGS
+
+    def flag_names(self) -> str:
+        """The position flags that are missing and the distrust flags that are set, in words."""
+        missing = [n for n, b in _FLAG_WORDS if b & POSITION_FLAGS and not self.flags & b]
+        bad = [n for n, b in _FLAG_WORDS if b & DISTRUST_FLAGS and self.flags & b]
+        return ", ".join([f"no {n}" for n in missing] + bad)
+
+
+_FLAG_WORDS = (
+    ("attitude", M.EKF_ATTITUDE),
+    ("horizontal velocity", M.EKF_VELOCITY_HORIZ),
+    ("absolute horizontal position", M.EKF_POS_HORIZ_ABS),
+    ("constant-position mode (no GPS)", M.EKF_CONST_POS_MODE),
+    ("uninitialised", M.EKF_UNINITIALIZED),
+    ("GPS glitching", M.EKF_GPS_GLITCHING),
+)
+
+
+@dataclass(frozen=True)
+class GpsFix:
+    """GPS_RAW_INT: the fix the GPS reports (MAV_GPS_FIX_TYPE: 3 is a 3D fix) and its satellites."""
+
+    fix_type: int
+    satellites: int  # 255: unknown
+
+    @property
+    def has_3d_fix(self) -> bool:
+        return self.fix_type >= M.GPS_FIX_TYPE_3D_FIX
+
+
+def estimator_sample(msg) -> EstimatorStatus | None:
+    """The sample of an EKF_STATUS_REPORT; None when a ratio is not finite, negative or absurd."""
+    ratios = [
+        float(v) for v in (msg.velocity_variance, msg.pos_horiz_variance, msg.pos_vert_variance, msg.compass_variance)
+    ]
+    if not all(math.isfinite(r) and 0.0 <= r <= RATIO_LIMIT for r in ratios):
+        return None
+    return EstimatorStatus(int(msg.flags), *ratios)
+
+
+def gps_sample(msg) -> GpsFix | None:
+    """The sample of a GPS_RAW_INT (its fix and satellites; integers on the wire)."""
+    return GpsFix(int(msg.fix_type), int(msg.satellites_visible))
+
+
+SAMPLES = {
+    "ATTITUDE": (Attitude, attitude_sample),
+    "LOCAL_POSITION_NED": (LocalPosition, position_sample),
+    "EKF_STATUS_REPORT": (EstimatorStatus, estimator_sample),
+    "GPS_RAW_INT": (GpsFix, gps_sample),
+}
 
 
 class Listener(asyncio.Queue):

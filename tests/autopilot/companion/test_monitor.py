@@ -5,6 +5,7 @@ import pytest
 
 from autopilot.companion.missions import Fence
 from autopilot.companion.monitor import MonitorLimits, SafetyMonitor
+from autopilot.vehicle.telemetry import EstimatorStatus, GpsFix, estimator_sample
 
 DT = 0.04
 FENCE = Fence.box(-3, 3, -4, 4)
@@ -128,3 +129,65 @@ def test_non_finite_state_never_flies(bad):
     m = SafetyMonitor(0.0, FENCE)
     v = m.observe(0.0, state(vx=bad), None)
     assert v.action == "hold"
+
+
+HEALTHY_FLAGS = 0x033F  # what ArduCopter 4.7 SITL's EKF3 reports in flight with GPS
+
+
+def ekf(position_ratio=0.01, velocity_ratio=0.01, flags=HEALTHY_FLAGS):
+    return EstimatorStatus(flags, velocity_ratio, position_ratio, 0.0, 0.0)
+
+
+def test_one_high_innovation_report_does_not_trip_two_in_a_row_descend_for_good():
+    m = SafetyMonitor(0.0, FENCE)
+    m.observe_estimator(ekf(position_ratio=0.64))
+    assert run(m, [state()])[0].action == "fly"
+    m.observe_estimator(ekf())  # the streak is broken
+    m.observe_estimator(ekf(position_ratio=0.64))
+    assert run(m, [state()])[0].action == "fly"
+    m.observe_estimator(ekf(position_ratio=0.5))
+    v = run(m, [state()] * 3, t0=1.0)
+    assert [x.action for x in v] == ["descend"] * 3 and v[0].tripped and not v[1].tripped
+    assert "EKF horizontal position innovation at 0.50 of its gate" in v[0].reason
+    for _ in range(10):  # the EKF settles: the frame it settled on is not trusted again
+        m.observe_estimator(ekf())
+    assert run(m, [state()] * 200, t0=2.0)[-1].action == "descend"
+    assert m.estimate_degraded and len(m.trips) == 1
+
+
+def test_ekf_flags_without_a_gps_position_and_a_lost_fix_each_descend():
+    m = SafetyMonitor(0.0, FENCE)
+    no_gps = ekf(flags=HEALTHY_FLAGS & ~0x10 | 0x80)  # no absolute position, constant-position mode
+    m.observe_estimator(no_gps)
+    m.observe_estimator(no_gps)
+    v = run(m, [state()])[0]
+    assert v.action == "descend" and "no absolute horizontal position" in v.reason and "constant-position" in v.reason
+    m = SafetyMonitor(0.0, FENCE)
+    m.observe_gps(GpsFix(3, 10))
+    m.observe_gps(GpsFix(1, 3))
+    assert run(m, [state()])[0].action == "fly"
+    m.observe_gps(GpsFix(1, 3))
+    v = run(m, [state()])[0]
+    assert v.action == "descend" and "GPS without a 3D fix (fix type 1, 3 satellites)" in v.reason
+
+
+def test_a_degraded_estimate_overrides_a_hold_and_a_stale_state():
+    m = SafetyMonitor(0.0, FENCE)
+    assert run(m, [state(vx=1.3)] * 3)[-1].action == "hold"
+    m.observe_estimator(ekf(velocity_ratio=0.9))
+    m.observe_estimator(ekf(velocity_ratio=0.9))
+    v = run(m, [state(vx=1.3)], t0=1.0)[0]
+    assert v.action == "descend" and v.tripped and "velocity innovation at 0.90" in v.reason
+    assert m.observe_stale(2.0, "samples refused", None).action == "descend"
+
+
+def test_estimator_samples_refuse_broken_ratios():
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    def report(ratio):
+        return mav.MAVLink_ekf_status_report_message(HEALTHY_FLAGS, ratio, 0.1, 0.0, 0.0, 0.0, 0.0)
+
+    assert estimator_sample(report(0.2)) == EstimatorStatus(HEALTHY_FLAGS, 0.2, 0.1, 0.0, 0.0)
+    assert estimator_sample(report(0.2)).position_flags_ok
+    for bad in (float("nan"), float("inf"), -0.1, 1e30):
+        assert estimator_sample(report(bad)) is None
