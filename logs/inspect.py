@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.link.text import printable
 from logs import topics
 from logs.metrics import flight_metrics
 from logs.reader import read_log
@@ -19,7 +20,7 @@ def summarize(path: str | Path) -> dict:
     counts: Counter = Counter()
     first, last, timed = {}, {}, Counter()  # vehicle time span per topic, and how many carry it
     planner_ms, statuses, relaxed, deadline = [], Counter(), 0, 0
-    speeds, waypoints, recorder = [], [], {}
+    speeds, waypoints, recorder, estimator = [], [], {}, []
     wall_first, wall_last = {}, {}
     t0 = t1 = None
     for m in records:
@@ -48,6 +49,8 @@ def summarize(path: str | Path) -> dict:
                 speeds.append(float(np.hypot(v["vx_mps"], v["vy_mps"])))
         elif m.topic == topics.MISSION and d.get("event") == "waypoint_reached":
             waypoints.append({"index": d.get("waypoint_index"), "t_vehicle_s": d.get("t_vehicle_s")})
+        elif m.topic == topics.MISSION and d.get("event") == "estimator":
+            estimator.append((d.get("t_vehicle_s"), printable(str(d.get("source"))), printable(str(d.get("verdict")))))
         elif m.topic == topics.RECORDER:
             recorder = d
     duration = 0.0 if t0 is None else t1 - t0
@@ -76,6 +79,7 @@ def summarize(path: str | Path) -> dict:
         "max_speed_mps": max(speeds) if speeds else None,
         "waypoints_reached": waypoints,
         "dropped": recorder.get("dropped"),
+        "estimator": estimator,  # (vehicle time, "ekf" or "gps", verdict): each change the companion saw
     }
     out["flight"] = flight_metrics(path, records)  # the metrics the quadrotor experiment reports
     if planner_ms:
@@ -167,6 +171,9 @@ def format_summary(s: dict) -> str:
             )
     for trip in f.get("safety_trips", []):
         lines.append(f"  intervention at t = {trip['t_vehicle_s']:.2f} s: {trip['action']}: {trip['reason']}")
+    if s.get("estimator"):
+        said = ", ".join(f"{src} {verdict} at {number_text(t)} s" for t, src, verdict in s["estimator"])
+        lines.append(f"the autopilot's own estimate (EKF_STATUS_REPORT, GPS_RAW_INT): {said}")
     if s["max_speed_mps"] is not None:
         lines.append(f"max horizontal speed |v| (estimate) {s['max_speed_mps']:.2f} m/s")
     for w in s["waypoints_reached"]:

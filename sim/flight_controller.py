@@ -177,6 +177,7 @@ class FlightController:
         if self.landed and self.armed and target.thrust > (0.1 if raw else 0.5):
             self.landed = False  # a climb (or raw thrust above idle) while landed and armed starts a takeoff
         self._attitude_target = target
+        self._takeoff = False  # as ModeGuided::set_angle: the angle sub-mode ends a takeoff
         return True
 
     # -- the loop ---------------------------------------------------------------------------

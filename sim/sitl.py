@@ -12,6 +12,7 @@ input (garbage, NaN targets, messages for other systems) is dropped and counted,
 `SitlVehicle` is the composition of its seams, each a module:
   sim/clock.py       the clock: free-running at the speedup, or lockstep with the attitude targets
   sim/faults.py      the fault model for tests (seeded): per-link loss, latency and outage, sensor noise
+  sim/estimate.py    the vehicle's position estimate, and a GPS glitch's slide of it (SIM_GPS1_GLTCH_X/Y)
   sim/routing.py     routing between links, as ArduPilot routes MAVLink
   sim/commands.py    command handlers (COMMAND_LONG/INT, modes, arming, intervals, params, targets)
   sim/telemetry.py   HEARTBEAT, the telemetry encoders (message id -> encoder), per-link streams
@@ -35,6 +36,7 @@ from autopilot.link.modes import GUIDED_MODES
 from autopilot.vocabulary import QUAD_DT_S
 from sim.clock import Clock, Lockstep
 from sim.commands import handle, set_mode
+from sim.estimate import GLITCH_PARAMS, PositionEstimate
 from sim.faults import FaultyLink, LinkFaults, SensorNoise
 from sim.fence import Fence
 from sim.fence import default_params as fence_params
@@ -105,6 +107,8 @@ class SitlVehicle:
         self.links: list[LinkState] = []
         self.missions = MissionStore()
         self.fc.params.update(fence_params())  # served and set like the controller's own
+        self.fc.params.update(GLITCH_PARAMS)  # SIM_GPS1_GLTCH_X / _Y, as ArduPilot's SITL
+        self.estimate = PositionEstimate(self.fc.params, self.airframe.home_lat_deg)
         home_e7 = (self.airframe.home_lat_deg * 1e7, self.airframe.home_lon_deg * 1e7)
         self.fence = Fence(self.fc.params, home_e7, self.fc.say)
         self.fc.prearm_checks.append(lambda: self.fence.prearm_failure(self.fc.position_ok))
@@ -140,10 +144,11 @@ class SitlVehicle:
 
     def step(self) -> None:
         """One flight-controller period (control, then `substeps` JSBSim steps), then the messages due."""
-        self.fdm.step(self.fc.update(self.fdm.truth(), self.period_s), self.substeps)
+        self.fdm.step(self.fc.update(self.estimate.of(self.fdm.truth()), self.period_s), self.substeps)
         self.time_s = self.fdm.time_s
+        self.estimate.step(self.period_s)
         truth = self.fdm.truth()
-        self._check_fence(truth)
+        self._check_fence(self.estimate.of(truth))  # as ArduCopter's: on the vehicle's own estimate
         self._send_due(truth)
 
     def _check_fence(self, truth: VehicleTruth) -> None:
@@ -167,7 +172,8 @@ class SitlVehicle:
     # -- outgoing ------------------------------------------------------------------------------
     def telemetry(self, ls: LinkState, mid: int, truth: VehicleTruth):
         """Message `mid` for link `ls` (None: not simulated, or nothing to send now)."""
-        return encode(mid, Snapshot.of(ls.link.codec.mav, self.time_s, truth, self.fc, self.airframe, self.fence))
+        snapshot = Snapshot.of(ls.link.codec.mav, self.time_s, truth, self.fc, self.airframe, self.fence, self.estimate)
+        return encode(mid, snapshot)
 
     def _send_due(self, truth: VehicleTruth) -> None:
         for ls in self.links:
@@ -189,7 +195,8 @@ class SitlVehicle:
                 ls.send(heartbeat(ls.link.codec.mav, self.fc))
         for ls in self.links:
             for mid in ls.streams.due(self.time_s):
-                reported = truth if mid == SIM_STATE else self.settings.noise.measure(truth, self._rng)
+                believed = self.estimate.of(truth)
+                reported = truth if mid == SIM_STATE else self.settings.noise.measure(believed, self._rng)
                 ls.send(self.telemetry(ls, mid, reported))
 
 

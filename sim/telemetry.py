@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from autopilot.geometry import GRAVITY_MPS2, euler_to_quaternion, offset_latlon
 from autopilot.link import mavlink
+from sim.estimate import PositionEstimate
 from sim.fence import Fence
 from sim.flight_controller import FlightController
 from sim.quadrotor_fdm import QuadrotorParams, VehicleTruth
@@ -39,6 +40,7 @@ class Snapshot:
     velocity_ned_mps: Vector
     specific_force_mps2: Vector
     fence: Fence | None = None  # the geofence (None: FENCE_STATUS not sent)
+    estimate: PositionEstimate | None = None  # the position estimate's health (None: EKF_STATUS_REPORT healthy)
 
     @classmethod
     def of(
@@ -49,6 +51,7 @@ class Snapshot:
         fc: FlightController,
         airframe: QuadrotorParams,
         fence: Fence | None = None,
+        estimate: PositionEstimate | None = None,
     ):
         """`truth` as measured (with sensor noise), or the truth itself for SIM_STATE and REQUEST_MESSAGE."""
         vectors = (
@@ -58,7 +61,7 @@ class Snapshot:
             truth.velocity_ned_mps,
             truth.specific_force_body_mps2,
         )
-        return cls(mav, time_s, fc, airframe, *(tuple(float(v) for v in vector) for vector in vectors), fence)
+        return cls(mav, time_s, fc, airframe, *(tuple(float(v) for v in vector) for vector in vectors), fence, estimate)
 
     @property
     def time_ms(self) -> int:
@@ -165,6 +168,29 @@ def extended_sys_state(s: Snapshot):
     return s.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
 
 
+# EKF_STATUS_REPORT flags: what ArduCopter 4.7 SITL's EKF3 reports flying with GPS (0x033F), and before
+# it has a position (attitude and height only, constant-position mode)
+EKF_FLAGS_POSITION = (
+    M.EKF_ATTITUDE
+    | M.EKF_VELOCITY_HORIZ
+    | M.EKF_VELOCITY_VERT
+    | M.EKF_POS_HORIZ_REL
+    | M.EKF_POS_HORIZ_ABS
+    | M.EKF_POS_VERT_ABS
+    | M.EKF_PRED_POS_HORIZ_REL
+    | M.EKF_PRED_POS_HORIZ_ABS
+)
+EKF_FLAGS_NO_POSITION = M.EKF_ATTITUDE | M.EKF_VELOCITY_VERT | M.EKF_POS_VERT_ABS | M.EKF_CONST_POS_MODE
+
+
+def ekf_status_report(s: Snapshot):
+    """The estimate's flags and innovation test ratios, as ArduPilot fills the "variance" fields."""
+    flags = EKF_FLAGS_POSITION if s.fc.position_ok else EKF_FLAGS_NO_POSITION
+    e = s.estimate
+    velocity, position = (0.0, 0.0) if e is None else (e.velocity_ratio, e.position_ratio)
+    return s.mav.ekf_status_report_encode(flags, velocity, position, 0.0, 0.0, 0.0, 0.0)
+
+
 def fence_status(s: Snapshot):
     """None while the fence is disabled: ArduCopter sends FENCE_STATUS only when it is enabled."""
     return None if s.fence is None else s.fence.status(s.mav)
@@ -186,6 +212,7 @@ ENCODERS: dict[int, Callable[[Snapshot], object]] = {  # each under the id of th
         home_position,
         extended_sys_state,
         fence_status,
+        ekf_status_report,
     )
 }
 NOT_SIMULATED = frozenset({GPS_RAW_INT})  # rates accepted (ArduCopter's EXTENDED_STATUS group has it), none sent
@@ -195,7 +222,7 @@ STREAM_GROUPS = {
     M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, GPS_RAW_INT, M.MAVLINK_MSG_ID_FENCE_STATUS),
     M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
-    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EKF_STATUS_REPORT),
     M.MAV_DATA_STREAM_RAW_SENSORS: (),  # ArduCopter: RAW_IMU, SCALED_IMU2/3, not simulated (SCALED_IMU: no group)
 }
 

@@ -57,7 +57,9 @@ def test_every_advertised_message_id_encodes_as_that_message(mid):
 
 def test_the_advertised_ids_are_the_table_and_the_stream_groups_are_within_them():
     assert (
-        TELEMETRY_IDS == set(ENCODERS) | NOT_SIMULATED == {1, 24, 26, 30, 31, 32, 33, 105, 108, 147, 148, 162, 242, 245}
+        TELEMETRY_IDS
+        == set(ENCODERS) | NOT_SIMULATED
+        == {1, 24, 26, 30, 31, 32, 33, 105, 108, 147, 148, 162, 193, 242, 245}
     )
     assert {mid for group in STREAM_GROUPS.values() for mid in group} <= TELEMETRY_IDS
     assert NOT_SIMULATED == {GPS_RAW_INT}  # accepted in SET_MESSAGE_INTERVAL and EXTENDED_STATUS, never sent
