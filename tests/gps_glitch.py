@@ -71,3 +71,46 @@ class GpsGlitcher(threading.Thread):
                     self.off_ms = msg.time_boot_ms
         finally:
             m.close()
+
+
+def fly_through_a_glitch(url: str, side_url: str, model, log_path, north_m: float = 3.0, duration_s: float = 10.0):
+    """The rectangle in its fence (-3, 3, -4, 4) on the vehicle at `url`; at the first waypoint the
+    GPS is offset `north_m` for `duration_s` from `side_url`. Returns (summary, log, glitcher)."""
+    from autopilot.companion.flight import fly
+    from autopilot.companion.missions import Fence, Mission
+    from autopilot.companion.settings import FlightSettings
+    from autopilot.experiments.pipeline import RECTANGLE
+    from autopilot.vocabulary import RECTANGLE_FENCE_M
+
+    glitch = GpsGlitcher(side_url, (RECTANGLE[0].north_m, RECTANGLE[0].east_m), north_m, duration_s)
+    glitch.start()
+    try:
+        summary, log = fly(url, FlightSettings(), model, Mission(RECTANGLE, Fence.box(*RECTANGLE_FENCE_M)), log_path)
+    finally:
+        glitch.stop.set()
+        glitch.join(5)
+    assert glitch.error is None and glitch.on_ms is not None, glitch.error
+    return summary, log, glitch
+
+
+def assert_descended_inside_the_box_and_fence(summary, log, glitch) -> list[dict]:
+    """One trip, a descent, within 1 s of the glitch; by SIM_STATE the true speed within the box in
+    every phase and never outside the fence; the EKF's report of the glitch and the fence made
+    report-only in the log; landed and disarmed. Returns the /mission events."""
+    from logs.metrics import flight_metrics
+    from logs.reader import read_log
+
+    m = flight_metrics(log)
+    print(m)  # shown when an assertion fails
+    assert summary.result == "safety" and m["truth_source"] == "SIM_STATE"
+    trips = m["safety_trips"]
+    assert len(trips) == 1 and trips[0]["action"] == "descend" and "EKF horizontal position" in trips[0]["reason"]
+    assert trips[0]["t_vehicle_s"] - glitch.on_ms / 1000 <= 1.0  # seen within a second
+    assert m["max_speed_flight_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    events = [r.data for r in read_log(log, topics=["/mission"])]
+    verdicts = [e["verdict"] for e in events if e["event"] == "estimator" and e["source"] == "ekf"]
+    assert verdicts[:2] == ["healthy", "innovations high"]  # the EKF's report of the glitch, in the log
+    kinds = [e["event"] for e in events]
+    assert kinds.index("vehicle_fence_report_only") > kinds.index("safety_trip")
+    assert "landed and disarmed" in [r.data["text"] for r in read_log(log, topics=["/log"])]
+    return events

@@ -755,34 +755,12 @@ def test_a_gps_glitch_mid_mission_descends_and_lands_inside_the_box_and_fence(pi
     SIM_GPS1_GLTCH_X 3 m north for 10 s at the first waypoint, set from a second link. The vehicle's
     estimate slides (`sim.estimate`), its EKF_STATUS_REPORT says so, the companion descends on
     attitude targets and lands; SIM_STATE: inside the box and the fence, the estimate's report in the log."""
-    from autopilot.companion.missions import Fence
-    from autopilot.experiments.pipeline import RECTANGLE
-    from tests.gps_glitch import GpsGlitcher
+    from tests.gps_glitch import assert_descended_inside_the_box_and_fence, fly_through_a_glitch
 
     r, _ = pipeline
     side = free_udp_port()
     with sitl_process(["--link", f"udpout:127.0.0.1:{side}"]) as sitl:
-        glitch = GpsGlitcher(f"udpin:127.0.0.1:{side}", (RECTANGLE[0].north_m, RECTANGLE[0].east_m), 3.0, 10.0)
-        glitch.start()
-        try:
-            mission = Mission(RECTANGLE, Fence.box(-3, 3, -4, 4))
-            summary, log = fly(sitl.url, FlightSettings(), load_model(r["model"]), mission, tmp_path / "glitch.mcap")
-        finally:
-            glitch.stop.set()
-            glitch.join(5)
-    assert glitch.error is None and glitch.on_ms is not None, glitch.error
-    m = flight_metrics(log)
-    print(m)
-    assert summary.result == "safety" and m["truth_source"] == "SIM_STATE"
-    trips = m["safety_trips"]
-    assert len(trips) == 1 and trips[0]["action"] == "descend" and "EKF horizontal position" in trips[0]["reason"]
-    assert trips[0]["t_vehicle_s"] - glitch.on_ms / 1000 <= 1.0
-    assert m["max_speed_flight_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
-    events = [d.data for d in read_log(log, topics=["/mission"])]
-    assert [e["verdict"] for e in events if e["event"] == "estimator" and e["source"] == "ekf"][:2] == [
-        "healthy",
-        "innovations high",
-    ]
-    assert any(e["event"] == "vehicle_fence_report_only" for e in events)
-    texts = [d.data["text"] for d in read_log(log, topics=["/log"])]
-    assert "landed and disarmed" in texts
+        summary, log, glitch = fly_through_a_glitch(
+            sitl.url, f"udpin:127.0.0.1:{side}", load_model(r["model"]), tmp_path / "glitch.mcap"
+        )
+    assert_descended_inside_the_box_and_fence(summary, log, glitch)
