@@ -133,8 +133,12 @@ def announcement(served: list[str], style: str = "text") -> str:
 
 
 def run(args) -> int:
-    """Run the SITL until SIGINT or SIGTERM; raises ValueError for bad options or a link that cannot open."""
+    """Run the SITL until SIGINT or SIGTERM; raises ValueError for bad options, a link that cannot open
+    or JSBSim not installed."""
+    from sim.quadrotor_fdm import require_jsbsim
     from sim.sitl import run_sitl
+
+    require_jsbsim()
 
     settings = settings_from_args(args)
     style = args.announce

@@ -52,8 +52,11 @@ def sitl_process(
     first heartbeats are lost.
 
     Raises RuntimeError, quoting the end of the child's stderr, when it exits or stays silent
-    (START_TIMEOUT_S) before announcing.
+    (START_TIMEOUT_S) before announcing; ValueError, saying how to install it, without JSBSim.
     """
+    from sim.quadrotor_fdm import require_jsbsim
+
+    require_jsbsim()
     cmd = [sys.executable, "-m", "sim", "--announce", "json", "--link", link, "--speedup", str(speedup)]
     cmd += ["--lockstep"] if lockstep else []
     cmd += list(extra_args)

@@ -19,11 +19,26 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import jsbsim
 import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.geometry import EARTH_RADIUS_M, wrap_pi
+
+try:
+    import jsbsim
+except ModuleNotFoundError:  # a companion computer's install: the simulator is the [sim] extra
+    jsbsim = None
+
+JSBSIM_MISSING = (
+    "the simulator needs JSBSim, which the companion's install leaves out: "
+    "pip install 'rlrco-autopilot[sim]' (from a checkout: pip install -e '.[sim]')"
+)
+
+
+def require_jsbsim() -> None:
+    """ValueError saying how to install JSBSim when it is not installed."""
+    if jsbsim is None:
+        raise ValueError(JSBSIM_MISSING)
 
 JSBSIM_ROOT = Path(__file__).parent / "jsbsim"
 N_TO_LBF = 1.0 / 4.4482216152605
@@ -95,6 +110,7 @@ class QuadrotorFdm:
         self.params, self.wind = params, wind
         self._rng = np.random.default_rng(seed)
         self._gust = np.zeros(3)
+        require_jsbsim()
         jsbsim.FGJSBBase().debug_lvl = 0
         fdm = jsbsim.FGFDMExec(str(JSBSIM_ROOT))
         fdm.set_debug_level(0)

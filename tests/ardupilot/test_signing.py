@@ -38,9 +38,8 @@ def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(ardu
             assert done.returncode == 0 and "signs with the key" in done.stdout, done.stdout + done.stderr
             mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
             log = tmp_path / "signed.mcap"
-            summary, _ = fly(
-                f"udpin:127.0.0.1:{companion_port}", FlightSettings(), model, mission, log, key=read_signing_key(key_file)
-            )
+            url, key = f"udpin:127.0.0.1:{companion_port}", read_signing_key(key_file)
+            summary, _ = fly(url, FlightSettings(), model, mission, log, key=key)
     assert link.sent == 20_000
     m = flight_metrics(log)
     print(m)
