@@ -40,6 +40,7 @@ def require_jsbsim() -> None:
     if jsbsim is None:
         raise ValueError(JSBSIM_MISSING)
 
+
 JSBSIM_ROOT = Path(__file__).parent / "jsbsim"
 N_TO_LBF = 1.0 / 4.4482216152605
 YAW_COUPLE_ARM_M = 0.1  # the yaw couple's forces act 0.1 m ahead of and behind the CG (see the XML)
