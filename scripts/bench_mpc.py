@@ -18,6 +18,7 @@ period to the control loop; `deadline_misses` counts cycles longer than the whol
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -39,6 +40,7 @@ from sim.cartpole import CartPoleEnv  # noqa: E402
 from sim.reference_models import CartPoleModel, QuadLateralModel  # noqa: E402
 
 WAYPOINTS = list(RECTANGLE_NE_M)
+SLOWDOWN = [1.0]  # --cpu-slowdown: how many times slower than this machine the emulated computer is
 
 
 def log(msg: str) -> None:
@@ -62,6 +64,7 @@ def closed_loop(planner, truth, problem, x0, objective_at, cycles, period_s, bud
             events.append(k)
             objective = new
         plan = planner.plan(x, objective, deadline_s=period_s if budget_s is None else budget_s)
+        plan = dataclasses.replace(plan, total_s=plan.total_s * SLOWDOWN[0])  # as the slower computer takes it
         plans.append(plan)
         x = truth.predict(x[None], plan.action[None])[0]
         X.append(x.copy())
@@ -133,8 +136,9 @@ def bench_quad(args, prefix, model, truth, problem):
     for r in range(args.runs):
         planner = SqpPlanner(problem, model)
         objective_at, state = waypoint_follower()
+        budget_s = args.budget * QUAD_DT_S / args.cpu_slowdown
         X, A, p, _ = closed_loop(
-            planner, truth, problem, np.zeros(8), objective_at, args.quad_cycles, QUAD_DT_S, args.budget * QUAD_DT_S
+            planner, truth, problem, np.zeros(8), objective_at, args.quad_cycles, QUAD_DT_S, budget_s
         )
         plans += p
         Xs.append(X)
@@ -163,13 +167,13 @@ def bench_quad_companion(args, model, truth, problem):
         mission = [Waypoint(n, e) for n, e in WAYPOINTS] * 10  # heading 0: x north, y east
         planner = SqpPlanner(problem, model)
         controller = WaypointController(
-            planner, mission, 0.0, 2.0, AtEnd.HOVER, budget_s=args.budget * QUAD_DT_S, model=model
+            planner, mission, 0.0, 2.0, AtEnd.HOVER, budget_s=args.budget * QUAD_DT_S / args.cpu_slowdown, model=model
         )
         x, traj = np.zeros(8), [np.zeros(8)]
         for k in range(args.quad_cycles):
             t0 = time.perf_counter()
             (roll, pitch), report = controller.step(QuadState(QUAD_DT_S * k, x, 2.0, 0.0, 0.0), k)
-            cycle_s.append(time.perf_counter() - t0)
+            cycle_s.append((time.perf_counter() - t0) * args.cpu_slowdown)
             statuses.append(report.status)
             x = truth.predict(x[None], np.array([[roll, pitch]]))[0]
             traj.append(x.copy())
@@ -197,7 +201,14 @@ def bench_cartpole(args, prefix, model, problem):
         objective = cartpole_objective()
         x0 = np.array([rng.uniform(-1, 1), 0.0, np.deg2rad(rng.uniform(-10, 10)), 0.0])
         X, A, p, _ = closed_loop(
-            planner, truth, problem, x0, lambda x, cur, o=objective: o, args.cartpole_cycles, 0.02, args.budget * 0.02
+            planner,
+            truth,
+            problem,
+            x0,
+            lambda x, cur, o=objective: o,
+            args.cartpole_cycles,
+            0.02,
+            args.budget * 0.02 / args.cpu_slowdown,
         )
         plans += p
         Xs.append(X)
@@ -217,13 +228,31 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--budget", type=float, default=0.5, help="planning budget per cycle, fraction of the period")
     ap.add_argument("--cpu", type=int, default=os.cpu_count() - 1, help="core to pin to (-1: no pinning)")
+    ap.add_argument(
+        "--cpu-slowdown",
+        type=float,
+        default=1.0,
+        metavar="N",
+        help="emulate a computer N times slower: 1/N of the budget, cycle times times N (default 1)",
+    )
+    ap.add_argument("--only", choices=["all", "companion"], default="all", help="companion: only its quadrotor")
     args = ap.parse_args()
+    if not args.cpu_slowdown >= 1.0:
+        ap.error("--cpu-slowdown must be >= 1")
+    SLOWDOWN[0] = args.cpu_slowdown
     if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {args.cpu})
 
     result = {"horizon": 100, "num_linearizations": 4, "runs": args.runs, "budget_fraction": args.budget}
+    result["cpu_slowdown"] = args.cpu_slowdown
     cp_problem, quad_problem = cartpole_problem(), quadrotor_problem()
     quad_truth = QuadLateralModel(substeps=10)
+    if args.only == "companion":
+        X, A, Xn = quad_excitation(quad_truth, args.quad_samples, args.seed)
+        quad_gp = train_dynamics(quadrotor_layout(), X, A, Xn, settings_for("quadrotor", seed=args.seed))
+        result.update(bench_quad_companion(args, quad_gp, quad_truth, quad_problem))
+        print(json.dumps(result))
+        return
 
     t = time.perf_counter()
     S, U = random_force_episodes(CartPoleEnv(), 40, seed=args.seed)

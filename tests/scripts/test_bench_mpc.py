@@ -18,3 +18,27 @@ def test_bench_mpc_prints_one_json_object_with_every_system():
     for prefix in ("analytic_cartpole_", "cartpole_", "analytic_quad_", "quad_", "companion_quad_"):
         assert result[f"{prefix}cycle_ms_median"] > 0
     assert set(result["companion_quad_status_counts"]) == {"optimal", "relaxed", "fallback"}
+
+
+def test_bench_mpc_with_a_slower_computer_scales_the_cycles_and_shrinks_the_budget():
+    cmd = [sys.executable, "scripts/bench_mpc.py", "--runs", "1", "--quad-cycles", "20", "--quad-samples", "600"]
+    cmd += ["--cpu", "-1", "--only", "companion", "--cpu-slowdown", "3"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    result = json.loads(out.stdout)
+    assert result["cpu_slowdown"] == 3.0 and "quad_cycle_ms_median" not in result
+    assert result["companion_quad_cycle_ms_median"] > 0
+    bad = subprocess.run(cmd[:-1] + ["0.5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--cpu-slowdown must be >= 1" in bad.stderr
+
+
+def test_profile_mpc_prints_one_json_object_with_the_parts_of_a_cycle():
+    cmd = [sys.executable, "scripts/profile_mpc.py", "--cycles", "20", "--warmup", "5", "--samples", "600"]
+    cmd += ["--resolve", "5", "--cpu", "-1"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    result = json.loads(out.stdout)
+    assert set(result["cycle_cpu_ms"]) == {"cycle", "linearize", "qp_fill", "update", "solve", "rest"}
+    inner = result["clarabel_solve_inner_ms"]
+    assert inner["kkt_update"]["median"] > 0 and inner["kkt_solve"]["median"] > 0
+    assert result["kkt_dimension"] == result["qp_variables"] + result["qp_rows"]
