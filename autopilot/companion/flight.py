@@ -15,9 +15,12 @@ import time
 from functools import partial
 from pathlib import Path
 
+import numpy as np
+
 from autopilot.companion.backstop import AutopilotBackstop
 from autopilot.companion.controllers import Controller, ExcitationPilot, WaypointController
-from autopilot.companion.missions import Mission
+from autopilot.companion.estimate import QuadState
+from autopilot.companion.missions import Mission, Waypoint
 from autopilot.companion.model_check import refusal
 from autopilot.companion.monitor import MonitorLimits, SafetyMonitor
 from autopilot.companion.planning import planner_for
@@ -82,6 +85,7 @@ def fly(
         log.warning("warning: %s: %s; flying it anyway (--force)", model_name, reason)
     if mission.waypoints is not None:
         mission = mission.fenced()  # checked, and the default fence announced, before anything connects
+    warn_if_slow(*planning_cycle_s(model, settings, mission), settings.period_s)
     controller = partial(mpc_controller, model, settings, wrap_controller or (lambda c: c))
     session = dict(make_controller=controller, make_monitor=partial(mpc_monitor, model), mission=mission)
     backstop = AutopilotBackstop(fence=vehicle_fence, hold_speed_mps=HOLD_SPEED_MPS)
@@ -103,6 +107,47 @@ def mpc_controller(model, settings: FlightSettings, wrap, heading_rad: float, mi
             planner, waypoints, heading_rad, settings.altitude_m, mission.at_end, budget_s=budget_s, model=model
         )
     )
+
+
+START_CHECK_CYCLES = 50  # planning cycles timed before connecting (about 0.3 s on this project's machine)
+
+
+def planning_cycle_s(model, settings: FlightSettings, mission: Mission, cycles: int = START_CHECK_CYCLES):
+    """The planning cycle on this computer, measured before connecting: `cycles` cycles of the
+    mission's first leg (2 m ahead for the vehicle's own mission) as the loop runs them
+    (`WaypointController.step`, its budget, estimate and tightening), from a hover at home, the
+    model's own prediction standing in for the vehicle. Returns (median, p99) in seconds."""
+    if mission.waypoints:
+        check = Mission(mission.waypoints[:1], mission.fence, max_distance_m=None)
+    else:
+        check = Mission((Waypoint(2.0, 0.0),), None, max_distance_m=None)
+    controller = mpc_controller(model, settings, lambda c: c, 0.0, check)
+    x, times = np.zeros(len(QuadState.names)), []
+    for k in range(cycles):
+        t0 = time.perf_counter()
+        action, _ = controller.step(QuadState(k * settings.period_s, x, settings.altitude_m, 0.0, 0.0), k)
+        times.append(time.perf_counter() - t0)
+        x = model.predict(x[None], np.asarray(action, dtype=float)[None])[0]
+    return float(np.median(times)), float(np.percentile(times, 99))
+
+
+def slow_cycle_warning(median_s: float, p99_s: float, period_s: float) -> str | None:
+    """The warning when the planning cycle's p99 leaves less than half of the control period."""
+    if p99_s <= 0.5 * period_s:
+        return None
+    return (
+        f"warning: the planning cycle takes {median_s * 1e3:.1f} ms (median), {p99_s * 1e3:.1f} ms (p99) on this "
+        f"computer: more than half of the {period_s * 1e3:.0f} ms control period. Expect late targets and "
+        "fallback plans (scripts/bench_mpc.py --cpu-slowdown N shows how a flight degrades)"
+    )
+
+
+def warn_if_slow(median_s: float, p99_s: float, period_s: float) -> None:
+    message = slow_cycle_warning(median_s, p99_s, period_s)
+    if message is not None:
+        log.warning("%s", message)
+    else:
+        log.info("planning cycle on this computer: %.1f ms median, %.1f ms p99", median_s * 1e3, p99_s * 1e3)
 
 
 def mpc_monitor(model, controller: WaypointController, mission: Mission) -> SafetyMonitor:
