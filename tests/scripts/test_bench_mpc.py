@@ -42,3 +42,13 @@ def test_profile_mpc_prints_one_json_object_with_the_parts_of_a_cycle():
     inner = result["clarabel_solve_inner_ms"]
     assert inner["kkt_update"]["median"] > 0 and inner["kkt_solve"]["median"] > 0
     assert result["kkt_dimension"] == result["qp_variables"] + result["qp_rows"]
+
+
+def test_bench_qp_variants_prints_one_json_object_with_every_variant():
+    cmd = [sys.executable, "scripts/bench_qp_variants.py", "--qps", "5", "--samples", "600", "--cpu", "-1"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    variants = json.loads(out.stdout)["variants"]
+    assert variants["settings: today"]["not_solved"] == 0
+    assert variants["settings: today"]["first_action_change_rad_max"] == 0.0
+    assert variants["structure: no rate bounds"]["rows"] < variants["settings: today"]["rows"]
