@@ -7,6 +7,11 @@ flight code over ArduPilot's built-in multicopter physics (`--model +`), serves 
 5760 + 10 N for instance N, waits for the first client before its clock starts and then runs
 free (not lockstep) at `speedup`: the companion has to keep up in wall time.
 
+With `physics="jsbsim"` the firmware flies our JSBSim quadrotor instead (`sim.json_backend`, ArduPilot's
+JSON backend, `sim/arducopter_jsbsim.parm` on top of the defaults): our airframe, drag, wind and gusts;
+`lockstep=True` makes the physics wait for the companion's attitude targets as our SITL does. The
+companion then connects through the physics process (`url`), which forwards its link to TCP 5760 + 10 N.
+
 `find_arducopter()` says where the binary is, or why there is none (tests skip with that reason).
 """
 
@@ -24,8 +29,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sim.process import stop_process
+from sim.quadrotor_fdm import WindSettings
 
 ROOT = Path(__file__).resolve().parents[1]
+JSBSIM_PARAMS = Path(__file__).with_name("arducopter_jsbsim.parm")
+FIRMWARE_SPEEDUP_FOR_JSON = 100.0  # the physics sets the pace; the firmware must never wait on its own
 SHARED_BINARY = ROOT.parent / "shared" / "ardupilot" / "arducopter"
 DEFAULT_HOME = "47.397742,8.545594,488,0"  # lat, lon, alt (m), heading (deg): ArduPilot's CMAC-like default
 START_TIMEOUT_S = 30.0  # wall time for the TCP port to listen
@@ -37,6 +45,7 @@ class ArduCopterProcess:
     url: str  # tcp:127.0.0.1:PORT
     proc: subprocess.Popen
     workdir: Path  # eeprom.bin, logs/, terrain/
+    physics: subprocess.Popen | None = None  # sim.json_backend, with physics="jsbsim"
 
 
 def find_arducopter() -> tuple[Path | None, str]:
@@ -65,38 +74,72 @@ def arducopter_process(
     params: dict[str, float] | None = None,
     log_path: Path | None = None,
     extra_args: Sequence[str] = (),
+    physics: str = "builtin",
+    lockstep: bool = False,
+    wind: WindSettings = WindSettings(),
+    seed: int = 0,
 ) -> Iterator[ArduCopterProcess]:
     """ArduCopter SITL instance `instance`, parameters wiped to the defaults plus `params` (set at boot
-    through an extra defaults file), its output to `log_path`. RuntimeError if it does not come up."""
+    through an extra defaults file), its output to `log_path`. `physics`: "builtin" (ArduPilot's
+    multicopter model) or "jsbsim" (ours, in `wind`, seeded by `seed`; `lockstep` only with it).
+    RuntimeError if it does not come up."""
     binary, why = find_arducopter()
     if binary is None:
         raise RuntimeError(why)
+    if physics not in ("builtin", "jsbsim"):
+        raise ValueError(f"physics is 'builtin' or 'jsbsim', not {physics!r}")
+    if physics == "builtin" and (lockstep or wind != WindSettings()):
+        raise ValueError("lockstep and our wind need physics='jsbsim' (ArduPilot's own: SIM_WIND_* parameters)")
     port = 5760 + 10 * instance
     if _listening(port):
         raise RuntimeError(f"tcp port {port} is taken (another ArduCopter instance {instance}?): use another instance")
-    with tempfile.TemporaryDirectory(prefix="arducopter-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="arducopter-") as tmp, contextlib.ExitStack() as stack:
         workdir = Path(tmp)
         defaults = [str(p) for p in (defaults_for(binary),) if p is not None]
+        defaults += [str(JSBSIM_PARAMS)] if physics == "jsbsim" else []
         if params:
             extra = workdir / "extra.parm"
             extra.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
             defaults.append(str(extra))
-        cmd = [str(binary), "--model", "+", "--speedup", str(speedup), "--home", home, f"-I{instance}", "--wipe"]
+        out = stack.enter_context(open(log_path, "w") if log_path is not None else open(os.devnull, "w"))
+        url, physics_proc, model, firmware_speedup = f"tcp:127.0.0.1:{port}", None, "+", speedup
+        if physics == "jsbsim":
+            physics_proc, served = _start_json_physics(instance, speedup, lockstep, wind, seed, out)
+            stack.callback(stop_process, physics_proc, STOP_TIMEOUT_S)
+            url, model, firmware_speedup = f"tcp:127.0.0.1:{served}", "JSON:127.0.0.1", FIRMWARE_SPEEDUP_FOR_JSON
+        cmd = [str(binary), "--model", model, "--speedup", str(firmware_speedup), "--home", home]
+        cmd += [f"-I{instance}", "--wipe"]
         cmd += ["--defaults", ",".join(defaults)] if defaults else []
         cmd += list(extra_args)
-        with open(log_path, "w") if log_path is not None else open(os.devnull, "w") as out:
-            proc = subprocess.Popen(cmd, cwd=workdir, stdout=out, stderr=subprocess.STDOUT)
-            try:
-                deadline = time.monotonic() + START_TIMEOUT_S
-                while not _listening(port):
-                    if proc.poll() is not None:
-                        raise RuntimeError(f"ArduCopter SITL exited with code {proc.returncode} before serving")
-                    if time.monotonic() > deadline:
-                        raise RuntimeError(f"ArduCopter SITL did not listen on tcp {port} within {START_TIMEOUT_S} s")
-                    time.sleep(0.05)  # polling a port: there is no event to wait on
-                yield ArduCopterProcess(f"tcp:127.0.0.1:{port}", proc, workdir)
-            finally:
-                stop_process(proc, STOP_TIMEOUT_S)
+        proc = subprocess.Popen(cmd, cwd=workdir, stdout=out, stderr=subprocess.STDOUT)
+        stack.callback(stop_process, proc, STOP_TIMEOUT_S)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not _listening(port):
+            if proc.poll() is not None:
+                raise RuntimeError(f"ArduCopter SITL exited with code {proc.returncode} before serving")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"ArduCopter SITL did not listen on tcp {port} within {START_TIMEOUT_S} s")
+            time.sleep(0.05)  # polling a port: there is no event to wait on
+        yield ArduCopterProcess(url, proc, workdir, physics_proc)
+
+
+def _start_json_physics(instance: int, speedup: float, lockstep: bool, wind: WindSettings, seed: int, out):
+    """`python -m sim.json_backend` for instance N; returns (process, the TCP port it serves the companion)."""
+    import json
+    import select
+    import sys
+
+    cmd = [sys.executable, "-m", "sim.json_backend", "--instance", str(instance), "--speedup", str(speedup)]
+    cmd += ["--serve", "0", "--seed", str(seed), "--wind-north", str(wind.north_mps), "--wind-east", str(wind.east_mps)]
+    cmd += ["--gust-std", str(wind.gust_std_mps)] + (["--lockstep"] if lockstep else [])
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=out, text=True)
+    readable, _, _ = select.select([proc.stdout], [], [], START_TIMEOUT_S)
+    line = proc.stdout.readline() if readable else ""
+    try:
+        return proc, int(json.loads(line)["serving"])
+    except (ValueError, KeyError, TypeError):
+        stop_process(proc, STOP_TIMEOUT_S)
+        raise RuntimeError(f"the JSON physics did not start (it said {line!r})") from None
 
 
 @contextlib.contextmanager

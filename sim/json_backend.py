@@ -1,0 +1,260 @@
+"""Our JSBSim quadrotor as the physics of the real ArduCopter firmware (ArduPilot SITL's JSON backend).
+
+ArduPilot's SITL started with `--model JSON` sends, every loop of its scheduler, one servo packet
+(UDP to port 9002 + 10 N: magic 18458, frame rate, frame count, 16 PWM values) and waits for the
+physics to answer with one JSON line: timestamp (s), IMU gyro (rad/s, body FRD) and accelerometer
+(specific force, m/s^2, body FRD), NED position (m from home) and velocity (m/s), attitude (roll,
+pitch, yaw, rad). The physics' timestamp is the firmware's clock: the firmware runs exactly as fast
+as this process answers, so the physics decides the pace.
+
+Motors 1-4 are ArduCopter's X quad (1 front right, 2 rear left, 3 front left, 4 rear right), as
+`sim/jsbsim/aircraft/quad450` places them; PWM 1000-2000 is a motor command 0-1.
+
+The pace:
+- free-running: frames at `speedup` times the wall clock (the firmware's own `--speedup` is set high
+  so that it never waits on its own);
+- lockstep (`--lockstep`): the companion connects to this process (`--serve`), which forwards its
+  link to the firmware's TCP port both ways. While the vehicle is armed in a guided mode and the
+  companion has sent attitude targets, physics time runs in frames of the control period, each
+  released by the next SET_ATTITUDE_TARGET (or after `timeout_s` of wall time): the firmware and
+  the physics wait for the companion, as our SITL does (`sim.clock`).
+
+    python -m sim.json_backend --instance 3 --wind-north 2 --lockstep --serve tcpin:127.0.0.1:5800
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import select
+import socket
+import struct
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autopilot.link import mavlink
+from autopilot.link.codec import MavCodec
+from autopilot.link.modes import GUIDED_MODES
+from autopilot.vocabulary import QUAD_DT_S
+from sim.quadrotor_fdm import QuadrotorFdm, QuadrotorParams, WindSettings
+
+SERVO_16 = struct.Struct("<HHI16H")  # magic 18458: frame rate, frame count, 16 PWM
+SERVO_32 = struct.Struct("<HHI32H")  # magic 29569: 32 PWM
+MAGIC = {18458: SERVO_16, 29569: SERVO_32}
+PWM_MIN, PWM_MAX = 1000.0, 2000.0
+RECV_TIMEOUT_S = 0.5
+# physics frames per second: ArduCopter's 400 Hz loop wants gyro samples at 1.8 times its rate at
+# least ("PreArm: Gyro 0 rate 400Hz < loop ratex1.8"), and each frame is one gyro sample
+PHYSICS_RATE_HZ = 800.0
+
+
+def physics_port(instance: int) -> int:
+    """The UDP port the firmware sends its servo packets to (9002 + 10 N)."""
+    return 9002 + 10 * instance
+
+
+def motor_commands(pwm) -> np.ndarray:
+    """ArduCopter's first four outputs (PWM, us) as motor commands in [0, 1]."""
+    return np.clip((np.asarray(pwm[:4], dtype=float) - PWM_MIN) / (PWM_MAX - PWM_MIN), 0.0, 1.0)
+
+
+def sensor_line(truth) -> bytes:
+    """The JSON line ArduPilot's JSON backend parses, from the physics' truth."""
+
+    def vec(v) -> list[float]:
+        return [round(float(x), 7) for x in v]
+
+    msg = {
+        "timestamp": round(truth.time_s, 6),
+        "imu": {"gyro": vec(truth.body_rates_radps), "accel_body": vec(truth.specific_force_body_mps2)},
+        "position": vec(truth.position_ned_m),
+        "attitude": vec(truth.euler_rad),
+        "velocity": vec(truth.velocity_ned_mps),
+    }
+    return (json.dumps(msg, separators=(",", ":")) + "\n").encode()  # no space before a "[": its sscanf wants none
+
+
+@dataclass
+class Gate:
+    """Lockstep: how far physics time may run. `limit_s` None: free (paced by the wall clock)."""
+
+    enabled: bool = False
+    frame_s: float = QUAD_DT_S
+    timeout_s: float = 1.0
+    engaged: bool = False  # armed, guided, and attitude targets have started
+    limit_s: float | None = None
+    targets: int = 0
+    cond: threading.Condition = field(default_factory=threading.Condition)
+
+    def vehicle_state(self, armed: bool, guided: bool) -> None:
+        with self.cond:
+            engaged = self.enabled and armed and guided and self.targets > 0
+            if not (armed and guided):
+                self.targets = 0
+            if engaged != self.engaged:
+                self.engaged = engaged
+                self.limit_s = None
+                self.cond.notify_all()
+
+    def target(self, physics_s: float) -> None:
+        with self.cond:
+            self.targets += 1
+            if self.engaged:
+                self.limit_s = max(self.limit_s or 0.0, physics_s + self.frame_s)
+                self.cond.notify_all()
+
+    def wait(self, physics_s: float) -> None:
+        """Block while lockstep holds physics time at `physics_s` (at most `timeout_s` of wall time)."""
+        with self.cond:
+            if not self.engaged:
+                return
+            if self.limit_s is None:
+                self.limit_s = physics_s + self.frame_s
+            deadline = time.monotonic() + self.timeout_s
+            while self.engaged and physics_s >= self.limit_s - 1e-9:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.limit_s = physics_s + self.frame_s  # the companion is silent: run a frame anyway
+                    return
+                self.cond.wait(left)
+
+
+class JsonPhysics:
+    """Answers the firmware's servo packets with our JSBSim quadrotor's state."""
+
+    def __init__(self, fdm: QuadrotorFdm, port: int, speedup: float, gate: Gate) -> None:
+        self.fdm, self.speedup, self.gate = fdm, speedup, gate
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(RECV_TIMEOUT_S)
+        self.frames, self.duplicates, self.last_count = 0, 0, None
+        self.last_reply: bytes | None = None
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        wall0, sim0 = time.monotonic(), self.fdm.time_s
+        while not self.stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(1024)
+            except TimeoutError:
+                continue
+            if len(data) < 2 or (layout := MAGIC.get(struct.unpack_from("<H", data)[0])) is None:
+                continue  # not a servo packet
+            if len(data) != layout.size:
+                continue
+            _, _, count, *pwm = layout.unpack(data)
+            if count == self.last_count and self.last_reply is not None:
+                self.duplicates += 1  # the firmware resent (it heard nothing for 1 s): answer again, no step
+                self.sock.sendto(self.last_reply, addr)
+                continue
+            if self.last_count is not None and count < self.last_count:
+                wall0, sim0 = time.monotonic(), self.fdm.time_s  # the firmware restarted: keep our time
+            self.last_count = count
+            if self.gate.engaged:
+                self.gate.wait(self.fdm.time_s)
+                wall0, sim0 = time.monotonic(), self.fdm.time_s
+            elif self.speedup > 0:
+                ahead = (self.fdm.time_s - sim0) / self.speedup - (time.monotonic() - wall0)
+                if ahead > 0.002:
+                    time.sleep(ahead)  # pacing the clock against the wall, not waiting on a condition
+                elif ahead < -0.5:
+                    wall0, sim0 = time.monotonic(), self.fdm.time_s  # cannot keep up: rebase
+            self.fdm.step(motor_commands(pwm))
+            self.frames += 1
+            self.last_reply = sensor_line(self.fdm.truth())
+            self.sock.sendto(self.last_reply, addr)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.sock.close()
+
+
+class LockstepRouter:
+    """The companion's link to the firmware through this process: bytes both ways unchanged, read
+    on the way for the gate (SET_ATTITUDE_TARGET from the companion, HEARTBEAT from the vehicle)."""
+
+    def __init__(self, listen_port: int, firmware_port: int, gate: Gate, physics: JsonPhysics) -> None:
+        self.gate, self.physics, self.firmware_port = gate, physics, firmware_port
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.server.bind(("127.0.0.1", listen_port))
+        self.server.listen(1)
+        self.port = self.server.getsockname()[1]
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            readable, _, _ = select.select([self.server], [], [], 0.2)
+            if not readable:
+                continue
+            client, _ = self.server.accept()
+            firmware = socket.create_connection(("127.0.0.1", self.firmware_port))
+            for s in (client, firmware):
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._pump(client, firmware)
+            client.close()
+            firmware.close()
+
+    def _pump(self, client: socket.socket, firmware: socket.socket) -> None:
+        up, down = MavCodec(), MavCodec()  # read only, without a key: a signed frame is read unchecked
+        while not self.stop.is_set():
+            readable, _, _ = select.select([client, firmware], [], [], 0.2)
+            for sock in readable:
+                data = sock.recv(65536)
+                if not data:
+                    return
+                if sock is client:
+                    firmware.sendall(data)
+                    for msg in up.decode(data):
+                        if msg.get_type() == "SET_ATTITUDE_TARGET":
+                            self.gate.target(self.physics.fdm.time_s)
+                else:
+                    client.sendall(data)
+                    for msg in down.decode(data):
+                        if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                            armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                            self.gate.vehicle_state(armed, msg.custom_mode in GUIDED_MODES)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sim.json_backend", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--instance", type=int, default=0, help="ArduCopter SITL instance N (UDP 9002 + 10 N)")
+    ap.add_argument("--speedup", type=float, default=1.0, help="free-running pace, times the wall clock")
+    ap.add_argument("--lockstep", action="store_true", help="physics time released by the companion's targets")
+    ap.add_argument("--serve", type=int, default=0, metavar="PORT", help="TCP port the companion connects to")
+    ap.add_argument("--wind-north", type=float, default=0.0, help="steady wind towards north (m/s)")
+    ap.add_argument("--wind-east", type=float, default=0.0, help="steady wind towards east (m/s)")
+    ap.add_argument("--gust-std", type=float, default=0.0, help="gusts' standard deviation per axis (m/s)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    wind = WindSettings(north_mps=args.wind_north, east_mps=args.wind_east, gust_std_mps=args.gust_std)
+    fdm = QuadrotorFdm(QuadrotorParams(rate_hz=PHYSICS_RATE_HZ), wind, seed=args.seed)
+    gate = Gate(enabled=args.lockstep)
+    physics = JsonPhysics(fdm, physics_port(args.instance), args.speedup, gate)
+    threads = [threading.Thread(target=physics.run, daemon=True)]
+    router = None
+    if args.lockstep or args.serve:
+        router = LockstepRouter(args.serve, 5760 + 10 * args.instance, gate, physics)
+        threads.append(threading.Thread(target=router.run, daemon=True))
+    for t in threads:
+        t.start()
+    print(json.dumps({"physics_port": physics_port(args.instance), "serving": router.port if router else None}))
+    sys.stdout.flush()
+    try:
+        while True:
+            time.sleep(3600)  # the threads do the work until SIGTERM / SIGINT
+    except KeyboardInterrupt:
+        pass
+    finally:
+        physics.close()
+        if router is not None:
+            router.stop.set()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
