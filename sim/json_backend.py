@@ -100,9 +100,14 @@ class Gate:
                 self.limit_s = None
                 self.cond.notify_all()
 
-    def target(self, physics_s: float) -> None:
+    def target(self, physics_s: float, attitude: bool = True) -> None:
+        """A companion's target: an attitude target, or a position target (a hold among attitude
+        targets releases its frame like them, as in our SITL)."""
         with self.cond:
-            self.targets += 1
+            if attitude:
+                self.targets += 1
+            elif self.targets == 0:
+                return
             if self.engaged:
                 self.limit_s = max(self.limit_s or 0.0, physics_s + self.frame_s)
                 self.cond.notify_all()
@@ -210,8 +215,9 @@ class LockstepRouter:
                 if sock is client:
                     firmware.sendall(data)
                     for msg in up.decode(data):
-                        if msg.get_type() == "SET_ATTITUDE_TARGET":
-                            self.gate.target(self.physics.fdm.time_s)
+                        kind = msg.get_type()
+                        if kind in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
+                            self.gate.target(self.physics.fdm.time_s, attitude=kind == "SET_ATTITUDE_TARGET")
                 else:
                     client.sendall(data)
                     for msg in down.decode(data):

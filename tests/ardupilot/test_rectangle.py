@@ -1,4 +1,8 @@
-"""The rectangle on the real ArduCopter firmware, judged by its SIM_STATE ground truth."""
+"""The rectangle on the real ArduCopter firmware, judged by its SIM_STATE ground truth.
+
+One flight is free-running on ArduPilot's own multicopter physics (the ground truth that our physics
+hides nothing); the others fly the firmware over our JSBSim quadrotor in lockstep (`physics="jsbsim"`,
+ArduPilot's JSON backend), several times faster than real time and independent of the machine's load."""
 
 from pathlib import Path
 
@@ -20,22 +24,26 @@ from sim.ardupilot import arducopter_process
 pytestmark = pytest.mark.ardupilot
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "arducopter_excitation.npz"
+JSBSIM_DATA = DATA.with_name("arducopter_jsbsim_excitation.npz")  # the firmware over our physics
+LOCKSTEP = dict(physics="jsbsim", lockstep=True, speedup=20.0)  # boot and landing free-running at 20x
 
 
-def trained(flip_pitch: bool = False, restarts: int = 3):
-    """The default quadrotor model from the committed ArduCopter data (pitch target negated: a
-    model with the wrong sign of the pitch effectiveness)."""
-    table = load_table(DATA)
+def trained(flip_pitch: bool = False, restarts: int = 3, data: Path = DATA):
+    """The default quadrotor model from the committed ArduCopter data (`JSBSIM_DATA`: the firmware
+    over our physics; pitch target negated: a model with the wrong sign of the pitch effectiveness)."""
+    table = load_table(data)
     if flip_pitch:
         table["pitch_target_rad"] = -table["pitch_target_rad"]
     model, _ = train_and_check(table, quadrotor_layout(), settings_for("quadrotor", num_restarts=restarts))
     return model
 
 
-def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False, router=None):
-    """The rectangle with the fence on ArduCopter SITL instance `instance` at speedup 1; `router(url)
-    -> (companion url, stop)` puts something between them. Returns (summary, log, metrics)."""
-    with arducopter_process(instance=instance, speedup=1.0, log_path=tmp_path / "arducopter.log") as ac:
+def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False, router=None, **process):
+    """The rectangle with the fence on ArduCopter SITL instance `instance` (at speedup 1 on its own
+    physics unless `process` says otherwise: `**LOCKSTEP`); `router(url) -> (companion url, stop)` puts
+    something between them. Returns (summary, log, metrics)."""
+    process = {"speedup": 1.0, **process}
+    with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **process) as ac:
         url, stop = (ac.url, None) if router is None else router(ac.url)
         try:
             mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
@@ -63,24 +71,30 @@ def test_learned_mpc_flies_the_rectangle_inside_the_box_and_fence(arducopter_bin
     assert m["leg_time_ratio_max"] <= 1.8
 
 
-def test_short_collection_on_arducopter_trains_a_model_that_passes_its_check(arducopter_binary, tmp_path):
-    """Collect 90 s of excitation flight at speedup 2, train: the check (effectiveness sign,
-    length-scales, held-out error, the planner against the model) passes."""
-    with arducopter_process(instance=12, speedup=2.0, log_path=tmp_path / "arducopter.log") as ac:
+def test_collect_train_fly_on_our_physics_in_lockstep(arducopter_binary, tmp_path):
+    """The firmware over our JSBSim quadrotor, in lockstep: collect 90 s of excitation flight, train
+    (the check passes: effectiveness sign, length-scales, held-out error, the planner against the
+    model), fly the rectangle with that model: every waypoint, true speed within the box, never
+    outside the fence, no fallback."""
+    with arducopter_process(instance=12, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
         summary, log = collect(ac.url, FlightSettings(), 90.0, tmp_path / "collect.mcap", seed=3)
     assert summary.result == "complete"
     model = train_from_logs([log], tmp_path / "model.npz", restarts=3)
     assert model.check["passed"], model.check["reasons"]
     assert model.check["effectiveness_sign_ok_fraction"] >= 0.99
+    summary, log, m = fly_rectangle(model, 15, tmp_path, "fly", **LOCKSTEP)
+    assert summary.result == "complete" and m["truth_source"] == "SIM_STATE"
+    assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    assert m["fallbacks"] == 0 and m["leg_time_ratio_max"] <= 1.6
 
 
 def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, tmp_path):
     """The pitch target's effect learned with the wrong sign (fly --force): the safety monitor,
     judging measurements only, hands the vehicle to ArduCopter's position hold; SIM_STATE says it
     stayed near the box and inside the fence."""
-    model = trained(flip_pitch=True, restarts=2)
+    model = trained(flip_pitch=True, restarts=2, data=JSBSIM_DATA)
     assert not model.check["passed"]
-    summary, log, m = fly_rectangle(model, 13, tmp_path, "wrong", force=True)
+    summary, log, m = fly_rectangle(model, 13, tmp_path, "wrong", force=True, **LOCKSTEP)
     assert m["truth_source"] == "SIM_STATE"
     assert summary.safety_trips >= 1
     assert m["max_speed_mps"] <= 1.5
@@ -108,6 +122,7 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
         proxy = mavproxy_between(url, port, tmp_path)
         return f"udpin:127.0.0.1:{port}", lambda: (proxy.terminate(), proxy.wait(timeout=10))
 
-    summary, log, m = fly_rectangle(trained(), 14, tmp_path, "mavproxy", router=through_mavproxy)
+    model = trained(data=JSBSIM_DATA)
+    summary, log, m = fly_rectangle(model, 14, tmp_path, "mavproxy", router=through_mavproxy, **LOCKSTEP)
     assert summary.result == "complete"
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
