@@ -231,7 +231,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--instance", type=int, default=0, help="ArduCopter SITL instance N (UDP 9002 + 10 N)")
     ap.add_argument("--speedup", type=float, default=1.0, help="free-running pace, times the wall clock")
     ap.add_argument("--lockstep", action="store_true", help="physics time released by the companion's targets")
-    ap.add_argument("--serve", type=int, default=0, metavar="PORT", help="TCP port the companion connects to")
+    ap.add_argument(
+        "--serve", type=int, default=None, metavar="PORT", help="TCP port the companion connects to (0: any free one)"
+    )
     ap.add_argument("--wind-north", type=float, default=0.0, help="steady wind towards north (m/s)")
     ap.add_argument("--wind-east", type=float, default=0.0, help="steady wind towards east (m/s)")
     ap.add_argument("--gust-std", type=float, default=0.0, help="gusts' standard deviation per axis (m/s)")
@@ -243,8 +245,8 @@ def main(argv: list[str] | None = None) -> int:
     physics = JsonPhysics(fdm, physics_port(args.instance), args.speedup, gate)
     threads = [threading.Thread(target=physics.run, daemon=True)]
     router = None
-    if args.lockstep or args.serve:
-        router = LockstepRouter(args.serve, 5760 + 10 * args.instance, gate, physics)
+    if args.lockstep or args.serve is not None:
+        router = LockstepRouter(args.serve or 0, 5760 + 10 * args.instance, gate, physics)
         threads.append(threading.Thread(target=router.run, daemon=True))
     for t in threads:
         t.start()

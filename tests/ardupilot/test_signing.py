@@ -13,7 +13,7 @@ from autopilot.experiments.pipeline import RECTANGLE
 from autopilot.link.codec import read_signing_key
 from logs.metrics import flight_metrics
 from sim.ardupilot import arducopter_process
-from tests.ardupilot.test_rectangle import trained
+from tests.ardupilot.test_rectangle import JSBSIM_DATA, trained
 from tests.hostile import HostileLink
 from tests.sitl.conftest import ROOT, free_udp_port
 
@@ -25,12 +25,14 @@ def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(ardu
     trusted link, where ArduPilot also accepts unsigned frames); the companion then flies the rectangle
     with the key over SERIAL1 (UDP) through the hostile hop. The hop's 20 000 unsigned frames are refused
     as unsigned before anything reads them: no trip, no hold, no other refusal; by SIM_STATE every
-    waypoint inside the box and the fence."""
-    model, key_file = trained(), tmp_path / "companion.key"
+    waypoint inside the box and the fence. The firmware flies our physics, free-running at twice real
+    time (the companion's link does not pass the lockstep router)."""
+    model, key_file = trained(data=JSBSIM_DATA), tmp_path / "companion.key"
     companion_port = free_udp_port()
     with HostileLink(companion_port, frames=20_000) as link:
         serial1 = ["--serial1", f"udpclient:127.0.0.1:{link.vehicle_port}"]
-        with arducopter_process(instance=17, log_path=tmp_path / "arducopter.log", extra_args=serial1) as ac:
+        process = dict(physics="jsbsim", speedup=2.0, extra_args=serial1)
+        with arducopter_process(instance=17, log_path=tmp_path / "arducopter.log", **process) as ac:
             setup = [sys.executable, "-m", "autopilot.cli", "signing", "setup", "--connect", ac.url]
             done = subprocess.run(
                 setup + ["--key-file", str(key_file)], cwd=ROOT, capture_output=True, text=True, timeout=60
