@@ -12,6 +12,10 @@ each with waypoints_reached, waypoints_total, max_speed_mps (true, SIM_STATE), f
 fallback_fraction, deadline_misses, leg_time_ratio_max, cycle_ms_p99 and the model's
 effectiveness_sign_ok_fraction. Needs the ArduCopter SITL binary: $ARDUCOPTER_SITL or
 ../shared/ardupilot/arducopter (see sim/ardupilot.py). About 5 minutes per seed plus 2 per episode.
+
+`--physics jsbsim` flies the firmware over our JSBSim quadrotor instead (ArduPilot's JSON backend,
+`sim/json_backend.py`), collection and flight in lockstep: about 1 minute per seed; `--wind` and
+`--gust` are then our physics' wind and gusts.
 """
 
 from __future__ import annotations
@@ -37,6 +41,14 @@ def main() -> int:
     ap.add_argument("--collect", type=float, default=300.0, help="seconds of excitation flight (default 300)")
     ap.add_argument("--instance", type=int, default=7, help="ArduCopter SITL instance: TCP 5760 + 10 N (default 7)")
     ap.add_argument("--out", type=Path, default=Path("runs/ardupilot_rectangle"), help="output folder")
+    ap.add_argument(
+        "--physics",
+        choices=("builtin", "jsbsim"),
+        default="builtin",
+        help="ArduPilot's own multicopter model, free-running at real time (default), or our JSBSim "
+        "quadrotor through the JSON backend, in lockstep",
+    )
+    ap.add_argument("--gust", type=float, default=0.0, help="gusts in m/s: SIM_WIND_TURB, or ours with jsbsim")
     args = ap.parse_args()
     binary, why = find_arducopter()
     if binary is None:
@@ -54,7 +66,15 @@ def main() -> int:
     log_lines(flights=False)
     runs = []
     for s in seeds:
-        r = run_ardupilot_rectangle(args.out / f"seed{s}", s, args.collect, wind=wind, instance=args.instance)
+        r = run_ardupilot_rectangle(
+            args.out / f"seed{s}",
+            s,
+            args.collect,
+            wind=wind,
+            turbulence_mps=args.gust,
+            instance=args.instance,
+            physics=args.physics,
+        )
         print(f"[seed {s}] {json.dumps(r['passes'][0])}", file=sys.stderr, flush=True)
         runs.append(r)
     out = {"seeds": [dict(seed=r["seed"], **r["passes"][0]) for r in runs], "wind": wind}
@@ -69,6 +89,8 @@ def main() -> int:
             instance=args.instance,
             model=Path(first["model"]),
             training_logs=(Path(first["logs"]["collect"]),),
+            turbulence_mps=args.gust,
+            physics=args.physics,
         )
         out["episodes"] = e["passes"]
         out["episodes_result"] = e["result"]

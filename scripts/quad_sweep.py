@@ -100,11 +100,11 @@ def main() -> int:
         ap.error("--collect, --restarts, --workers and --cpus-per-job must be positive, --gust >= 0")
     if not 0.0 <= args.loss < 1.0 or not 0.0 <= args.latency < 1.0:
         ap.error("--loss takes 0..1 and --latency seconds under 1")
-    if "arducopter" in vehicles and (args.loss or args.latency):
+    if any(v.startswith("arducopter") for v in vehicles) and (args.loss or args.latency):
         ap.error("--loss and --latency fault our SITL's link: ArduCopter SITL has none to set")
     if args.address is not None and args.engine != "ray":
         ap.error("--address joins a Ray cluster: it needs --engine ray")
-    if "arducopter" in vehicles and find_arducopter()[0] is None:
+    if any(v.startswith("arducopter") for v in vehicles) and find_arducopter()[0] is None:
         ap.error(f"arducopter: {find_arducopter()[1]}")
     if args.plan is not None and not args.plan.is_file():
         ap.error(f"--plan {args.plan}: no such file")

@@ -1,10 +1,12 @@
 """Collect -> train -> fly the rectangle on the real ArduCopter firmware (ArduCopter 4.7 SITL), for
 `scripts/ardupilot_rectangle.py` and the ArduCopter flight tests.
 
-The firmware runs free (not lockstep): the collection at `collect_speedup` (2 is safe: the
-excitation pilot needs well under a millisecond per cycle), the MPC flight at `fly_speedup` 1 (the
-planner must keep up in wall time). Every flight starts from a wiped parameter set plus `params`
-(e.g. SIM_WIND_SPD). Metrics come from the flight log, judged by SIM_STATE (`logs.metrics`),
+On ArduPilot's own physics (`physics="builtin"`) the firmware runs free (not lockstep): the
+collection at `collect_speedup` (2 is safe: the excitation pilot needs well under a millisecond per
+cycle), the MPC flight at `fly_speedup` 1 (the planner must keep up in wall time), wind as SIM_WIND_*.
+On our JSBSim quadrotor (`physics="jsbsim"`, ArduPilot's JSON backend) both flights run in lockstep,
+as fast as the three processes allow, wind and gusts our physics'. Every flight starts from a wiped
+parameter set plus `params`. Metrics come from the flight log, judged by SIM_STATE (`logs.metrics`),
 one object per pass of the mission when `episodes` > 1.
 """
 
@@ -29,6 +31,7 @@ from logs import topics
 from logs.metrics import flight_metrics
 from logs.reader import read_log
 from sim.ardupilot import arducopter_process
+from sim.quadrotor_fdm import WindSettings
 
 log = logging.getLogger(__name__)
 
@@ -75,19 +78,28 @@ def run_ardupilot_rectangle(
     training_logs: tuple[Path, ...] = (),
     waypoints=RECTANGLE,
     fence: Fence | None = None,
+    physics: str = "builtin",
 ) -> dict:
     """One seed: collect (unless `model` is given, trained on `training_logs`), train, fly; returns
     {"passes": [...], ...}. With `episodes` > 1 the models are re-learned after each pass from the
     collection (or `training_logs`) plus the flight so far (Algorithm 1). `fence`: default the box
-    FENCE_BOX_M around the rectangle; `turbulence_mps`: SIM_WIND_TURB."""
+    FENCE_BOX_M around the rectangle; `turbulence_mps`: SIM_WIND_TURB on ArduPilot's physics, the
+    gusts' standard deviation on ours (`physics="jsbsim"`, in lockstep)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = FlightSettings()
-    params = wind_params(wind, turbulence_mps)
     fence = Fence.box(*FENCE_BOX_M) if fence is None else fence
+    if physics == "jsbsim":
+        north, east = wind if wind is not None else (0.0, 0.0)
+        weather = WindSettings(north_mps=north, east_mps=east, gust_std_mps=turbulence_mps if wind else 0.0)
+        params, process = {}, dict(physics="jsbsim", lockstep=True, wind=weather, seed=seed)
+        collect_speedup = fly_speedup = 20.0  # the pace of boot and landing; the flights are lockstep
+    else:
+        params, process = wind_params(wind, turbulence_mps), {}
     t0 = time.perf_counter()
     if model is None:
         log.info("[seed %d] collecting %.0f s on ArduCopter SITL (speedup %g)", seed, collect_s, collect_speedup)
-        with arducopter_process(instance, collect_speedup, params=params, log_path=out_dir / "collect.sitl") as ac:
+        sitl_log = out_dir / "collect.sitl"
+        with arducopter_process(instance, collect_speedup, params=params, log_path=sitl_log, **process) as ac:
             summary, collect_log = collect(ac.url, settings, collect_s, out_dir / "collect.mcap", seed)
         if summary.result != FlightResult.COMPLETE:
             raise RuntimeError(f"the collection flight ended early: {summary.result}")
@@ -100,7 +112,7 @@ def run_ardupilot_rectangle(
     t1 = time.perf_counter()
     log.info("[seed %d] flying the rectangle (speedup %g, %d pass(es))", seed, fly_speedup, episodes)
     first = load_model(model)
-    with arducopter_process(instance, fly_speedup, params=params, log_path=out_dir / "fly.sitl") as ac:
+    with arducopter_process(instance, fly_speedup, params=params, log_path=out_dir / "fly.sitl", **process) as ac:
         summary, fly_log = fly(
             ac.url,
             settings,

@@ -2,9 +2,10 @@
 does collect -> train -> fly a mission (the paper's rectangle, or a QGroundControl .plan) and
 returns the flight's report; `summarize` gives each condition's median and worst over the seeds.
 
-Vehicles: "sitl" (our SITL in lockstep, a fresh process on a free port per job) and "arducopter"
-(the real ArduCopter 4.7 SITL firmware, free-running; each job reserves its own instance, so jobs
-on one machine use distinct `-I N` ports).
+Vehicles: "sitl" (our SITL in lockstep, a fresh process on a free port per job), "arducopter"
+(the real ArduCopter 4.7 SITL firmware on its own physics, free-running) and "arducopter-jsbsim"
+(the firmware flying our JSBSim quadrotor in lockstep, `sim.json_backend`); each ArduCopter job
+reserves its own instance, so jobs on one machine use distinct `-I N` ports.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from autopilot.experiments.pipeline import RECTANGLE, run_pipeline
 from autopilot.outcomes import FlightResult
 from sim.ardupilot import reserve_instance
 
-VEHICLES = ("sitl", "arducopter")
+VEHICLES = ("sitl", "arducopter", "arducopter-jsbsim")
 FLY_CONDITION = "autopilot.experiments.quad_sweep:fly_condition"
 # the report of one flight, judged by SIM_STATE (logs.metrics); the worst of each is its maximum,
 # but for these two
@@ -60,7 +61,7 @@ def fly_condition(
     real time (`pipeline.run_pipeline`). Returns the report (REPORT_KEYS)."""
     if vehicle not in VEHICLES:
         raise ValueError(f"unknown vehicle {vehicle!r}: use one of {', '.join(VEHICLES)}")
-    if vehicle == "arducopter" and (loss or latency_s):
+    if vehicle.startswith("arducopter") and (loss or latency_s):
         raise ValueError("link faults (loss, latency) are our SITL's: ArduCopter SITL has none to set")
     waypoints, fence = mission_of(plan)
     out = Path(out_dir)
@@ -88,6 +89,7 @@ def fly_condition(
                 restarts=restarts,
                 waypoints=waypoints,
                 fence=fence,
+                physics="jsbsim" if vehicle == "arducopter-jsbsim" else "builtin",
             )
         row = {k: r["passes"][0].get(k) for k in (*REPORT_KEYS, "effectiveness_sign_ok_fraction")}
         row["result"] = r["result"]
