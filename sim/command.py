@@ -83,6 +83,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="flight-controller loop rate; JSBSim steps at 400 Hz beneath it (default 100)",
     )
     add(
+        "--firmware",
+        choices=("ours", "arducopter"),
+        default="ours",
+        help="the flight controller: ours (ArduCopter-like, in this process) or arducopter, the real ArduCopter "
+        "SITL firmware flying our JSBSim quadrotor through its JSON backend (needs the binary: $ARDUCOPTER_SITL "
+        "or ../shared/ardupilot/arducopter; takes --speedup, --lockstep, --wind, --gust, --seed, --instance)",
+    )
+    add("--instance", type=int, default=0, help="--firmware arducopter: its instance N, TCP 5760 + 10 N (default 0)")
+    add(
         "--announce",
         choices=("text", "json"),
         default="text",
@@ -139,8 +148,9 @@ def run(args) -> int:
     from sim.sitl import run_sitl
 
     require_jsbsim()
-
     settings = settings_from_args(args)
+    if args.firmware == "arducopter":
+        return run_arducopter(args, settings)
     style = args.announce
 
     def ready(served, vehicle):
@@ -162,6 +172,47 @@ def run(args) -> int:
         asyncio.run(main())
     except OSError as e:
         raise ValueError(f"cannot open a link: {e}") from None
+    return 0
+
+
+def run_arducopter(args, settings) -> int:
+    """The real ArduCopter firmware over our JSBSim quadrotor until SIGINT or SIGTERM."""
+    from sim.ardupilot import arducopter_process
+
+    ours_only = {
+        "--link": bool(args.link),
+        "--noise": any(settings.noise.__dict__.values()),
+        "--loss, --latency, --outage": bool(args.loss or args.latency or args.outage),
+        "--signing-*": settings.signing_key is not None,
+        "--controller-hz": args.controller_hz != 100.0,
+    }
+    if given := [k for k, v in ours_only.items() if v]:
+        raise ValueError(f"{', '.join(given)}: our flight controller's, not with --firmware arducopter")
+    stops = {signal.SIGINT, signal.SIGTERM}
+    try:
+        with arducopter_process(
+            instance=args.instance,
+            speedup=args.speedup,
+            physics="jsbsim",
+            lockstep=args.lockstep,
+            wind=settings.wind,
+            seed=args.seed,
+        ) as ac:
+            if args.announce == "json":
+                print(json.dumps({"serving": [ac.url], "pid": os.getpid()}), flush=True)
+            else:
+                print(f"ArduCopter SITL (the real firmware) on our JSBSim quadrotor serving {ac.url}", flush=True)
+            signal.pthread_sigmask(signal.SIG_BLOCK, stops)  # after the children started: theirs stay as they were
+            try:
+                while ac.proc.poll() is None and ac.physics.poll() is None:
+                    if signal.sigtimedwait(stops, 0.5) is not None:  # a stop signal, or a child that died
+                        break
+            finally:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, stops)
+    except RuntimeError as e:
+        raise ValueError(str(e)) from None
+    if args.announce == "text":
+        print("ArduCopter SITL stopped", flush=True)
     return 0
 
 
