@@ -2,8 +2,10 @@
 
 Flies `autopilot.experiments.attitude_response.response_sequence` open loop (doublet steps of
 0.15 rad on each axis, then random doublets) on our SITL (lockstep) and, where the binary is, on
-ArduCopter 4.7 SITL (speedup 1), and prints one JSON object: per vehicle and axis the lag (s),
-gain, correlation and 63 % step time, and ArduCopter's over ours for lag and gain.
+ArduCopter 4.7 SITL on its own physics (speedup 1) and on our JSBSim quadrotor (`arducopter_jsbsim`,
+the JSON backend, lockstep), and prints one JSON object: per vehicle and axis the lag (s), gain,
+correlation and 63 % step time, and the ratios of ours and of the firmware on our physics over
+ArduCopter on its own, for lag, gain and step time.
 """
 
 from __future__ import annotations
@@ -51,10 +53,13 @@ def main() -> int:
     else:
         with arducopter_process(instance=8, speedup=1.0) as ac:
             out["arducopter"] = fly_sequence(ac.url, args.out / "arducopter.mcap", args.seed)
-        out["sitl_over_arducopter"] = {
-            axis: {k: out["sitl"][axis][k] / out["arducopter"][axis][k] for k in ("lag_s", "gain", "step_t63_s")}
-            for axis in ("roll", "pitch")
-        }
+        with arducopter_process(instance=9, speedup=20.0, physics="jsbsim", lockstep=True) as ac:
+            out["arducopter_jsbsim"] = fly_sequence(ac.url, args.out / "arducopter_jsbsim.mcap", args.seed)
+        for vehicle in ("sitl", "arducopter_jsbsim"):
+            out[f"{vehicle}_over_arducopter"] = {
+                axis: {k: out[vehicle][axis][k] / out["arducopter"][axis][k] for k in ("lag_s", "gain", "step_t63_s")}
+                for axis in ("roll", "pitch")
+            }
     print(json.dumps(out))
     return 0
 
