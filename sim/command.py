@@ -86,9 +86,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "--firmware",
         choices=("ours", "arducopter"),
         default="ours",
-        help="the flight controller: ours (ArduCopter-like, in this process) or arducopter, the real ArduCopter "
-        "SITL firmware flying our JSBSim quadrotor through its JSON backend (needs the binary: $ARDUCOPTER_SITL "
-        "or ../shared/ardupilot/arducopter; takes --speedup, --lockstep, --wind, --gust, --seed, --instance)",
+        help="the flight controller (default ours): ours (ArduCopter-like, in this process) or arducopter, the real "
+        "ArduCopter SITL firmware flying our JSBSim quadrotor through its JSON backend (needs the binary: "
+        "$ARDUCOPTER_SITL or ../shared/ardupilot/arducopter; takes --speedup, --lockstep, --wind, --gust, --seed, "
+        "--instance)",
     )
     add("--instance", type=int, default=0, help="--firmware arducopter: its instance N, TCP 5760 + 10 N (default 0)")
     add(

@@ -147,6 +147,10 @@ class JsonPhysics:
                 data, addr = self.sock.recvfrom(1024)
             except TimeoutError:
                 continue
+            except OSError:
+                if self.stop.is_set():
+                    return  # closed: the end
+                raise
             if len(data) < 2 or (layout := MAGIC.get(struct.unpack_from("<H", data)[0])) is None:
                 continue  # not a servo packet
             if len(data) != layout.size:
