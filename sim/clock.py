@@ -6,8 +6,10 @@ Lockstep (when enabled): while a guided mode is active, the vehicle is armed and
 started, time advances in frames of `frame_s`, each released by the next accepted SET_ATTITUDE_TARGET
 (or after `timeout_s` of wall time). A target stamped with the vehicle time it answers (time_boot_ms)
 releases time up to that stamp + `frame_s` (so the frame ends where the companion's next cycle is due and
-no later telemetry is sent before the next target), and always at least `frame_s` from now: a target that
-answers an older state (late, or resent after a loss) still lets the next state be sent.
+no later telemetry is sent before the next target), and at least `frame_s` from now, but never past the
+stamp + 2 `frame_s` (`released_end_s`): a target resent after a lost state lets the next state be sent,
+and resends while telemetry is only late (a loaded router) cannot run the vehicle ahead of what the
+companion has seen.
 """
 
 from __future__ import annotations
@@ -99,9 +101,18 @@ class Clock:
             await asyncio.sleep(LOCKSTEP_POLL_S)
             sim.poll()
         released, ls.released = ls.released, False
-        now_s, t_s = sim.time_s, ls.target_time_s
-        end_s = now_s + ls.frame_s  # at least a whole frame: the state the next cycle answers is then sent
-        if released and t_s is not None and now_s - STALE_TARGET_S < t_s <= now_s + sim.period_s / 2:
-            end_s = max(end_s, t_s + ls.frame_s)  # up to the next cycle
+        t_s = ls.target_time_s if released else None
+        end_s = released_end_s(sim.time_s, t_s, ls.frame_s, sim.period_s / 2)
         while sim.time_s + sim.period_s / 2 < end_s:  # whole periods, the last one nearest end_s
             sim.step()
+
+
+def released_end_s(now_s: float, answers_s: float | None, frame_s: float, tol_s: float) -> float:
+    """How far a target releases time, at `now_s`, answering the state of time `answers_s` (None:
+    unstamped, or not this vehicle's time): a frame from now, or up to the next cycle
+    (`answers_s` + frame); never more than one frame past that (a resend that answers a state
+    already answered releases at most one more frame: the next state, if the last was lost)."""
+    end_s = now_s + frame_s
+    if answers_s is None or not now_s - STALE_TARGET_S < answers_s <= now_s + tol_s:
+        return end_s
+    return min(max(end_s, answers_s + frame_s), answers_s + 2 * frame_s)

@@ -40,6 +40,7 @@ from autopilot.link import mavlink
 from autopilot.link.codec import MavCodec
 from autopilot.link.modes import GUIDED_MODES
 from autopilot.vocabulary import QUAD_DT_S
+from sim.clock import released_end_s
 from sim.quadrotor_fdm import QuadrotorFdm, QuadrotorParams, WindSettings
 
 SERVO_16 = struct.Struct("<HHI16H")  # magic 18458: frame rate, frame count, 16 PWM
@@ -50,6 +51,7 @@ RECV_TIMEOUT_S = 0.5
 # physics frames per second: ArduCopter's 400 Hz loop wants gyro samples at 1.8 times its rate at
 # least ("PreArm: Gyro 0 rate 400Hz < loop ratex1.8"), and each frame is one gyro sample
 PHYSICS_RATE_HZ = 800.0
+STAMP_TOL_S = 0.005  # a stamp mapped to physics time may be this far ahead (ms rounding, the offset's error)
 
 
 def physics_port(instance: int) -> int:
@@ -100,16 +102,19 @@ class Gate:
                 self.limit_s = None
                 self.cond.notify_all()
 
-    def target(self, physics_s: float, attitude: bool = True) -> None:
-        """A companion's target: an attitude target, or a position target (a hold among attitude
-        targets releases its frame like them, as in our SITL)."""
+    def target(self, physics_s: float, attitude: bool = True, answers_s: float | None = None) -> None:
+        """A companion's target at physics time `physics_s`, answering the state of physics time
+        `answers_s` (its stamp; None: unknown): an attitude target, or a position target (a hold among
+        attitude targets releases its frame like them). It releases time as in our SITL
+        (`sim.clock.released_end_s`): a resend cannot run physics ahead of what the companion saw."""
         with self.cond:
             if attitude:
                 self.targets += 1
             elif self.targets == 0:
                 return
             if self.engaged:
-                self.limit_s = max(self.limit_s or 0.0, physics_s + self.frame_s)
+                end_s = released_end_s(physics_s, answers_s, self.frame_s, STAMP_TOL_S)
+                self.limit_s = max(self.limit_s or 0.0, end_s)
                 self.cond.notify_all()
 
     def wait(self, physics_s: float) -> None:
@@ -182,9 +187,34 @@ class JsonPhysics:
         self.sock.close()
 
 
+class FirmwareClock:
+    """The firmware's time_boot_ms as physics time: the firmware's clock is the physics' timestamps
+    from its boot, so the two differ by a constant, learned from the vehicle's stamped messages as
+    they pass (physics time then is never earlier than the message's own: the smallest difference)."""
+
+    RESTART_S = 1.0  # a difference this far off: the firmware (or its clock) started again
+
+    def __init__(self) -> None:
+        self.offset_s: float | None = None
+
+    def heard(self, time_boot_ms: int, physics_s: float) -> None:
+        offset_s = physics_s - time_boot_ms / 1000.0
+        if self.offset_s is None or abs(offset_s - self.offset_s) > self.RESTART_S:
+            self.offset_s = offset_s
+        else:
+            self.offset_s = min(self.offset_s, offset_s)
+
+    def physics_s(self, time_boot_ms: int) -> float | None:
+        """The physics time of a firmware stamp (None: no stamp, or nothing heard yet)."""
+        if self.offset_s is None or time_boot_ms <= 0:
+            return None
+        return time_boot_ms / 1000.0 + self.offset_s
+
+
 class LockstepRouter:
     """The companion's link to the firmware through this process: bytes both ways unchanged, read
-    on the way for the gate (SET_ATTITUDE_TARGET from the companion, HEARTBEAT from the vehicle)."""
+    on the way for the gate (SET_ATTITUDE_TARGET and its stamp from the companion, HEARTBEAT and the
+    firmware's clock from the vehicle)."""
 
     def __init__(self, listen_port: int, firmware_port: int, gate: Gate, physics: JsonPhysics) -> None:
         self.gate, self.physics, self.firmware_port = gate, physics, firmware_port
@@ -210,6 +240,7 @@ class LockstepRouter:
 
     def _pump(self, client: socket.socket, firmware: socket.socket) -> None:
         up, down = MavCodec(), MavCodec()  # read only, without a key: a signed frame is read unchecked
+        clock = FirmwareClock()
         while not self.stop.is_set():
             readable, _, _ = select.select([client, firmware], [], [], 0.2)
             for sock in readable:
@@ -221,11 +252,16 @@ class LockstepRouter:
                     for msg in up.decode(data):
                         kind = msg.get_type()
                         if kind in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
-                            self.gate.target(self.physics.fdm.time_s, attitude=kind == "SET_ATTITUDE_TARGET")
+                            answers_s = clock.physics_s(msg.time_boot_ms)  # the state it answers
+                            self.gate.target(self.physics.fdm.time_s, kind == "SET_ATTITUDE_TARGET", answers_s)
                 else:
                     client.sendall(data)
                     for msg in down.decode(data):
-                        if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                        if msg.get_srcComponent() != 1:
+                            continue
+                        if msg.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED"):
+                            clock.heard(msg.time_boot_ms, self.physics.fdm.time_s)
+                        if msg.get_type() == "HEARTBEAT":
                             armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                             self.gate.vehicle_state(armed, msg.custom_mode in GUIDED_MODES)
 

@@ -11,30 +11,46 @@ from autopilot.vehicle import Vehicle
 class Commander:
     def __init__(self, vehicle: Vehicle, journal: FlightJournal, estimator: StateEstimator) -> None:
         self.vehicle, self.journal, self.estimator = vehicle, journal, estimator
-        self._last = None  # (method, args) of the last command, for `resend`
+        self._last = None  # the last command (send, its arguments, and its journal record), for `resend`
 
     def attitude(self, roll_rad: float, pitch_rad: float, thrust: float, cycle: int | None = None) -> None:
         """One SET_ATTITUDE_TARGET at the held heading; refuses non-finite numbers (ValueError).
         `thrust` is ArduCopter's GUIDED climb-rate request (0.5 holds the altitude)."""
-        yaw = self.estimator.heading_rad
-        self.vehicle.offboard.set_attitude(roll_rad, pitch_rad, yaw, thrust)
+        yaw, stamp_s = self.estimator.heading_rad, self.vehicle.time_s  # stamp: the state it answers
+        self.vehicle.offboard.set_attitude(roll_rad, pitch_rad, yaw, thrust, stamp_s)
         fields = {"roll_target_rad": roll_rad, "pitch_target_rad": pitch_rad, "yaw_rad": yaw, "thrust": thrust}
         self.journal.command("attitude_target", cycle, **fields)
-        self._last = (self.attitude, (roll_rad, pitch_rad, thrust, cycle))
+        self._last = (
+            self.vehicle.offboard.set_attitude,
+            (roll_rad, pitch_rad, yaw, thrust, stamp_s),
+            "attitude_target",
+            cycle,
+            fields,
+        )
 
     def hold_position(self, north_m: float, east_m: float, altitude_m: float, reason: str, cycle: int) -> None:
         """The autopilot's position controller holds this point (GUIDED position target), at the held heading."""
-        self.vehicle.offboard.hold_position(north_m, east_m, -altitude_m, self.estimator.heading_rad)
-        self.journal.command("hold_position", cycle, north_m=north_m, east_m=east_m, down_m=-altitude_m, reason=reason)
-        self._last = (self.hold_position, (north_m, east_m, altitude_m, reason, cycle))
+        yaw, stamp_s = self.estimator.heading_rad, self.vehicle.time_s
+        self.vehicle.offboard.hold_position(north_m, east_m, -altitude_m, yaw, stamp_s)
+        fields = {"north_m": north_m, "east_m": east_m, "down_m": -altitude_m, "reason": reason}
+        self.journal.command("hold_position", cycle, **fields)
+        self._last = (
+            self.vehicle.offboard.hold_position,
+            (north_m, east_m, -altitude_m, yaw, stamp_s),
+            "hold_position",
+            cycle,
+            fields,
+        )
 
     def resend(self) -> bool:
-        """The last command again, stamped now (a lost one stalls a lockstep simulator; an autopilot
-        just hears its setpoint again); False when nothing was sent yet."""
+        """The last command again, as it was, stamped with the state it answers (a lost one stalls a
+        lockstep simulator, which releases no more than one frame for a resend; an autopilot just
+        hears its setpoint again); journaled as a resend; False when nothing was sent yet."""
         if self._last is None:
             return False
-        method, args = self._last
-        method(*args)
+        send, args, kind, cycle, fields = self._last
+        send(*args)
+        self.journal.command(kind, cycle, resend=True, **fields)
         return True
 
     def forget(self) -> None:

@@ -17,27 +17,34 @@ class Offboard:
     def __init__(self, vehicle: Vehicle) -> None:
         self._v = vehicle
 
-    def set_attitude(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float = 0.5) -> None:
+    def set_attitude(
+        self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float = 0.5, stamp_s: float | None = None
+    ) -> None:
         """Quaternion LOCAL_NED -> BODY_FRD, body rates ignored (type_mask 0x07); thrust 0.5 holds altitude.
-        Raises ValueError on a non-finite number: nothing broken is ever sent."""
+        `stamp_s` (time_boot_ms): the vehicle time of the state this target answers (default: the
+        latest heard); a lockstep simulator releases time by it. Raises ValueError on a non-finite
+        number: nothing broken is ever sent."""
         values = (roll_rad, pitch_rad, yaw_rad, thrust)
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"refusing to send a non-finite attitude target {values}")
         q = [float(c) for c in euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)]
         v = self._v
-        t_ms = int(v.time_s * 1000) & 0xFFFFFFFF
+        t_ms = _stamp_ms(v.time_s if stamp_s is None else stamp_s)
         v.send(
             v.mav.set_attitude_target_encode(t_ms, v.target_system, v.target_component, 0x07, q, 0, 0, 0, float(thrust))
         )
 
-    def hold_position(self, north_m: float, east_m: float, down_m: float, yaw_rad: float) -> None:
+    def hold_position(
+        self, north_m: float, east_m: float, down_m: float, yaw_rad: float, stamp_s: float | None = None
+    ) -> None:
         """SET_POSITION_TARGET_LOCAL_NED: the autopilot's position controller holds this point (GUIDED),
-        zero velocity; positions only plus yaw (type_mask 0x9F8). ValueError on a non-finite number."""
+        zero velocity; positions only plus yaw (type_mask 0x9F8); `stamp_s` as for `set_attitude`.
+        ValueError on a non-finite number."""
         values = (north_m, east_m, down_m, yaw_rad)
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"refusing to send a non-finite position target {values}")
         v = self._v
-        t_ms = int(v.time_s * 1000) & 0xFFFFFFFF
+        t_ms = _stamp_ms(v.time_s if stamp_s is None else stamp_s)
         v.send(
             v.mav.set_position_target_local_ned_encode(
                 t_ms,
@@ -58,3 +65,7 @@ class Offboard:
                 0,
             )
         )
+
+
+def _stamp_ms(t_s: float) -> int:
+    return int(t_s * 1000) & 0xFFFFFFFF

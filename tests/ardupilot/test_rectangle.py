@@ -123,8 +123,8 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
         return f"udpin:127.0.0.1:{port}", lambda: (proxy.terminate(), proxy.wait(timeout=10))
 
     # on ArduPilot's own physics at real time: MAVProxy's requests come every 15 s of wall time. (In
-    # lockstep over our physics, one CI run of this flight broke the box during a hold: 1.50 m/s true,
-    # 25 vehicle-clock stamps rejected; not understood yet, see docs/firmware_on_our_physics.md)
+    # lockstep over our physics the box holds since resends release at most one frame, but the stale
+    # state while the rates are low trips a hold: see docs/firmware_on_our_physics.md)
     summary, log, m = fly_rectangle(trained(), 14, tmp_path, "mavproxy", router=through_mavproxy)
     assert summary.result == "complete"
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0

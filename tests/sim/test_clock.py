@@ -2,7 +2,9 @@
 
 import asyncio
 
-from sim.clock import MAX_BURST, POLL_EVERY, Clock, Lockstep
+import pytest
+
+from sim.clock import MAX_BURST, POLL_EVERY, Clock, Lockstep, released_end_s
 
 
 class FakeSim:
@@ -84,6 +86,32 @@ def test_a_stamped_target_runs_up_to_its_stamp_plus_one_frame_and_at_least_a_fra
     lockstep.target_accepted(0.045)  # answers a state 25 ms behind the vehicle
     asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
     assert sim.steps == 11  # a whole frame from now
-    lockstep.target_accepted(0.05)  # late: answers telemetry time has already run past (a resent target)
+    lockstep.target_accepted(0.07)  # resent: answers the state before the last (that one was lost)
     asyncio.run(Clock(1.0, 0.01, lockstep)._lockstep_frame(sim, asyncio.Event()))
     assert sim.steps == 15 and not lockstep.released  # a whole frame, so that the next state is sent
+
+
+def test_resends_of_an_answered_state_cannot_run_the_vehicle_ahead_of_the_companion():
+    """A loaded router delays telemetry past the companion's resend: each resend answers the same
+    state, and together they release one frame past its cycle, not one frame each."""
+    sim, lockstep = FakeSim(), Lockstep(enabled=True, frame_s=0.04, timeout_s=0.05)
+    clock = Clock(1.0, 0.01, lockstep)
+    lockstep.target_accepted(0.0)
+    asyncio.run(clock._lockstep_frame(sim, asyncio.Event()))
+    assert sim.steps == 4  # its cycle's frame: the state at 0.04 is sent (and is late)
+    lockstep.target_accepted(0.0)  # resent: one more frame, in case the state at 0.04 was lost
+    asyncio.run(clock._lockstep_frame(sim, asyncio.Event()))
+    assert sim.steps == 8
+    lockstep.target_accepted(0.0)  # resent again: nothing more
+    asyncio.run(clock._lockstep_frame(sim, asyncio.Event()))
+    assert sim.steps == 8
+    lockstep.target_accepted(0.08)  # the companion has seen the state at 0.08: its frame
+    asyncio.run(clock._lockstep_frame(sim, asyncio.Event()))
+    assert sim.steps == 12
+
+
+def test_released_end_treats_a_stamp_that_is_not_this_vehicles_time_as_unstamped():
+    assert released_end_s(5.0, None, 0.04, 0.005) == pytest.approx(5.04)
+    assert released_end_s(5.0, 2.0, 0.04, 0.005) == pytest.approx(5.04)  # seconds old: another boot
+    assert released_end_s(5.0, 5.5, 0.04, 0.005) == pytest.approx(5.04)  # in the future
+    assert released_end_s(5.0, 4.9, 0.04, 0.005) == pytest.approx(4.98)  # answered long ago: nothing new

@@ -10,7 +10,15 @@ import time
 import numpy as np
 import pytest
 
-from sim.json_backend import PHYSICS_RATE_HZ, SERVO_16, Gate, JsonPhysics, motor_commands, sensor_line
+from sim.json_backend import (
+    PHYSICS_RATE_HZ,
+    SERVO_16,
+    FirmwareClock,
+    Gate,
+    JsonPhysics,
+    motor_commands,
+    sensor_line,
+)
 from sim.quadrotor_fdm import QuadrotorFdm, QuadrotorParams
 
 # what ArduPilot's SIM_JSON.cpp reads: the key, then two characters (`":`), then `[%f, %f, %f]`
@@ -72,6 +80,33 @@ def test_the_gate_runs_a_frame_anyway_after_its_timeout():
     gate.wait(0.04)  # no target comes
     assert 0.15 <= time.monotonic() - t0 < 2.0
     assert gate.limit_s == pytest.approx(0.08)
+
+
+def test_the_gate_releases_a_resend_of_an_answered_state_once():
+    gate = Gate(enabled=True, timeout_s=5.0)
+    gate.target(0.0, answers_s=0.0)
+    gate.vehicle_state(armed=True, guided=True)
+    gate.target(0.0, answers_s=0.0)
+    assert gate.limit_s == pytest.approx(0.04)
+    gate.target(0.04, answers_s=0.0)  # resent: the state at 0.04 may be lost, one more frame
+    assert gate.limit_s == pytest.approx(0.08)
+    gate.target(0.08, answers_s=0.0)  # resent again while telemetry is late: physics stays
+    assert gate.limit_s == pytest.approx(0.08)
+    gate.target(0.08, answers_s=0.08)
+    assert gate.limit_s == pytest.approx(0.12)
+    gate.target(0.12)  # no stamp known: a frame from now, as before stamps
+    assert gate.limit_s == pytest.approx(0.16)
+
+
+def test_the_firmware_clock_maps_its_stamps_to_physics_time_and_follows_a_restart():
+    clock = FirmwareClock()
+    assert clock.physics_s(1000) is None  # nothing heard yet
+    clock.heard(1000, 13.003)  # the router read it 3 ms of physics after the firmware wrote it
+    clock.heard(1040, 13.040)
+    assert clock.physics_s(2000) == pytest.approx(14.0)
+    assert clock.physics_s(0) is None  # unstamped
+    clock.heard(40, 20.04)  # booted again
+    assert clock.physics_s(1000) == pytest.approx(21.0)
 
 
 def test_the_physics_answers_each_servo_packet_with_one_step_and_a_resent_one_without():
