@@ -157,12 +157,18 @@ class RerunSink:
 def export_rerun(mcap_path: str | Path, rrd_path: str | Path | None = None, spawn: bool = False) -> int:
     """Build the recording from a log; save it to `rrd_path` (or spawn a viewer). Returns messages converted."""
     target = "spawn" if spawn else str(rrd_path or Path(mcap_path).with_suffix(".rrd"))
+    if Path(mcap_path).suffix.lower() == ".bin":  # an ArduPilot DataFlash log, drawn as our own
+        from logs.dataflash import flight_records
+
+        records = flight_records(mcap_path)
+    else:
+        records = ((m.topic, m.data) for m in read_log(mcap_path))
     rec = open_stream(target, str(mcap_path))
     logger = RerunFlightLogger(rec)
     n = 0
-    for m in read_log(mcap_path):
-        if m.data.get("t_vehicle_s") is not None and not m.topic.startswith(("/mavlink", "/foxglove")):
-            logger.log(m.topic, m.data)
+    for topic, data in records:
+        if data.get("t_vehicle_s") is not None and not topic.startswith(("/mavlink", "/foxglove")):
+            logger.log(topic, data)
             n += 1
     logger.finish()
     rec.flush()

@@ -1,5 +1,6 @@
 """Flight logs as training data: one sample per control cycle, named columns like a data table.
 
+From an ArduPilot DataFlash log (.BIN) of a hand-flown or SYSID flight: `logs.dataflash`.
 From an MCAP log of the companion: each /state message (cycle k) is paired with the /command
 sent in the same cycle k (the action in force over [t_k, t_k + dt]). From a MAVProxy / pymavlink
 `.tlog`: ATTITUDE, LOCAL_POSITION_NED and SET_ATTITUDE_TARGET are resampled on a dt grid of
@@ -24,6 +25,7 @@ from autopilot.link.modes import COPTER_MODE_NAMES, GUIDED_MODES
 from autopilot.link.tlog import read_tlog
 from autopilot.vocabulary import QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
 from logs import topics
+from logs.dataflash import samples_from_bin
 from logs.reader import read_log
 
 GUIDED = {COPTER_MODE_NAMES[m] for m in GUIDED_MODES}
@@ -31,7 +33,7 @@ ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # in HEARTBEAT.base_mode
 TIME_COLUMN = "t_vehicle_s"
 
 
-def _table(times, rows, dt_s: float) -> dict[str, np.ndarray]:
+def make_table(times, rows, dt_s: float) -> dict[str, np.ndarray]:
     names = QUAD_STATES + QUAD_ACTIONS
     if not rows:
         raise ValueError("no usable samples (in the air, armed, in a guided mode, with commands)")
@@ -73,7 +75,7 @@ def samples_from_mcap(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np
             continue
         times.append(float(s["t_vehicle_s"]))
         rows.append(row)
-    return _table(times, rows, dt_s)
+    return make_table(times, rows, dt_s)
 
 
 def samples_from_tlog(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np.ndarray]:
@@ -109,7 +111,7 @@ def samples_from_tlog(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np
             if all(math.isfinite(v) for v in row):
                 times.append(t)
                 rows.append(row)
-    return _table(times, rows, dt_s)
+    return make_table(times, rows, dt_s)
 
 
 def samples_from_log(path: str | Path) -> dict[str, np.ndarray]:
@@ -118,4 +120,6 @@ def samples_from_log(path: str | Path) -> dict[str, np.ndarray]:
         return samples_from_mcap(path)
     if path.suffix == ".tlog":
         return samples_from_tlog(path)
-    raise ValueError(f"{path}: not a flight log (.mcap or .tlog)")
+    if path.suffix.lower() == ".bin":
+        return samples_from_bin(path)
+    raise ValueError(f"{path}: not a flight log (.mcap, .tlog or an ArduPilot .BIN)")

@@ -10,19 +10,22 @@ from pathlib import Path
 def add_parser(sub) -> list[str]:
     logs = sub.add_parser(
         "logs",
-        help="inspect flight logs (MCAP)",
+        help="inspect flight logs (MCAP; ArduPilot .BIN)",
         description="Tools for the companion's MCAP flight logs (truncated ones too): a summary, a .tlog "
-        "export, a Rerun recording, the paper's figures.",
+        "export, a Rerun recording, the paper's figures. `inspect` and `rerun` also read the autopilot's "
+        "own DataFlash logs (.BIN): what they hold and whether a model can be trained from them.",
     )
     logs_sub = logs.add_subparsers(dest="logs_command", metavar="TOOL")
     inspect_p = logs_sub.add_parser("inspect", help="duration, topics, rates, planner timing, waypoints, drops")
-    inspect_p.add_argument("file", type=Path, help="an MCAP flight log (a truncated one works too)")
+    inspect_p.add_argument(
+        "file", type=Path, help="an MCAP flight log (a truncated one works too) or an ArduPilot DataFlash .BIN"
+    )
     inspect_p.add_argument("--json", action="store_true", help="print the summary as JSON")
     tlog_p = logs_sub.add_parser("tlog", help="export the MAVLink traffic as a .tlog (MAVProxy, mavlogdump.py)")
     tlog_p.add_argument("file", type=Path, help="an MCAP flight log")
     tlog_p.add_argument("-o", "--out", type=Path, required=True, help="the .tlog to write")
     rerun_p = logs_sub.add_parser("rerun", help="build a Rerun recording (.rrd) of a flight, or show it live")
-    rerun_p.add_argument("file", type=Path, help="an MCAP flight log")
+    rerun_p.add_argument("file", type=Path, help="an MCAP flight log or an ArduPilot DataFlash .BIN")
     rerun_p.add_argument("-o", "--out", type=Path, default=None, help="the .rrd to write (default: beside the log)")
     rerun_p.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead of writing a file")
     rerun_p.add_argument("--overwrite", action="store_true", help="replace an existing .rrd (default: refuse)")
@@ -45,7 +48,12 @@ def finite_json(value):
 
 
 def run(args) -> int:
-    if args.logs_command == "inspect":
+    if args.logs_command == "inspect" and args.file.suffix.lower() == ".bin":
+        from logs.dataflash import format_bin_summary, summarize_bin
+
+        summary = summarize_bin(args.file)
+        print(json.dumps(finite_json(summary)) if args.json else format_bin_summary(summary))
+    elif args.logs_command == "inspect":
         from logs.inspect import format_summary, summarize
 
         summary = summarize(args.file)

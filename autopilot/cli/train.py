@@ -16,13 +16,15 @@ def add_parser(sub) -> list[str]:
         help="train a GP dynamics model from data files",
         description="Train a dynamics model (one FITC GP per learned rate) from tables of named columns "
         "(.npz of 1-D arrays or .csv with a header), one row per time step, an optional 'episode' column, "
-        "or from flight logs (.mcap of the companion, .tlog). "
+        "or from flight logs (.mcap of the companion, .tlog, an ArduPilot DataFlash .BIN). "
         "Column names are the layout's state and action names. Writes a portable .npz model and prints "
         "a validation report (multi-step prediction error on the held-out last part of the data) and the "
         "model check that `autopilot fly` requires (control effectiveness, length-scales, held-out error, "
         "and for the quadrotor a closed-loop flight of the planner against the model), stored in the model file.",
     )
-    train.add_argument("data", nargs="+", type=Path, help="data files (.npz, .csv, .mcap or .tlog)")
+    train.add_argument(
+        "data", nargs="+", type=Path, help="data files (.npz, .csv, .mcap, .tlog or an ArduPilot DataFlash .BIN)"
+    )
     train.add_argument("--out", type=Path, required=True, help="model file to write (.npz)")
     group = train.add_mutually_exclusive_group()
     group.add_argument(

@@ -19,14 +19,15 @@ from logs.training_source import samples_from_log
 
 log = logging.getLogger(__name__)
 
-FLIGHT_LOGS = (".mcap", ".tlog")
+FLIGHT_LOGS = (".mcap", ".tlog", ".bin")  # .BIN: an ArduPilot DataFlash log (logs.dataflash)
 
 
 def load_training_table(path: str | Path) -> dict:
     """A table of named columns from a data file (.npz, .csv) or the samples of a flight log
-    (.mcap of the companion, .tlog: one sample per control cycle, see logs.training_source)."""
+    (.mcap of the companion, .tlog, an ArduPilot .BIN: one sample per control period, see
+    logs.training_source)."""
     path = Path(path)
-    if path.suffix not in FLIGHT_LOGS:
+    if path.suffix.lower() not in FLIGHT_LOGS:
         return load_table(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such data file")

@@ -66,6 +66,25 @@ class Offboard:
             )
         )
 
+    def sticks(self, roll_pwm: int, pitch_pwm: int, throttle_pwm: int, yaw_pwm: int) -> None:
+        """RC_CHANNELS_OVERRIDE of channels 1-4 (ArduCopter's roll, pitch, throttle, yaw; PWM in us),
+        as a pilot's radio would send them; channels 5-8 left to the radio. ArduPilot takes it from
+        its ground station's system id (SYSID_MYGCS, 255) and keeps it RC_OVERRIDE_TIME (3 s)."""
+        pwm = [int(roll_pwm), int(pitch_pwm), int(throttle_pwm), int(yaw_pwm)]
+        if not all(800 <= p <= 2200 for p in pwm):
+            raise ValueError(f"refusing stick PWM outside 800-2200 us: {pwm}")
+        v, ignore = self._v, 65535  # UINT16_MAX: this channel is not overridden
+        v.send(v.mav.rc_channels_override_encode(v.target_system, v.target_component, *pwm, *[ignore] * 4))
+
+    def release_sticks(self) -> None:
+        """Channels 1-4 back to the radio (0 releases an override)."""
+        v = self._v
+        v.send(
+            v.mav.rc_channels_override_encode(
+                v.target_system, v.target_component, 0, 0, 0, 0, 65535, 65535, 65535, 65535
+            )
+        )
+
 
 def _stamp_ms(t_s: float) -> int:
     return int(t_s * 1000) & 0xFFFFFFFF

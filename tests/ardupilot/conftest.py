@@ -12,7 +12,7 @@ from sim.ardupilot import find_arducopter
 BINARY, WHY = find_arducopter()
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def arducopter_binary():
     if BINARY is None:
         pytest.skip(WHY)
