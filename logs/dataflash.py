@@ -35,6 +35,7 @@ import numpy as np
 from autopilot.link.dataflash import read_dataflash
 from autopilot.link.modes import mode_name
 from autopilot.vocabulary import QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
+from logs.samples import make_table
 
 ATTITUDE_TARGET_MODES = frozenset({"STABILIZE", "ALT_HOLD", "SYSTEMID"})
 ATTITUDE_FAST = 1  # LOG_BITMASK bit 0
@@ -120,7 +121,8 @@ def read_flight(path: str | Path) -> DataflashFlight:
 def too_slow(flight: DataflashFlight, dt_s: float = QUAD_DT_S) -> str | None:
     """One line when the log's rates cannot make samples at `dt_s` (None when they can)."""
     need = {"ANG": 4.0 / dt_s, "RATE": 0.9 / dt_s, "XKF1": 0.9 / dt_s}  # ANG: its derivative, 4 per dt
-    slow = {k: (flight.rate_hz(k), hz) for k, hz in need.items() if flight.rate_hz(k) < hz}
+    tolerance = 0.98  # a median step rounded to whole microseconds
+    slow = {k: (flight.rate_hz(k), hz) for k, hz in need.items() if flight.rate_hz(k) < tolerance * hz}
     if not slow:
         return None
     bitmask = int(flight.params.get("LOG_BITMASK", 176126))
@@ -204,8 +206,6 @@ def _grid(flight: DataflashFlight, dt_s: float) -> _Grid:
 
 
 def _samples(flight: DataflashFlight, dt_s: float) -> tuple[dict[str, np.ndarray], list[tuple[float, float, str]]]:
-    from logs.training_source import make_table  # one home for the table's layout and episodes
-
     g = _grid(flight, dt_s)
     spans = _spans(g.t_s, g.use, g.modes, dt_s)
     return make_table(g.t_s[g.use].tolist(), g.data[g.use].tolist(), dt_s), spans

@@ -27,26 +27,10 @@ from autopilot.vocabulary import QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
 from logs import topics
 from logs.dataflash import samples_from_bin
 from logs.reader import read_log
+from logs.samples import make_table
 
 GUIDED = {COPTER_MODE_NAMES[m] for m in GUIDED_MODES}
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # in HEARTBEAT.base_mode
-TIME_COLUMN = "t_vehicle_s"
-
-
-def make_table(times, rows, dt_s: float) -> dict[str, np.ndarray]:
-    names = QUAD_STATES + QUAD_ACTIONS
-    if not rows:
-        raise ValueError("no usable samples (in the air, armed, in a guided mode, with commands)")
-    t = np.asarray(times, dtype=float)
-    episode = np.zeros(len(t))
-    steps = np.diff(t)
-    breaks = np.abs(steps - dt_s) > 0.25 * dt_s
-    episode[1:] = np.cumsum(breaks)
-    data = np.asarray(rows, dtype=float)
-    table = {n: data[:, i] for i, n in enumerate(names)}
-    table["episode"] = episode
-    table[TIME_COLUMN] = t
-    return table
 
 
 def samples_from_mcap(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np.ndarray]:

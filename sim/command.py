@@ -93,6 +93,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     )
     add("--instance", type=int, default=0, help="--firmware arducopter: its instance N, TCP 5760 + 10 N (default 0)")
     add(
+        "--dataflash",
+        default=None,
+        metavar="FILE.BIN",
+        help="write the flight controller's own DataFlash log there, as ArduCopter does with LOG_BITMASK bit 0 "
+        "(ANG, RATE, XKF1, MODE, ARM, PARM; for `autopilot train FILE.BIN`; default: none)",
+    )
+    add(
         "--announce",
         choices=("text", "json"),
         default="text",
@@ -132,6 +139,7 @@ def settings_from_args(args):
         controller_rate_hz=args.controller_hz,
         lockstep=args.lockstep,
         signing_key=key_from_options(args.signing_key, args.signing_passphrase),
+        dataflash_path=args.dataflash,
     )
 
 
@@ -186,6 +194,7 @@ def run_arducopter(args, settings) -> int:
         "--loss, --latency, --outage": bool(args.loss or args.latency or args.outage),
         "--signing-*": settings.signing_key is not None,
         "--controller-hz": args.controller_hz != 100.0,
+        "--dataflash (the firmware writes its own .BIN in its logs/)": args.dataflash is not None,
     }
     if given := [k for k, v in ours_only.items() if v]:
         raise ValueError(f"{', '.join(given)}: our flight controller's, not with --firmware arducopter")

@@ -214,6 +214,19 @@ def _release_frame(v: SitlVehicle, msg, latency_s: float) -> None:
     v.lockstep.target_accepted(stamp_s + latency_s if stamp_s else None)  # 0: unstamped
 
 
+GCS_SYSID = 255  # SYSID_MYGCS: ArduPilot takes RC overrides from its ground station only
+OVERRIDE_IGNORED, OVERRIDE_RELEASED = 65535, 0  # a channel's value that leaves it as it is / releases it
+
+
+def rc_channels_override(v: SitlVehicle, ls: LinkState, msg) -> None:
+    """ArduCopter's handle_rc_channels_override for channels 1-4 (the sticks), from the ground station."""
+    raw = [msg.chan1_raw, msg.chan2_raw, msg.chan3_raw, msg.chan4_raw]
+    if msg.get_srcSystem() != GCS_SYSID or all(c == OVERRIDE_IGNORED for c in raw):
+        ls.dropped += 1
+        return
+    v.fc.set_sticks([None if c in (OVERRIDE_IGNORED, OVERRIDE_RELEASED) else c for c in raw])
+
+
 def set_position_target_local_ned(v: SitlVehicle, ls: LinkState, msg) -> None:
     if not _position_target(v, msg):
         ls.dropped += 1
@@ -296,6 +309,7 @@ MESSAGE_HANDLERS: dict[str, Handler] = {
     "SET_ATTITUDE_TARGET": set_attitude_target,
     "SETUP_SIGNING": setup_signing,
     "SET_POSITION_TARGET_LOCAL_NED": set_position_target_local_ned,
+    "RC_CHANNELS_OVERRIDE": rc_channels_override,
     "REQUEST_DATA_STREAM": request_data_stream,
     "PARAM_REQUEST_LIST": param_request_list,
     "PARAM_REQUEST_READ": param_request_read,

@@ -48,6 +48,9 @@ def default_params() -> dict[str, float]:
         "WPNAV_SPEED_DN": 150.0,  # cm/s: descent rate at thrust 0
         "PILOT_TKOFF_SPD": 100.0,  # cm/s: not ArduCopter's exact takeoff profile, a simple climb rate
         "LAND_SPEED": 50.0,  # cm/s: final descent rate in LAND
+        "PILOT_SPEED_UP": 250.0,  # cm/s: ALT_HOLD's climb rate at full throttle stick
+        "PILOT_SPEED_DN": 150.0,  # cm/s: ALT_HOLD's descent rate at zero throttle stick
+        "RC_OVERRIDE_TIME": 3.0,  # s: a stick override older than this is dropped (sticks centred)
         "DISARM_DELAY": 10.0,  # s: landed and idle this long disarms
         # angle loop gains, 1/s. ArduCopter's default is 4.5 behind its input shaping (ATC_INPUT_TC 0.15 s);
         # this controller has no shaping: 5.0 matches the firmware's response to the same targets
@@ -76,6 +79,31 @@ class AttitudeTarget:
     time_s: float  # vehicle time it arrived
 
 
+STICK_TRIM_US, STICK_HALF_US, STICK_DZ_US = 1500.0, 500.0, 20.0  # RCn_TRIM, (MAX - MIN) / 2, RCn_DZ
+THROTTLE_DZ = 0.1  # THR_DZ (100 of 1000): ALT_HOLD holds the altitude within this of mid stick, each way
+
+
+def stick_unit(pwm_us: float) -> float:
+    """A roll or pitch stick as ArduPilot's RC_Channel::norm_input_dz: -1..1, 0 in the dead zone."""
+    dz_hi, dz_lo = STICK_TRIM_US + STICK_DZ_US, STICK_TRIM_US - STICK_DZ_US
+    if pwm_us > dz_hi:
+        return min(1.0, (pwm_us - dz_hi) / (STICK_TRIM_US + STICK_HALF_US - dz_hi))
+    if pwm_us < dz_lo:
+        return max(-1.0, (pwm_us - dz_lo) / (dz_lo - (STICK_TRIM_US - STICK_HALF_US)))
+    return 0.0
+
+
+def stick_lean_rad(roll_pwm_us: float, pitch_pwm_us: float, lean_max_rad: float) -> tuple[float, float]:
+    """The lean a pilot's sticks ask for in STABILIZE / ALT_HOLD (ArduPilot's rc_input_to_roll_pitch)."""
+    thrust_x = -math.tan(lean_max_rad * stick_unit(pitch_pwm_us))
+    thrust_y = math.tan(lean_max_rad * stick_unit(roll_pwm_us))
+    limit, size = math.tan(lean_max_rad), math.hypot(thrust_x, thrust_y)
+    if size > limit:
+        thrust_x, thrust_y = thrust_x * limit / size, thrust_y * limit / size
+    pitch = -math.atan(thrust_x)
+    return math.atan(math.cos(pitch) * thrust_y), pitch
+
+
 class FlightController:
     """Modes, arming and the control cascade; `update(truth, dt)` returns motor commands 0..1."""
 
@@ -97,6 +125,8 @@ class FlightController:
         self._last_rates = np.zeros(3)
         self._landed_since = 0.0
         self._idle_since: float | None = None
+        self._sticks: tuple[float, NDArray] | None = None  # (vehicle time, PWM of channels 1-4) overridden
+        self.euler_target_rad = np.zeros(3)  # the attitude target of the last update (the log's DesRoll...)
 
     # -- commands (from the MAVLink endpoint) ---------------------------------------------
     @property
@@ -170,6 +200,26 @@ class FlightController:
             self._yaw_target = yaw
         return True
 
+    def set_sticks(self, pwm_us) -> None:
+        """A ground station's RC_CHANNELS_OVERRIDE of channels 1-4 (roll, pitch, throttle, yaw; PWM,
+        None: that channel released to a centred stick)."""
+        pwm = [STICK_TRIM_US if v is None else float(v) for v in pwm_us]
+        self._sticks = (self.time_s, np.array(pwm))
+
+    def _stick_targets(self, lean_max: float) -> tuple[float, float, float | None]:
+        """ALT_HOLD's (roll, pitch, climb rate m/s or None to hold) from the sticks; centred when none
+        came for RC_OVERRIDE_TIME."""
+        if self._sticks is None or self.time_s - self._sticks[0] > self.params["RC_OVERRIDE_TIME"]:
+            return 0.0, 0.0, None
+        roll_us, pitch_us, throttle_us, _ = self._sticks[1]
+        roll, pitch = stick_lean_rad(roll_us, pitch_us, lean_max)
+        throttle = (throttle_us - (STICK_TRIM_US - STICK_HALF_US)) / (2 * STICK_HALF_US) - 0.5  # -0.5..0.5
+        if abs(throttle) <= THROTTLE_DZ:
+            return roll, pitch, None
+        speed = self.params["PILOT_SPEED_UP" if throttle > 0 else "PILOT_SPEED_DN"] / 100
+        beyond = (throttle - math.copysign(THROTTLE_DZ, throttle)) / (0.5 - THROTTLE_DZ)
+        return roll, pitch, float(clip(beyond, -1.0, 1.0)) * speed
+
     def set_attitude_target(self, target: AttitudeTarget) -> bool:
         if self.mode not in GUIDED_MODES:
             return False
@@ -220,14 +270,16 @@ class FlightController:
         elif self.mode == LAND:
             accel_xy, _ = self._position_control(truth, dt, hold_xy_only=True)
             climb_mps = -(p["LAND_SPEED"] if -truth.position_ned_m[2] < 10 else p["WPNAV_SPEED_DN"]) / 100
-        elif self.mode == ALT_HOLD:
-            euler_cmd = np.array([0.0, 0.0, self._yaw_target])
+        elif self.mode == ALT_HOLD:  # the pilot's sticks (RC overrides), centred without them
+            roll, pitch, climb_mps = self._stick_targets(lean_max)
+            euler_cmd = np.array([roll, pitch, self._yaw_target])
         else:  # STABILIZE with centred sticks and zero throttle: level, motors at idle
             euler_cmd, raw_collective = np.array([0.0, 0.0, self._yaw_target]), 0.0
         if euler_cmd is None:
             roll, pitch = self._lean_angles(accel_xy, truth.euler_rad[2], lean_max)
             euler_cmd = np.array([roll, pitch, self._yaw_target])
         euler_cmd[:2] = clip(euler_cmd[:2], -lean_max, lean_max)
+        self.euler_target_rad = euler_cmd.copy()
 
         if raw_collective is not None:
             collective_n = max(raw_collective, 0.0) * 4 * self.airframe.max_thrust_per_motor_n

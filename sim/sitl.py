@@ -36,6 +36,7 @@ from autopilot.link.modes import GUIDED_MODES
 from autopilot.vocabulary import QUAD_DT_S
 from sim.clock import Clock, Lockstep
 from sim.commands import handle, set_mode
+from sim.dataflash import DataflashWriter
 from sim.estimate import GLITCH_PARAMS, PositionEstimate
 from sim.faults import FaultyLink, LinkFaults, SensorNoise
 from sim.fence import Fence
@@ -69,6 +70,7 @@ class SitlSettings:
     lockstep: bool = False  # in guided modes with attitude targets streaming, each target releases one frame
     lockstep_frame_s: float = QUAD_DT_S  # vehicle time per lockstep frame (the companion's control period)
     lockstep_timeout_s: float = 1.0  # wall-clock bound: a frame runs anyway after this long
+    dataflash_path: str | None = None  # write the flight controller's own DataFlash log (.BIN) here
 
     def __post_init__(self) -> None:
         if not (self.speedup > 0 and math.isfinite(self.speedup)):
@@ -118,6 +120,7 @@ class SitlVehicle:
         self.stopped = asyncio.Event()
         self._rng = np.random.default_rng(settings.seed + 1)  # faults and sensor noise
         self._next_heartbeat_s = 0.0
+        self.dataflash = None if settings.dataflash_path is None else DataflashLog(settings.dataflash_path, self.fc)
 
     # -- running -----------------------------------------------------------------------------
     async def start(self) -> list[str]:
@@ -137,6 +140,8 @@ class SitlVehicle:
         self.stopped.set()
         for ls in self.links:
             await ls.link.close()
+        if self.dataflash is not None:
+            self.dataflash.close()
 
     def lockstep_engaged(self) -> bool:
         """Lockstep holds time while a guided mode is active and attitude targets are streaming."""
@@ -150,6 +155,8 @@ class SitlVehicle:
         truth = self.fdm.truth()
         self._check_fence(self.estimate.of(truth))  # as ArduCopter's: on the vehicle's own estimate
         self._send_due(truth)
+        if self.dataflash is not None:
+            self.dataflash.step(self.estimate.of(truth))
 
     def _check_fence(self, truth: VehicleTruth) -> None:
         """The geofence every period (ArduCopter checks at 25 Hz), armed or not; it acts only when armed."""
@@ -198,6 +205,39 @@ class SitlVehicle:
                 believed = self.estimate.of(truth)
                 reported = truth if mid == SIM_STATE else self.settings.noise.measure(believed, self._rng)
                 ls.send(self.telemetry(ls, mid, reported))
+
+
+class DataflashLog:
+    """The flight controller's DataFlash log as ArduCopter writes it with LOG_BITMASK bit 0
+    (ATTITUDE_FAST): ANG and RATE every period, XKF1 at 25 Hz, MODE and ARM when they change, PARM at
+    the start (ATC_RATE_FF_ENAB 0: this controller has no input shaping, its target is the input)."""
+
+    XKF1_PERIOD_S = 0.04
+
+    def __init__(self, path: str, fc: FlightController) -> None:
+        self.writer, self.fc = DataflashWriter(path), fc
+        self.writer.params(0.0, {**fc.params, "LOG_BITMASK": 176127, "ATC_RATE_FF_ENAB": 0, "ATC_INPUT_TC": 0.0})
+        self._mode = self._armed = None
+        self._next_xkf1_s = 0.0
+
+    def step(self, est: VehicleTruth) -> None:
+        w, fc, t = self.writer, self.fc, est.time_s
+        if fc.mode != self._mode:
+            self._mode = fc.mode
+            w.write("MODE", t, fc.mode, fc.mode, 0)
+        if fc.armed != self._armed:
+            self._armed = fc.armed
+            w.write("ARM", t, int(fc.armed), 0, 0, 0)
+        target, euler, rates = (np.degrees(a) for a in (fc.euler_target_rad, est.euler_rad, est.body_rates_radps))
+        w.write("ANG", t, target[0], euler[0], target[1], euler[1], target[2], euler[2])
+        w.write("RATE", t, 0.0, rates[0], 0.0, rates[1], 0.0, rates[2])
+        if t >= self._next_xkf1_s - 1e-9:
+            self._next_xkf1_s = t + self.XKF1_PERIOD_S
+            (vn, ve, vd), (pn, pe, pd) = est.velocity_ned_mps, est.position_ned_m
+            w.write("XKF1", t, 0, euler[0], euler[1], euler[2], vn, ve, vd, pn, pe, pd)
+
+    def close(self) -> None:
+        self.writer.close()
 
 
 def _served_address(link: Link) -> str:

@@ -92,12 +92,14 @@ class StickSchedule:
 
 
 # ArduCopter's SYSID mode (25): a chirp added to one axis' lean target, before the input shaping.
-# Smaller and slower than its defaults (15 deg, 0.5-40 Hz): the leans a 1 m/s mission flies, and
-# frequencies a 25 Hz model sees.
+# Smaller and slower than its defaults (15 deg, 0.5-40 Hz): frequencies a 25 Hz model sees, and a
+# start slow enough that the vehicle reaches the speeds a 1 m/s mission flies (a lean a at f Hz
+# swings the speed by about g a / (2 pi f): 1.2 m/s for 9 deg at 0.2 Hz; 6 deg at 0.5 Hz gave
+# 0.37 m/s, and a model from it was rightly refused in flight, outside its training range).
 SID_SETTINGS = {
-    "SID_MAGNITUDE": 6.0,  # deg
-    "SID_F_START_HZ": 0.5,
-    "SID_F_STOP_HZ": 6.0,
+    "SID_MAGNITUDE": 9.0,  # deg
+    "SID_F_START_HZ": 0.2,
+    "SID_F_STOP_HZ": 5.0,
     "SID_T_FADE_IN": 5.0,
     "SID_T_REC": 60.0,
     "SID_T_FADE_OUT": 2.0,
@@ -148,7 +150,7 @@ async def fly_sticks(
         await wait_until(lambda: _altitude_m(v) > 0.9 * altitude_m, timeout_s, f"climbing to {altitude_m} m")
         centre = (TRIM_US, TRIM_US, TRIM_US, TRIM_US)  # throttle mid: ALT_HOLD holds the altitude
         v.offboard.sticks(*centre)
-        await set_mode_with_retries(v, "ALT_HOLD", 10.0)
+        await _enter(v, "ALT_HOLD")
         pilot = _Pilot(v, flight, progress)
         if duration_s > 0:
             log.info("flying the sticks in ALT_HOLD for %.0f s", duration_s)
@@ -156,12 +158,16 @@ async def fly_sticks(
         for axis in sysid_axes:
             await set_param(v, "SID_AXIS", SID_AXES[axis])
             hold = StickSchedule(seed, amplitude_rad=0.0)  # only the way home: the chirp is the excitation
-            await set_mode_with_retries(v, "STABILIZE", 10.0)
+            await _enter(v, "STABILIZE")
             await pilot.fly(2.0, hold, "STABILIZE", altitude_m)
-            await set_mode_with_retries(v, "SYSTEMID", 10.0)
+            await _enter(v, "SYSTEMID")
             log.info("ArduCopter's SYSID on the %s axis for %.0f s", axis, sysid_duration_s(sid))
-            await pilot.fly(sysid_duration_s(sid) + 1.0, hold, "SYSTEMID", altitude_m)
-            await set_mode_with_retries(v, "ALT_HOLD", 10.0)
+            await pilot.fly(1.0, hold, "SYSTEMID", altitude_m)
+            said = v.status.last_statustext or ""
+            if "SystemID" in said and "Error" in said:  # it stays in the mode, flying like STABILIZE
+                raise RuntimeError(f"ArduCopter's SYSID refused its SID_* settings ({sid}): it said {said!r}")
+            await pilot.fly(sysid_duration_s(sid), hold, "SYSTEMID", altitude_m)
+            await _enter(v, "ALT_HOLD")
             v.offboard.sticks(*centre)
         v.offboard.sticks(*centre)
         await set_mode_with_retries(v, "LAND", 10.0)
@@ -177,6 +183,12 @@ async def fly_sticks(
                 log.warning("could not restore %s to %g: %s", name, value, e)
         await v.close()
     return flight
+
+
+async def _enter(v: Vehicle, mode: str) -> None:
+    """The mode, once the vehicle's HEARTBEAT says so (its ACK can come first)."""
+    await set_mode_with_retries(v, mode, 10.0)
+    await wait_until(lambda: v.status.mode_name == mode, 5.0, f"waiting for the vehicle to report {mode}")
 
 
 def _altitude_m(v: Vehicle) -> float:
@@ -210,9 +222,9 @@ class _Pilot:
                     self.origin = self.origin or (pos.north_m, pos.east_m)
                 if pos.t_s - t0 >= duration_s:
                     return
-                self._stick(pos, att, schedule, altitude_m)
                 step_s = pos.t_s - flight.sticks[-1][0] if flight.sticks else 0.0
                 flight.duration_s += step_s if 0.0 < step_s < 0.2 else 0.0  # not across mode changes
+                self._stick(pos, att, schedule, altitude_m)
                 if self.progress is not None and time.monotonic() >= self._next_progress:
                     self.progress(flight.duration_s)
                     self._next_progress = time.monotonic() + 2.0

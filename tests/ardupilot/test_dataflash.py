@@ -20,7 +20,7 @@ from sim.ardupilot import arducopter_process
 pytestmark = pytest.mark.ardupilot
 
 FAST_LOG_BITMASK = 176126 | 1  # ArduCopter's default plus ATTITUDE_FAST
-SHORT_SID = {**SID_SETTINGS, "SID_T_FADE_IN": 2.0, "SID_T_REC": 10.0, "SID_T_FADE_OUT": 1.0}
+SHORT_SID = {**SID_SETTINGS, "SID_T_FADE_IN": 2.0, "SID_T_REC": 20.0, "SID_T_FADE_OUT": 1.0}  # 10 s: refused
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +97,7 @@ def test_a_model_too_fast_for_the_log_is_refused_with_the_setting_that_fixes_it(
 def test_inspect_train_and_rerun_from_the_command_line(stick_log, tmp_path):
     _, path = stick_log
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-    cli = [sys.executable, "-m", "autopilot"]
+    cli = [sys.executable, "-m", "autopilot.cli"]
     shown = subprocess.run([*cli, "logs", "inspect", str(path)], capture_output=True, text=True, env=env, timeout=120)
     assert shown.returncode == 0, shown.stderr
     assert "ArduPilot DataFlash log" in shown.stdout and "ANG 400 Hz" in shown.stdout

@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 
@@ -110,3 +112,20 @@ def test_land_keeps_leaning_into_the_wind_it_takes_over_in():
     assert fc.set_mode(COPTER_MODES["LAND"], tr)
     drift = max(np.linalg.norm(v.run(0.1).position_ned_m[:2] - start) for _ in range(30))
     assert drift < 0.05, f"LAND drifted {drift:.3f} m downwind"
+
+
+def test_sticks_map_to_a_lean_as_arducopters_and_the_scripted_pilot_inverts_it():
+    """ArduPilot's mapping (dead zone 20 us, ANGLE_MAX 30 deg) against the pilot's inverse."""
+    from autopilot.experiments.stick_pilot import ANGLE_MAX_RAD, lean_to_pwm
+    from sim.flight_controller import stick_lean_rad, stick_unit
+
+    assert stick_unit(1500) == stick_unit(1519) == stick_unit(1481) == 0.0  # the dead zone
+    assert stick_unit(2000) == 1.0 and stick_unit(1000) == -1.0 and stick_unit(2100) == 1.0
+    assert stick_unit(1760) == pytest.approx(0.5)
+    for lean in (-0.2, -0.05, 0.01, 0.1, 0.25):
+        roll, pitch = stick_lean_rad(lean_to_pwm(lean), 1500, ANGLE_MAX_RAD)
+        assert roll == pytest.approx(lean, abs=0.002) and pitch == 0.0
+        roll, pitch = stick_lean_rad(1500, lean_to_pwm(lean), ANGLE_MAX_RAD)
+        assert pitch == pytest.approx(lean, abs=0.002) and roll == 0.0
+    roll, pitch = stick_lean_rad(2000, 2000, ANGLE_MAX_RAD)  # both full: the total lean is limited
+    assert math.hypot(math.tan(roll) / math.cos(pitch), math.tan(pitch)) == pytest.approx(math.tan(ANGLE_MAX_RAD))

@@ -1,0 +1,52 @@
+"""A manual flight on our SITL: the scripted pilot flies sticks (RC_CHANNELS_OVERRIDE in ALT_HOLD,
+the companion not connected) and our SITL writes its DataFlash log as ArduCopter does (`--dataflash`);
+the samples from the .BIN are what the pilot sent and what the vehicle told it, and a model trained
+from it learns the sign of the control effectiveness."""
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from autopilot.companion.training import load_training_table, settings_for, train_and_check
+from autopilot.experiments.stick_pilot import fly_sticks
+from autopilot.learning.presets import quadrotor_layout
+from logs.dataflash import summarize_bin
+from sim.process import sitl_process
+
+pytestmark = [pytest.mark.slow, pytest.mark.sitl]
+
+
+@pytest.fixture(scope="module")
+def sitl_stick_log(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sticks") / "sitl_sticks.BIN"
+    with sitl_process(["--dataflash", str(out)], speedup=10.0, lockstep=False) as sitl:
+        flight = asyncio.run(fly_sticks(sitl.url, 60.0, seed=3))
+    assert flight.landed and flight.duration_s >= 59.0
+    return flight, out
+
+
+def test_the_sticks_in_our_sitls_log_are_the_pilots_and_the_states_what_it_was_told(sitl_stick_log):
+    flight, path = sitl_stick_log
+    summary = summarize_bin(path)
+    assert summary["trainable"] and [e["mode"] for e in summary["episodes"]] == ["ALT_HOLD"]
+    table = load_training_table(path)
+    sent = np.array(flight.sticks)
+    t = table["t_vehicle_s"]
+    inside = (t > sent[0, 0]) & (t < sent[-1, 0] - 0.04)
+    for name, column in (("roll_target_rad", 1), ("pitch_target_rad", 2)):
+        # the stick in force over [t, t + dt]: the one sent at t (our controller has no shaping)
+        want = np.interp(t[inside], sent[:, 0], sent[:, column])
+        assert np.sqrt(np.mean((table[name][inside] - want) ** 2)) < 0.1 * np.sqrt(np.mean(want**2))
+    for name, column in (("roll_rad", 3), ("pitch_rad", 4)):
+        assert np.sqrt(np.mean((table[name][inside] - np.interp(t[inside], sent[:, 0], sent[:, column])) ** 2)) < 0.01
+    told = np.hypot(np.interp(t, sent[:, 0], sent[:, 5]), np.interp(t, sent[:, 0], sent[:, 6]))
+    assert np.sqrt(np.mean((np.hypot(table["vx_mps"], table["vy_mps"]) - told)[inside] ** 2)) < 0.03
+
+
+def test_a_model_from_a_manual_flight_learns_which_way_the_sticks_lean_it(sitl_stick_log):
+    _, path = sitl_stick_log
+    table = load_training_table(path)
+    model, _ = train_and_check(table, quadrotor_layout(), settings_for("quadrotor", num_restarts=1))
+    for name, e in model.check["effectiveness"].items():
+        assert e["sign_ok_fraction"] >= 0.99, name
