@@ -168,13 +168,17 @@ class _Grid:
     use: np.ndarray  # where the model applies (armed, in the air, a lean-angle mode, finite)
 
 
-def _grid(flight: DataflashFlight, dt_s: float) -> _Grid:
+def _grid(flight: DataflashFlight, dt_s: float, grid_s: np.ndarray | None = None) -> _Grid:
     ang, rate, ekf = flight.series["ANG"], flight.series["RATE"], flight.series["XKF1"]
     if min(len(ang["t_s"]), len(rate["t_s"]), len(ekf["t_s"])) < 2:
         raise ValueError(f"{flight.path.name}: no ANG, RATE or XKF1 records (LOG_BITMASK bit 0 or 1 logs them)")
     t0 = max(ang["t_s"][0], rate["t_s"][0], ekf["t_s"][0])
     t1 = min(ang["t_s"][-1], rate["t_s"][-1], ekf["t_s"][-1]) - dt_s
-    grid = np.arange(t0, t1, dt_s) if t1 > t0 else np.zeros(0)
+    if grid_s is not None:
+        grid = np.asarray(grid_s, dtype=float)
+        grid = grid[(grid >= t0) & (grid <= t1)]
+    else:
+        grid = np.arange(t0, t1, dt_s) if t1 > t0 else np.zeros(0)
     altitude = -np.interp(grid, ekf["t_s"], ekf["PD"])
     modes = flight.mode_at(grid)
     tc = flight.params.get("ATC_INPUT_TC", 0.15) if flight.params.get("ATC_RATE_FF_ENAB", 1) else 0.0
@@ -209,6 +213,13 @@ def _samples(flight: DataflashFlight, dt_s: float) -> tuple[dict[str, np.ndarray
     g = _grid(flight, dt_s)
     spans = _spans(g.t_s, g.use, g.modes, dt_s)
     return make_table(g.t_s[g.use].tolist(), g.data[g.use].tolist(), dt_s), spans
+
+
+def samples_at(path: str | Path, t_s, dt_s: float = QUAD_DT_S) -> dict[str, np.ndarray]:
+    """The states and actions of a .BIN at the vehicle times `t_s` (those inside the log), whatever
+    the mode: to hold a log against another record of the same flight."""
+    g = _grid(read_flight(path), dt_s, np.asarray(t_s, dtype=float))
+    return {"t_vehicle_s": g.t_s, **{n: g.data[:, i] for i, n in enumerate(QUAD_STATES + QUAD_ACTIONS)}}
 
 
 def flight_records(path: str | Path, dt_s: float = QUAD_DT_S):

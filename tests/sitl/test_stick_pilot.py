@@ -50,3 +50,32 @@ def test_a_model_from_a_manual_flight_learns_which_way_the_sticks_lean_it(sitl_s
     model, _ = train_and_check(table, quadrotor_layout(), settings_for("quadrotor", num_restarts=1))
     for name, e in model.check["effectiveness"].items():
         assert e["sign_ok_fraction"] >= 0.99, name
+
+
+def test_a_companion_flights_dataflash_log_agrees_with_its_mcap(tmp_path):
+    """A collection flown by the companion on our SITL, logged twice: the companion's MCAP and the
+    vehicle's own .BIN (`--dataflash`). At the same vehicle times the .BIN's states are the MCAP's;
+    its attitude targets (our controller has no shaping: its target is the companion's) are the
+    MCAP's once they have reached the vehicle."""
+    from autopilot.companion.flight import collect
+    from autopilot.companion.settings import FlightSettings
+    from logs.dataflash import samples_at
+    from logs.training_source import samples_from_mcap
+
+    path = tmp_path / "vehicle.BIN"
+    with sitl_process(["--dataflash", str(path)], speedup=20.0, lockstep=True) as sitl:
+        summary, log = collect(sitl.url, FlightSettings(), 20.0, tmp_path / "collect.mcap", seed=2)
+    assert summary.result == "complete"
+    mcap = samples_from_mcap(log)
+    vehicle = samples_at(path, mcap["t_vehicle_s"])
+    assert len(vehicle["t_vehicle_s"]) == len(mcap["t_vehicle_s"]) > 400
+    for name in ("roll_rad", "pitch_rad", "roll_rate_radps", "vx_mps", "vy_mps"):
+        assert np.sqrt(np.mean((vehicle[name] - mcap[name]) ** 2)) < 0.02, name
+    # a target takes effect on the vehicle when it arrives: after the state it answers (here 0.02-0.03 s,
+    # the telemetry's period and the frame's end); within a control period of it, the log has it
+    for name in ("roll_target_rad", "pitch_target_rad"):
+        size, errors = np.sqrt(np.mean(mcap[name] ** 2)), []
+        for lag_s in (0.0, 0.01, 0.02, 0.03, 0.04):
+            shifted = samples_at(path, mcap["t_vehicle_s"] + lag_s)[name]
+            errors.append(np.sqrt(np.mean((shifted - mcap[name][: len(shifted)]) ** 2)))
+        assert min(errors) < 0.1 * size, (name, errors, size)
