@@ -15,9 +15,11 @@ What the model needs from a hand-flown (or SYSID) flight, at its dt (0.04 s):
   mode's mapping; why not DesRoll itself: a model trained on it would be told its action 0.15 s
   earlier than the companion's target, which is shaped after it is sent.
 - only the parts of the flight where the model applies: armed, in the air (0.3 m above the EKF
-  origin's down), in a mode whose target is a lean angle (STABILIZE, ALT_HOLD, SYSTEMID); each part
-  its own episode. GUIDED is left out: a .BIN does not say whether the companion sent attitude
-  targets (train from the companion's own .mcap or a .tlog for those).
+  origin's down), in a mode whose target is a lean angle (STABILIZE, ALT_HOLD, SYSTEMID), or in
+  GUIDED / GUIDED_NOGPS while attitude targets arrive (ArduCopter logs each SET_ATTITUDE_TARGET it
+  takes as GUIA, before the shaping: there the action is GUIA's roll and pitch, the target in force
+  at the middle of the interval); each part its own episode. GUIDED flown on position targets
+  (takeoff, holds, missions) is left out.
 
 With ArduCopter's default LOG_BITMASK, ANG, RATE and XKF1 are written at 10 Hz: too slow for a
 0.04 s model. `too_slow()` says so in one line, with the LOG_BITMASK that fixes it (bit 0,
@@ -38,6 +40,8 @@ from autopilot.vocabulary import QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
 from logs.samples import make_table
 
 ATTITUDE_TARGET_MODES = frozenset({"STABILIZE", "ALT_HOLD", "SYSTEMID"})
+GUIDED_MODE_NAMES = frozenset({"GUIDED", "GUIDED_NOGPS"})
+GUIDED_TARGET_FRESH_S = 0.25  # GUIDED counts as attitude-target flight while a GUIA is this recent
 ATTITUDE_FAST = 1  # LOG_BITMASK bit 0
 IN_AIR_M = 0.3
 FIELDS = {
@@ -45,6 +49,7 @@ FIELDS = {
     "RATE": ("R", "P"),
     "XKF1": ("VN", "VE", "PN", "PE", "PD"),
     "RCIN": ("C1", "C2"),
+    "GUIA": ("Roll", "Pitch"),  # a GUIDED attitude target as it arrived (deg)
 }
 TYPES = [*FIELDS, "MODE", "ARM", "PARM"]
 
@@ -200,13 +205,31 @@ def _grid(flight: DataflashFlight, dt_s: float, grid_s: np.ndarray | None = None
         x,
         y,
     ]
-    for name in ("DesRoll", "DesPitch"):
+    guided = _guided_targets(flight.series["GUIA"], grid, dt_s) & np.isin(modes, list(GUIDED_MODE_NAMES))
+    guia = flight.series["GUIA"]
+    for name, field_name in (("DesRoll", "Roll"), ("DesPitch", "Pitch")):
         u = shaping_input_rad(ang["t_s"], np.radians(ang[name]), tc)
-        columns.append(_interval_means(ang["t_s"], u, grid, dt_s))
+        action = _interval_means(ang["t_s"], u, grid, dt_s)
+        if guided.any():  # the companion's own target, as logged on arrival
+            latest = np.searchsorted(guia["t_s"], grid + dt_s / 2, side="right") - 1
+            action[guided] = np.radians(guia[field_name][latest[guided]])
+        columns.append(action)
     data = np.column_stack(columns) if len(grid) else np.zeros((0, len(columns)))
-    use = flight.armed_at(grid) & (altitude > IN_AIR_M) & np.isin(modes, list(ATTITUDE_TARGET_MODES))
+    attitude_modes = np.isin(modes, list(ATTITUDE_TARGET_MODES)) | guided
+    use = flight.armed_at(grid) & (altitude > IN_AIR_M) & attitude_modes
     use &= np.all(np.isfinite(data), axis=1)
     return _Grid(grid, data, yaw, altitude, modes, use)
+
+
+def _guided_targets(guia: dict[str, np.ndarray], grid: np.ndarray, dt_s: float) -> np.ndarray:
+    """At each grid point: an attitude target arrived within GUIDED_TARGET_FRESH_S before the
+    interval's middle."""
+    if len(guia["t_s"]) == 0:
+        return np.zeros(len(grid), dtype=bool)
+    latest = np.searchsorted(guia["t_s"], grid + dt_s / 2, side="right") - 1
+    ok = latest >= 0
+    age = np.where(ok, grid + dt_s / 2 - guia["t_s"][np.maximum(latest, 0)], np.inf)
+    return ok & (age <= GUIDED_TARGET_FRESH_S)
 
 
 def _samples(flight: DataflashFlight, dt_s: float) -> tuple[dict[str, np.ndarray], list[tuple[float, float, str]]]:
@@ -284,7 +307,10 @@ def summarize_bin(path: str | Path, dt_s: float = QUAD_DT_S) -> dict:
             summary["samples"] = int(len(table["episode"]))
             summary["episodes"] = [{"start_s": round(a, 2), "end_s": round(b, 2), "mode": m} for a, b, m in spans]
         else:
-            why = "no part of the flight is in the air, armed, in STABILIZE, ALT_HOLD or SYSTEMID"
+            why = (
+                "no part of the flight is in the air, armed, in STABILIZE, ALT_HOLD or SYSTEMID, or in GUIDED with "
+                "attitude targets"
+            )
     if why is not None:
         summary["trainable"] = False
         summary["why_not"] = why

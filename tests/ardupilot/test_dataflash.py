@@ -114,3 +114,40 @@ def test_inspect_train_and_rerun_from_the_command_line(stick_log, tmp_path):
     assert model.is_file() and "expected sign at 100.0%" in trained.stdout, trained.stdout
     rrd = tmp_path / "sticks.rrd"
     assert export_rerun(path, rrd) > 1000 and rrd.stat().st_size > 10_000
+
+
+def test_a_companion_flight_on_the_firmware_logs_its_targets_and_the_shaping_inverse_recovers_them(
+    arducopter_binary, tmp_path
+):
+    """The companion's excitation flight on the firmware (over our physics, in lockstep): the .BIN's
+    GUIDED part with attitude targets is used, its actions are the companion's own (GUIA), its states
+    the MCAP's; and the shaping's inverse, from ANG alone, recovers those targets (the check of the
+    action a hand-flown log gets, here against the real targets)."""
+    from autopilot.companion.flight import collect
+    from autopilot.companion.settings import FlightSettings
+    from logs.dataflash import _interval_means, read_flight, samples_at, shaping_input_rad
+    from logs.training_source import samples_from_mcap
+
+    path = tmp_path / "guided.BIN"
+    process = dict(physics="jsbsim", lockstep=True, speedup=20.0, params={"LOG_BITMASK": FAST_LOG_BITMASK})
+    with arducopter_process(instance=17, log_path=tmp_path / "arducopter.log", **process) as ac:
+        summary, log = collect(ac.url, FlightSettings(), 20.0, tmp_path / "collect.mcap", seed=4)
+        shutil.copy(sorted((ac.workdir / "logs").glob("*.BIN"))[-1], path)
+    assert summary.result == "complete"
+    parts = summarize_bin(path)["episodes"]
+    assert [p["mode"] for p in parts] == ["GUIDED"] and parts[0]["end_s"] - parts[0]["start_s"] >= 19.0
+    mcap = samples_from_mcap(log)
+    vehicle = samples_at(path, mcap["t_vehicle_s"])
+    n = len(vehicle["t_vehicle_s"])
+    for name in ("roll_rad", "pitch_rad", "vx_mps", "vy_mps"):
+        assert np.sqrt(np.mean((vehicle[name] - mcap[name][:n]) ** 2)) < 0.02, name
+    flight = read_flight(path)
+    ang, guia = flight.series["ANG"], flight.series["GUIA"]
+    t = guia["t_s"][5:-5]
+    for des, field in (("DesRoll", "Roll"), ("DesPitch", "Pitch")):
+        target = np.radians(guia[field][5:-5])
+        size = np.sqrt(np.mean(target**2))
+        recovered = _interval_means(ang["t_s"], shaping_input_rad(ang["t_s"], np.radians(ang[des]), 0.15), t, 0.04)
+        shaped = _interval_means(ang["t_s"], np.radians(ang[des]), t, 0.04)
+        assert np.sqrt(np.mean((recovered - target) ** 2)) < 0.15 * size
+        assert np.sqrt(np.mean((shaped - target) ** 2)) > 0.4 * size  # the shaped target is not the input
