@@ -10,7 +10,7 @@ from pathlib import Path
 
 from autopilot.companion.model_check import check_model
 from autopilot.learning.dataset import EPISODE_COLUMN, check_table, concat_tables, load_table, transitions
-from autopilot.learning.dynamics import DynamicsLayout, DynamicsModel, train_dynamics
+from autopilot.learning.dynamics import DynamicsLayout, DynamicsModel, mean_only, train_dynamics
 from autopilot.learning.fitc import FitcSettings
 from autopilot.learning.model_file import save_model
 from autopilot.learning.presets import TRAINING_DEFAULTS, quadrotor_layout
@@ -54,9 +54,11 @@ def train_and_check(
     holdout: float = 0.2,
     progress=None,
     restart_progress=None,
+    gp_off: bool = False,
 ) -> tuple[DynamicsModel, dict]:
     """Train on the first 1 - `holdout` of the rows, run the model check (held-out error on the
-    rest) and return the model carrying its check report, and the held-out (states, actions)."""
+    rest) and return the model carrying its check report, and the held-out (states, actions).
+    `gp_off`: the model checked and returned is the trained one's linear mean alone (`mean_only`)."""
     if not 0.0 <= holdout < 1.0:
         raise ValueError(f"the held-out fraction must be in [0, 1), got {holdout}")
     n_rows = len(table[EPISODE_COLUMN])
@@ -65,6 +67,8 @@ def train_and_check(
     held_part = {k: v[cut:] for k, v in table.items()}
     X, A, Xn = transitions(train_part, layout)
     model = train_dynamics(layout, X, A, Xn, settings, progress=progress, restart_progress=restart_progress)
+    if gp_off:
+        model = mean_only(model)
     held = split_episodes(held_part, layout.state_names, layout.action_names) if n_rows - cut >= 2 else ([], [])
     report = check_model(model, X, A, *held)
     report["training"] = {"objective": settings.objective, "prior_mean": settings.prior_mean, "transitions": len(X)}

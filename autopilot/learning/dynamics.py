@@ -14,6 +14,7 @@ This is the seam with the planner: `linearize(X, A)` and `std(X, A)` over a whol
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -271,3 +272,13 @@ def train_dynamics(
         hook = None if restart_progress is None else (lambda k, n, nlml, s=r.state: restart_progress(s, k, n, nlml))
         gps.append(fit_fitc(Z[:, cols], rate, settings, hook))
     return DynamicsModel(layout, tuple(gps), Z.min(0), Z.max(0))
+
+
+def mean_only(model: DynamicsModel) -> DynamicsModel:
+    """The model with its GPs switched off: each learned rate is its linear prior mean alone (the
+    least-squares plane), the variance kept (ValueError for a GP with the zero prior mean: nothing
+    would be left). To see what the GP adds over its own mean."""
+    if any(gp.linear_weights is None for gp in model.gps):
+        raise ValueError("a GP with the zero prior mean has no mean to keep (train with the linear prior mean)")
+    gps = tuple(dataclasses.replace(gp, mean_weights=np.zeros_like(gp.mean_weights)) for gp in model.gps)
+    return dataclasses.replace(model, gps=gps, check=None)

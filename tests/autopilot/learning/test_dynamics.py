@@ -83,3 +83,34 @@ def test_quadrotor_layout_is_consistent():
     layout = quadrotor_layout()
     assert layout.p == 8 and layout.q == 2
     assert DynamicsLayout.from_dict(layout.to_dict()) == layout
+
+
+def test_the_gp_switched_off_leaves_the_least_squares_plane_of_its_prior_mean():
+    """`mean_only`: each rate is the linear prior mean alone, which is least squares on the
+    standardized data (an independent fit with numpy's lstsq)."""
+    from autopilot.learning.dynamics import mean_only
+
+    layout = DynamicsLayout(
+        state_names=("x", "v"),
+        action_names=("u",),
+        dt_s=0.1,
+        learned=(LearnedRate("v", ("v", "u")),),
+        kinematics=(("x", "v"),),
+    )
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(300, 2))
+    A = rng.normal(size=(300, 1))
+    rate = -0.5 * X[:, 1] + 2.0 * A[:, 0] + 0.8 * np.sin(3 * X[:, 1])  # a plane and a curve
+    Xn = X + 0.1 * np.column_stack([X[:, 1], rate])
+    model = train_dynamics(layout, X, A, Xn, FitcSettings(num_restarts=2, seed=0, prior_mean="linear"))
+    plain = mean_only(model)
+    Z = np.column_stack([X[:, 1], A[:, 0]])
+    Zs = (Z - Z.mean(0)) / Z.std(0)
+    ys = (rate - rate.mean()) / rate.std()
+    w, *_ = np.linalg.lstsq(Zs, ys, rcond=None)
+    plane = rate.mean() + rate.std() * Zs @ w
+    assert plain.predict(X, A)[:, 1] == pytest.approx(X[:, 1] + 0.1 * plane, abs=1e-6)
+    curve_error = lambda m: np.sqrt(np.mean((m.predict(X, A)[:, 1] - Xn[:, 1]) ** 2))  # noqa: E731
+    assert curve_error(model) < 0.5 * curve_error(plain)  # the GP adds the curve
+    with pytest.raises(ValueError, match="zero prior mean"):
+        mean_only(train_dynamics(layout, X, A, Xn, FitcSettings(num_restarts=1, seed=0)))

@@ -1,0 +1,136 @@
+"""Does the GP earn its place? For each vehicle, one excitation collection trains three models: the
+default (VFE, the GP on a linear prior mean), the same model with its GP switched off (the linear mean
+alone, `autopilot.learning.dynamics.mean_only`) and the paper's FITC with a zero mean. Each is judged
+on a second collection none of them was trained on (open-loop RMSE after 10 and 25 steps) and flies
+the rectangle with the fence in the 1 m/s box (true speed from SIM_STATE). Vehicles: our SITL and
+ArduCopter SITL over our JSBSim physics, both in lockstep. Prints one JSON object; progress on stderr.
+
+    python scripts/gp_vs_mean.py --vehicles sitl,arducopter-jsbsim --collect 300
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from autopilot.companion.flight import collect, fly  # noqa: E402
+from autopilot.companion.missions import Fence, Mission  # noqa: E402
+from autopilot.companion.model_check import refusal  # noqa: E402
+from autopilot.companion.settings import FlightSettings  # noqa: E402
+from autopilot.companion.training import load_training_table, settings_for, train_and_check  # noqa: E402
+from autopilot.experiments.ardupilot import FENCE_BOX_M  # noqa: E402
+from autopilot.experiments.pipeline import RECTANGLE  # noqa: E402
+from autopilot.learning.presets import quadrotor_layout  # noqa: E402
+from autopilot.learning.validation import multistep_rmse, split_episodes  # noqa: E402
+from logs.metrics import flight_metrics  # noqa: E402
+from sim.ardupilot import arducopter_process, find_arducopter  # noqa: E402
+from sim.process import sitl_process  # noqa: E402
+
+VARIANTS = {
+    "gp": dict(gp_off=False, overrides={}),
+    "mean_only": dict(gp_off=True, overrides={}),
+    "fitc_zero_mean": dict(gp_off=False, overrides={"objective": "fitc", "prior_mean": "zero"}),
+}
+FLIGHT_KEYS = (
+    "waypoints_reached",
+    "max_speed_mps",
+    "fence_breach_m",
+    "leg_time_ratio_max",
+    "max_overshoot_m",
+    "fallbacks",
+    "cycles",
+    "cycle_ms_median",
+)
+
+
+class Vehicles:
+    """A fresh vehicle per flight, each in lockstep (ArduCopter instances counted up from `instance`)."""
+
+    def __init__(self, instance: int, out: Path) -> None:
+        self.instance, self.out = instance, out
+
+    @contextlib.contextmanager
+    def start(self, kind: str, name: str):
+        if kind == "sitl":
+            with sitl_process(speedup=20.0, lockstep=True, log_path=self.out / f"{name}.sitl.log") as s:
+                yield s.url
+        else:
+            self.instance += 1
+            process = dict(physics="jsbsim", lockstep=True, speedup=20.0)
+            with arducopter_process(instance=self.instance, log_path=self.out / f"{name}.ac.log", **process) as ac:
+                yield ac.url
+
+
+def say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def run_vehicle(kind: str, vehicles: Vehicles, out: Path, collect_s: float, seed: int) -> dict:
+    logs = {}
+    for name, duration, s in (("train", collect_s, seed), ("heldout", collect_s / 5, seed + 100)):
+        say(f"{kind}: collecting {duration:.0f} s ({name}, seed {s})")
+        with vehicles.start(kind, f"{kind}_{name}") as url:
+            summary, logs[name] = collect(url, FlightSettings(), duration, out / f"{kind}_{name}.mcap", seed=s)
+        if summary.result != "complete":
+            raise RuntimeError(f"{kind}: the {name} collection ended {summary.result}")
+    table, layout = load_training_table(logs["train"]), quadrotor_layout()
+    held = split_episodes(load_training_table(logs["heldout"]), layout.state_names, layout.action_names)
+    result = {}
+    for variant, how in VARIANTS.items():
+        say(f"{kind}: training {variant}")
+        settings = settings_for("quadrotor", num_restarts=5, seed=seed, **how["overrides"])
+        model, _ = train_and_check(table, layout, settings, gp_off=how["gp_off"])
+        rmse = multistep_rmse(model, *held, horizons=(10, 25))
+        entry = {
+            "check_passed": model.check["passed"],
+            "rmse_heldout": {
+                h: {k: round(v[k], 4) for k in ("roll_rad", "vx_mps", "vy_mps", "x_m")} for h, v in rmse.items()
+            },
+        }
+        if (why := refusal(model)) is not None:
+            entry["flight"] = f"refused: {why}"
+        else:
+            say(f"{kind}: flying the rectangle with {variant}")
+            with vehicles.start(kind, f"{kind}_{variant}") as url:
+                mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
+                summary, log = fly(url, FlightSettings(), model, mission, out / f"{kind}_{variant}.mcap")
+            m = flight_metrics(log)
+            entry["flight"] = {"result": str(summary.result), "truth": m["truth_source"]}
+            entry["flight"].update({k: (round(m[k], 3) if isinstance(m[k], float) else m[k]) for k in FLIGHT_KEYS})
+        result[variant] = entry
+    return result
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--vehicles", default="sitl,arducopter-jsbsim", help="sitl, arducopter-jsbsim (default both)")
+    ap.add_argument("--collect", type=float, default=300.0, help="seconds of the training collection (default 300)")
+    ap.add_argument("--seed", type=int, default=0, help="collection seed (default 0)")
+    ap.add_argument("--instance", type=int, default=60, help="first ArduCopter SITL instance (default 60)")
+    ap.add_argument("--out", type=Path, default=Path("runs/gp_vs_mean"), help="output folder (default runs/gp_vs_mean)")
+    args = ap.parse_args()
+    kinds = [k.strip() for k in args.vehicles.split(",") if k.strip()]
+    if bad := [k for k in kinds if k not in ("sitl", "arducopter-jsbsim")]:
+        print(f"gp_vs_mean: unknown vehicle(s) {', '.join(bad)}", file=sys.stderr)
+        return 2
+    if "arducopter-jsbsim" in kinds and find_arducopter()[0] is None:
+        print(f"gp_vs_mean: {find_arducopter()[1]}", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    vehicles, t0, out = Vehicles(args.instance, args.out), time.monotonic(), {}
+    for kind in kinds:
+        out[kind] = run_vehicle(kind, vehicles, args.out, args.collect, args.seed)
+    out["wall_s"] = round(time.monotonic() - t0, 1)
+    print(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
