@@ -6,6 +6,7 @@ the rectangle with the fence in the 1 m/s box (true speed from SIM_STATE). Vehic
 ArduCopter SITL over our JSBSim physics, both in lockstep. Prints one JSON object; progress on stderr.
 
     python scripts/gp_vs_mean.py --vehicles sitl,arducopter-jsbsim --collect 300
+    python scripts/gp_vs_mean.py --wind 2,0 --gust 0.5     # in our physics' wind, collection and flights
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from autopilot.learning.validation import multistep_rmse, split_episodes  # noqa
 from logs.metrics import flight_metrics  # noqa: E402
 from sim.ardupilot import arducopter_process, find_arducopter  # noqa: E402
 from sim.process import sitl_process  # noqa: E402
+from sim.quadrotor_fdm import WindSettings  # noqa: E402
 
 VARIANTS = {
     "gp": dict(gp_off=False, overrides={}),
@@ -53,17 +55,19 @@ FLIGHT_KEYS = (
 class Vehicles:
     """A fresh vehicle per flight, each in lockstep (ArduCopter instances counted up from `instance`)."""
 
-    def __init__(self, instance: int, out: Path) -> None:
-        self.instance, self.out = instance, out
+    def __init__(self, instance: int, out: Path, wind: WindSettings) -> None:
+        self.instance, self.out, self.wind = instance, out, wind
 
     @contextlib.contextmanager
     def start(self, kind: str, name: str):
         if kind == "sitl":
-            with sitl_process(speedup=20.0, lockstep=True, log_path=self.out / f"{name}.sitl.log") as s:
+            w = self.wind
+            args = ["--wind", f"{w.north_mps},{w.east_mps}", "--gust", str(w.gust_std_mps)]
+            with sitl_process(args, speedup=20.0, lockstep=True, log_path=self.out / f"{name}.sitl.log") as s:
                 yield s.url
         else:
             self.instance += 1
-            process = dict(physics="jsbsim", lockstep=True, speedup=20.0)
+            process = dict(physics="jsbsim", lockstep=True, speedup=20.0, wind=self.wind)
             with arducopter_process(instance=self.instance, log_path=self.out / f"{name}.ac.log", **process) as ac:
                 yield ac.url
 
@@ -114,6 +118,8 @@ def main() -> int:
     ap.add_argument("--collect", type=float, default=300.0, help="seconds of the training collection (default 300)")
     ap.add_argument("--seed", type=int, default=0, help="collection seed (default 0)")
     ap.add_argument("--instance", type=int, default=60, help="first ArduCopter SITL instance (default 60)")
+    ap.add_argument("--wind", default="0,0", metavar="N,E", help="steady wind towards north, east, m/s (default 0,0)")
+    ap.add_argument("--gust", type=float, default=0.0, help="gusts' standard deviation, m/s (default 0)")
     ap.add_argument("--out", type=Path, default=Path("runs/gp_vs_mean"), help="output folder (default runs/gp_vs_mean)")
     args = ap.parse_args()
     kinds = [k.strip() for k in args.vehicles.split(",") if k.strip()]
@@ -123,8 +129,18 @@ def main() -> int:
     if "arducopter-jsbsim" in kinds and find_arducopter()[0] is None:
         print(f"gp_vs_mean: {find_arducopter()[1]}", file=sys.stderr)
         return 2
+    try:
+        north, east = (float(v) for v in args.wind.split(","))
+    except ValueError:
+        print(f"gp_vs_mean: --wind takes N,E in m/s, not {args.wind!r}", file=sys.stderr)
+        return 2
+    wind = WindSettings(north_mps=north, east_mps=east, gust_std_mps=args.gust)
     args.out.mkdir(parents=True, exist_ok=True)
-    vehicles, t0, out = Vehicles(args.instance, args.out), time.monotonic(), {}
+    vehicles, t0, out = (
+        Vehicles(args.instance, args.out, wind),
+        time.monotonic(),
+        {"wind": args.wind, "gust": args.gust},
+    )
     for kind in kinds:
         out[kind] = run_vehicle(kind, vehicles, args.out, args.collect, args.seed)
     out["wall_s"] = round(time.monotonic() - t0, 1)
