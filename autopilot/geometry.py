@@ -116,3 +116,13 @@ def grown_polygon(vertices_ne, margin_m: float) -> np.ndarray:
         j = (i - 1) % len(V)
         out.append(np.linalg.solve(np.array([normals[j], normals[i]]), np.array([offsets[j], offsets[i]])))
     return np.asarray(out)
+
+
+def limited_speed_mps(vx, vy, shape: str):
+    """The speed a speed limit of this shape bounds: max(|vx|, |vy|) for the "box" (per axis, the
+    paper's), the horizontal speed |(vx, vy)| for the "disk" (numbers or arrays)."""
+    if shape == "disk":
+        return np.hypot(vx, vy)
+    if shape == "box":
+        return np.maximum(np.abs(vx), np.abs(vy))
+    raise ValueError(f"a speed limit is a box or a disk, not {shape!r}")

@@ -125,8 +125,9 @@ def format_summary(s: dict) -> str:
     if f.get("waypoints_total"):
         ratio = f.get("leg_time_ratio_max")
         lines.append(
-            f"mission: {f['waypoints_reached']}/{f['waypoints_total']} waypoints reached; max |vx|, |vy| "
-            f"{number_text(f['max_speed_mps'], '.3f')} m/s ({f['truth_source']}); max overshoot "
+            f"mission: {f['waypoints_reached']}/{f['waypoints_total']} waypoints reached; "
+            + ("max |v| " if f.get("speed_shape") == "disk" else "max |vx|, |vy| ")
+            + f"{number_text(f['max_speed_mps'], '.3f')} m/s ({f['truth_source']}); max overshoot "
             f"{number_text(f.get('max_overshoot_m'), '.3f')} m (past the corner's bisector); max cross-track "
             f"{number_text(f.get('max_cross_track_m'), '.3f')} m; worst leg time / minimum "
             + (
@@ -157,8 +158,9 @@ def format_summary(s: dict) -> str:
             if f["fence_breach_m"] is None
             else f"outside the fence {f['fence_breach_s']:.2f} s, at most {f['fence_breach_m']:.2f} m"
         )
+        limit = "speed limit |v|" if f.get("speed_shape") == "disk" else "velocity box"
         speed = (
-            f"above the velocity box {f.get('speed_excess_s', 0.0):.2f} s, at most "
+            f"above the {limit} {f.get('speed_excess_s', 0.0):.2f} s, at most "
             f"{f.get('speed_excess_mps', 0.0):.3f} m/s (truth), "
             f"{f.get('speed_excess_estimate_mps') or 0.0:.3f} m/s (estimate)"
         )

@@ -10,8 +10,10 @@ HOME_POSITION before the mission starts), in degE7 converted with the equirectan
 `autopilot.geometry`, rotated into the heading frame logged with /state. Without SIM_STATE the
 metrics fall back to the estimated state (/state) and say so (`truth_source`).
 
-- max_speed_mps: the largest |v_x| or |v_y| (heading frame) between the mission start and its end;
-  max_speed_flight_mps the same over the whole log (by SIM_STATE only);
+- max_speed_mps: the largest speed as the mission's limit judges it (its "speed_shape": "box", the
+  largest |v_x| or |v_y| in the heading frame; "disk", the horizontal speed |v|) between the mission
+  start and its end; max_horizontal_speed_mps the largest |v| then, whatever the shape;
+  max_speed_flight_mps the limit's measure over the whole log (by SIM_STATE only);
 - overshoot: for the leg that ends at waypoint i (direction u from the previous waypoint, or from
   where the mission started), the largest (p - w_i) . u after w_i was reached, until the next
   waypoint is reached (or the data ends);
@@ -20,7 +22,7 @@ metrics fall back to the estimated state (/state) and say so (`truth_source`).
 - fence_breach_m / fence_breach_s: the largest distance outside the companion's fence (the /mission
   "fence" event) and the time spent outside it, from the fence's announcement to the end of the
   log (0 when inside throughout; None without a fence);
-- speed_excess_mps / speed_excess_s: the largest |v_x| or |v_y| above the mission's velocity box and
+- speed_excess_mps / speed_excess_s: the largest speed (the limit's measure) above the mission's limit and
   the time spent above it (truth), speed_excess_estimate_mps the same by the estimate (/state);
 - safety_trips: the safety monitor's interventions (/mission safety_trip events);
 - vehicle_fence_gap_s: when the companion armed the autopilot's fence (a /mission vehicle_fence
@@ -38,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.geometry import GRAVITY_MPS2, distance_outside_polygon, local_ne_e7
+from autopilot.geometry import GRAVITY_MPS2, distance_outside_polygon, limited_speed_mps, local_ne_e7
 from autopilot.link import mavlink
 from autopilot.outcomes import PlanStatus
 from autopilot.plausibility import Track, kinematic_jump
@@ -106,6 +108,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     truth_t, truth_ne, truth_v = [], [], []
     est_t, est_xy, est_v = [], [], []
     mission, mission_t0, mission_t1, reached = None, None, None, []
+    limits: dict = {}  # the mission's speed limit and its shape, tilt limit
     fence, fence_t0 = None, None
     safety_trips = []
     compute_ms, statuses = [], {}
@@ -197,6 +200,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
             relaxations=int(statuses.get(PlanStatus.RELAXED, 0)),
             fallbacks=int(statuses.get(PlanStatus.FALLBACK, 0)),
         )
+    shape = str(limits.get("speed_shape", "box"))  # older logs: the paper's box
     c, s = math.cos(heading), math.sin(heading)
     if truth_t:
         t = np.asarray(truth_t)
@@ -204,7 +208,8 @@ def flight_metrics(path: str | Path, records=None) -> dict:
         xy = np.stack([c * ne[:, 0] + s * ne[:, 1], -s * ne[:, 0] + c * ne[:, 1]], axis=1)
         vxy = np.stack([c * vne[:, 0] + s * vne[:, 1], -s * vne[:, 0] + c * vne[:, 1]], axis=1)
         out["truth_source"] = "SIM_STATE"
-        out["max_speed_flight_mps"] = float(np.abs(vxy).max())  # every phase: takeoff, mission, holds, landing
+        # every phase: takeoff, mission, holds, landing
+        out["max_speed_flight_mps"] = float(limited_speed_mps(vxy[:, 0], vxy[:, 1], shape).max())
     elif est_t:
         t, xy, vxy = np.asarray(est_t), np.asarray(est_xy), np.asarray(est_v)
         out["truth_source"] = "estimate"
@@ -219,7 +224,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     elif fence is not None:
         out["fence_breach_m"] = out["fence_breach_s"] = None  # the estimate alone cannot judge the fence
     if mission is None:
-        out["max_speed_mps"] = float(np.abs(vxy).max())
+        out["max_speed_mps"] = float(limited_speed_mps(vxy[:, 0], vxy[:, 1], shape).max())
         return out
     wps_ne = np.asarray([w[:2] for w in mission["waypoints"]], dtype=float)
     wps = np.stack([c * wps_ne[:, 0] + s * wps_ne[:, 1], -s * wps_ne[:, 0] + c * wps_ne[:, 1]], axis=1)
@@ -229,16 +234,20 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     during = (t >= t0) & (t <= t_end)
     out["waypoints_total"] = len(wps)
     out["waypoints_reached"] = len({i for i, _ in reached})
-    out["max_speed_mps"] = float(np.abs(vxy[during]).max()) if during.any() else None
+    speeds = limited_speed_mps(vxy[:, 0], vxy[:, 1], shape)
+    out["speed_shape"] = shape
+    out["max_speed_mps"] = float(speeds[during].max()) if during.any() else None
+    out["max_horizontal_speed_mps"] = float(np.hypot(vxy[during, 0], vxy[during, 1]).max()) if during.any() else None
     v_max = float(limits.get("speed_limit_mps", 1.0))
     if during.any():
-        above = np.abs(vxy[during]).max(axis=1) - v_max
+        above = speeds[during] - v_max
         out["speed_excess_mps"] = float(max(0.0, above.max()))
         out["speed_excess_s"] = float(np.sum(above > 0) * np.median(np.diff(t))) if len(t) > 1 else 0.0
     if est_t:
-        te, ve = np.asarray(est_t), np.abs(np.asarray(est_v))
+        te, ve = np.asarray(est_t), np.asarray(est_v)
         sel = (te >= t0) & (te <= t_end)
-        out["speed_excess_estimate_mps"] = float(max(0.0, ve[sel].max() - v_max)) if sel.any() else None
+        judged = limited_speed_mps(ve[:, 0], ve[:, 1], shape)
+        out["speed_excess_estimate_mps"] = float(max(0.0, judged[sel].max() - v_max)) if sel.any() else None
         out["command_ripple_rad"], out["constant_speed_windows"] = command_ripple(
             np.asarray(cmd_t), np.asarray(cmd).reshape(-1, 2), te, np.asarray(est_v), t0, t_end
         )

@@ -93,6 +93,13 @@ def add_parser(sub) -> list[str]:
     )
     f.add_argument("--waypoint", action="append", default=[], metavar="N,E[,D]", help="a waypoint (repeatable)")
     f.add_argument(
+        "--speed-shape",
+        choices=("box", "disk"),
+        default="box",
+        help="the 1 m/s speed limit: box, |vx| and |vy| each in the held heading's frame (the paper's; up to "
+        "1.41 m/s along a diagonal), or disk, the horizontal speed |v| in every direction (default box)",
+    )
+    f.add_argument(
         "--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence; default none)"
     )
     f.add_argument(
@@ -172,7 +179,13 @@ def settings_from_args(args):
         raise ValueError(f"--gcs-sysid takes system ids 1-255, comma separated, got {args.gcs_sysid!r}") from None
     if not sysids or not all(1 <= v <= 255 for v in sysids):
         raise ValueError(f"--gcs-sysid takes system ids 1-255, got {args.gcs_sysid!r}")
-    return FlightSettings(altitude_m=args.altitude, heading_deg=args.heading, mode=args.mode, gcs_sysids=sysids)
+    return FlightSettings(
+        altitude_m=args.altitude,
+        heading_deg=args.heading,
+        mode=args.mode,
+        gcs_sysids=sysids,
+        speed_shape=getattr(args, "speed_shape", "box"),  # `fly` has it, `collect` does not
+    )
 
 
 def run(args) -> int:

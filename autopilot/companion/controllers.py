@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from autopilot.companion.estimate import QuadState
 from autopilot.companion.missions import Waypoint
 from autopilot.control.disturbance import DisturbanceEstimator, UncertaintyMargins, uncertainty_margins
-from autopilot.control.presets import waypoint_objective
+from autopilot.control.presets import speed_limit_of, waypoint_objective
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import to_heading_frame
 from autopilot.outcomes import AtEnd, FlightResult, PlanStatus
@@ -225,7 +225,8 @@ class WaypointController:
                     "waypoints": [[w.north_m, w.east_m, w.down_m] for w in self.waypoints],
                     "waypoint_index": 0,
                     "heading_rad": self.heading_rad,
-                    "speed_limit_mps": float(self.problem.state_upper[VELOCITY][0]),
+                    "speed_limit_mps": speed_limit_of(self.problem)[0],
+                    "speed_shape": speed_limit_of(self.problem)[1],
                     "tilt_limit_rad": float(self.problem.action_upper[ROLL_TARGET]),
                     "north_m": self.waypoints[0].north_m,
                     "east_m": self.waypoints[0].east_m,

@@ -26,8 +26,8 @@ from autopilot.companion.monitor import MonitorLimits, SafetyMonitor
 from autopilot.companion.planning import planner_for
 from autopilot.companion.session import run_flight
 from autopilot.companion.settings import FlightSettings, FlightSummary
+from autopilot.control.presets import speed_limit_of
 from autopilot.learning.dynamics import DynamicsModel
-from autopilot.vocabulary import VX
 
 log = logging.getLogger(__name__)
 
@@ -99,7 +99,7 @@ def excitation_pilot(duration_s, settings: FlightSettings, seed: int, progress, 
 
 def mpc_controller(model, settings: FlightSettings, wrap, heading_rad: float, mission: Mission) -> Controller:
     """The learned-GP MPC over the mission's waypoints, planning inside its fence."""
-    planner = planner_for(model, heading_rad, mission.fence)
+    planner = planner_for(model, heading_rad, mission.fence, speed_shape=settings.speed_shape)
     waypoints = list(mission.waypoints)
     budget_s = settings.planning_budget_s
     return wrap(
@@ -152,5 +152,6 @@ def warn_if_slow(median_s: float, p99_s: float, period_s: float) -> None:
 
 def mpc_monitor(model, controller: WaypointController, mission: Mission) -> SafetyMonitor:
     """The runtime monitor: judges the measured state, not the model (autopilot.companion.monitor)."""
-    limits = MonitorLimits(speed_limit_mps=float(controller.problem.state_upper[VX]))
+    speed_limit_mps, speed_shape = speed_limit_of(controller.problem)
+    limits = MonitorLimits(speed_limit_mps=speed_limit_mps, speed_shape=speed_shape)
     return SafetyMonitor(controller.heading_rad, mission.fence, model.data_min, model.data_max, limits)

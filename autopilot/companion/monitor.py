@@ -3,7 +3,7 @@
 Every control cycle `SafetyMonitor.observe(state, info)` looks at the measured state (the estimate
 from ATTITUDE and LOCAL_POSITION_NED) and the planner's status, and trips on any of:
 
-- overspeed: |vx| or |vy| (heading frame) above the velocity box by more than `speed_margin_mps`
+- overspeed: |vx| or |vy| (heading frame; |v| for a "disk" limit) above the limit by more than `speed_margin_mps`
   for `speed_cycles` cycles in a row, or above the box by `trend_margin_mps` while the measured
   tilt accelerates it further out by more than `trend_accel_mps2` (thrust tilted by theta
   accelerates g tan(theta): pitch up -x, roll right +y; physics, not the model);
@@ -54,7 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.companion.missions import Fence
-from autopilot.geometry import GRAVITY_MPS2, from_heading_frame
+from autopilot.geometry import GRAVITY_MPS2, from_heading_frame, limited_speed_mps
 from autopilot.outcomes import PlanStatus, SafetyAction
 from autopilot.vehicle.telemetry import EstimatorStatus, GpsFix
 from autopilot.vocabulary import PITCH, QUAD_STATES, ROLL, TILT, VELOCITY, VX, VY, X, Y
@@ -63,6 +63,7 @@ from autopilot.vocabulary import PITCH, QUAD_STATES, ROLL, TILT, VELOCITY, VX, V
 @dataclass(frozen=True)
 class MonitorLimits:
     speed_limit_mps: float = 1.0  # the velocity box
+    speed_shape: str = "box"  # "box": |vx|, |vy| in the heading frame; "disk": the horizontal speed |v|
     speed_margin_mps: float = 0.15  # tolerated above the box (measurement noise, a gust)
     speed_cycles: int = 2  # consecutive cycles above it that trip
     trend_margin_mps: float = 0.05  # above the box by this much and still accelerating outwards: trip
@@ -207,13 +208,17 @@ class SafetyMonitor:
         if not np.all(np.isfinite(x)):  # the estimator refuses these; never judge a broken number fine
             return ["the state estimate is not finite"]
         reasons = []
-        speed = max(abs(x[VX]), abs(x[VY]))
+        speed = float(limited_speed_mps(x[VX], x[VY], lim.speed_shape))
         s["speed"] = s["speed"] + 1 if speed > lim.speed_limit_mps + lim.speed_margin_mps else 0
         accel = GRAVITY_MPS2 * np.array([-math.tan(x[PITCH]), math.tan(x[ROLL])])  # heading frame, from the tilt
-        outwards = max(a * math.copysign(1.0, v) for a, v in zip(accel, x[VELOCITY]) if abs(v) == speed)
+        if lim.speed_shape == "disk":  # along the velocity
+            outwards = float(accel @ x[VELOCITY]) / speed if speed > 0 else 0.0
+        else:
+            outwards = max(a * math.copysign(1.0, v) for a, v in zip(accel, x[VELOCITY]) if abs(v) == speed)
         trend = speed > lim.speed_limit_mps + lim.trend_margin_mps and outwards > lim.trend_accel_mps2
         if s["speed"] >= lim.speed_cycles or trend:
-            reasons.append(f"speed {speed:.2f} m/s above the {lim.speed_limit_mps:g} m/s box")
+            what = "speed limit" if lim.speed_shape == "disk" else "box"
+            reasons.append(f"speed {speed:.2f} m/s above the {lim.speed_limit_mps:g} m/s {what}")
         if self.fence is not None:
             n, e = from_heading_frame(x[X], x[Y], self.heading_rad)
             vn, ve = from_heading_frame(x[VX], x[VY], self.heading_rad)

@@ -17,8 +17,10 @@ def planner_for(
     speed_limit_mps: float = 1.0,
     speed_margin_mps: float = 0.08,
     fence_margin_m: float = 0.1,
+    speed_shape: str = "box",
 ):
-    """The SQP planner on the learned model: the velocity box, angle, rate and action limits within
+    """The SQP planner on the learned model: the speed limit (`speed_shape` "box": |vx|, |vy| in the
+    heading frame, the paper's; "disk": the horizontal speed), angle, rate and action limits within
     the region the training data covered, and the fence as linear constraints in the heading frame."""
     lo, hi = model.data_min, model.data_max  # over [states, actions]
     sym = lambda i: float(min(-lo[i], hi[i]))  # noqa: E731  (largest symmetric range the data covers)
@@ -38,5 +40,6 @@ def planner_for(
         rate_limit_radps=rate,
         action_limit_rad=action,
         position_rows=rows,
+        speed_shape=speed_shape,
     )
     return SqpPlanner(problem, model)

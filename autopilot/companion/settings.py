@@ -16,6 +16,8 @@ class FlightSettings:
     """How the companion flies; every field can come from the CLI or a TOML file."""
 
     altitude_m: float = 2.0  # flight altitude above home (a waypoint's D overrides it)
+    # the 1 m/s speed limit: "box" |vx|, |vy| in the held heading's frame (the paper's), "disk" |v|
+    speed_shape: str = "box"
     heading_deg: float | None = None  # held heading, deg from north; None: the vehicle's heading at start
     control_rate_hz: float = 1.0 / QUAD_DT_S  # control cycles per second of vehicle time (the paper's 0.04 s)
     telemetry_rate_hz: float = 50.0  # ATTITUDE and LOCAL_POSITION_NED rates asked for
@@ -41,6 +43,8 @@ class FlightSettings:
             raise ValueError(f"mode must be GUIDED or GUIDED_NOGPS, got {self.mode!r}")
         if not (1 <= self.control_rate_hz <= 100 and self.telemetry_rate_hz >= self.control_rate_hz):
             raise ValueError("control rate must be 1..100 Hz and telemetry at least as fast")
+        if self.speed_shape not in ("box", "disk"):
+            raise ValueError(f"the speed limit's shape is box or disk, not {self.speed_shape!r}")
         if self.heading_deg is not None and not math.isfinite(self.heading_deg):
             raise ValueError("heading must be a finite number of degrees")
         if not 0 < self.planning_budget_s <= self.period_s:

@@ -17,6 +17,14 @@ from autopilot.vocabulary import (
 )
 
 INF = np.inf
+SPEED_SHAPES = ("box", "disk")  # |vx|, |vy| <= v in the heading frame (the paper's), or |v| <= v
+
+
+def speed_limit_of(problem: PlannerProblem) -> tuple[float, str]:
+    """(the speed limit in m/s, its shape) of a quadrotor problem."""
+    if problem.speed_cone is not None:
+        return float(problem.speed_cone_limit), "disk"
+    return float(problem.state_upper[QUAD_STATES.index("vx_mps")]), "box"
 
 
 def cartpole_problem(horizon: int = 100, x_limit_m: float = 2.4, theta_limit_deg: float = 12.0) -> PlannerProblem:
@@ -51,8 +59,11 @@ def quadrotor_problem(
     speed_margin_mps: float = 0.005,
     action_limit_rad: float | None = None,
     position_rows: tuple[NDArray, NDArray] | None = None,
+    speed_shape: str = "box",
 ) -> PlannerProblem:
     """The paper's indoor box |vx|, |vy| <= 1 m/s, plus limits on angles, rates and attitude targets.
+    `speed_shape` "disk": the horizontal speed |(vx, vy)| <= `speed_limit_mps` instead, a second-order
+    cone (the same in every direction, where the box allows sqrt 2 times it along a diagonal).
 
     The velocity bounds are tightened at every stage by `speed_margin_mps` (the paper's margin of
     error for model and observation error) and twice that at the terminal stage.
@@ -60,7 +71,11 @@ def quadrotor_problem(
     training data covered; `position_rows` = (P [r, 2], c [r]) adds the linear constraints
     P @ [x_m, y_m] <= c on every stage (a geofence in the heading frame).
     """
+    if speed_shape not in SPEED_SHAPES:
+        raise ValueError(f"speed_shape is one of {SPEED_SHAPES}, not {speed_shape!r}")
     v, a, r = speed_limit_mps, tilt_limit_rad, rate_limit_radps
+    disk = speed_shape == "disk"
+    vb = INF if disk else v  # the disk bounds the norm, not each axis
     u = a if action_limit_rad is None else min(a, action_limit_rad)
     G_x = g = None
     if position_rows is not None:
@@ -73,14 +88,16 @@ def quadrotor_problem(
         QUAD_ACTIONS,
         horizon=horizon,
         dt_s=QUAD_DT_S,
-        state_lower=[-a, -a, -r, -r, -v, -v, -INF, -INF],
-        state_upper=[a, a, r, r, v, v, INF, INF],
+        state_lower=[-a, -a, -r, -r, -vb, -vb, -INF, -INF],
+        state_upper=[a, a, r, r, vb, vb, INF, INF],
         action_lower=[-u, -u],
         action_upper=[u, u],
         stage_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0],
         terminal_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0],
         G_x=G_x,
         g=g,
+        speed_cone=("vx_mps", "vy_mps") if disk else None,
+        speed_cone_limit=v if disk else INF,
     )
 
 

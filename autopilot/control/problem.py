@@ -8,7 +8,9 @@ x_{t+1} = f(x_t, a_t) is the model. The utility of eq. (1) is quadratic,
 with diagonal weights (W_T at the terminal stage) and a_{-1} the action applied last cycle.
 Hard constraints (the g <= 0 and h = 0 of eq. 1): per-stage box bounds on states (x_1 .. x_T)
 and actions (a_0 .. a_{T-1}), general rows G_x x_t + G_a a_t + g <= 0 and H_x x_t + H_a a_t + h = 0
-for t = 0 .. T-1, and terminal state bounds tightened by `terminal_margin`.
+for t = 0 .. T-1, terminal state bounds tightened by `terminal_margin`, and optionally a norm bound
+|(x_i, x_j)| <= limit on two states at every stage (`speed_cone`: a horizontal speed, a
+second-order cone), tightened by the margins of its first state.
 """
 
 from __future__ import annotations
@@ -55,6 +57,8 @@ class PlannerProblem(StateActionNames):
     H_x: NDArray | None = None  # [e, p] general equalities H_x x + H_a a + h = 0
     H_a: NDArray | None = None  # [e, q]
     h: NDArray | None = None  # [e]
+    speed_cone: tuple[str, str] | None = None  # two states whose Euclidean norm is bounded on x_1..x_T
+    speed_cone_limit: float = np.inf  # that bound (tightened by the stage and terminal margins of the first)
 
     def __post_init__(self) -> None:
         p, q = len(self.state_names), len(self.action_names)
@@ -71,6 +75,11 @@ class PlannerProblem(StateActionNames):
         set_("stage_margin", _vec(self.stage_margin, p, "stage_margin", 0.0))
         if np.any(self.terminal_margin < 0) or np.any(self.stage_margin < 0):
             raise ValueError("margins must be >= 0")
+        if self.speed_cone is not None:
+            if len(self.speed_cone) != 2 or any(n not in self.state_names for n in self.speed_cone):
+                raise ValueError(f"speed_cone names two of the states {self.state_names}, got {self.speed_cone}")
+            if not (np.isfinite(self.speed_cone_limit) and self.cone_limit_at(self.horizon) > 0):
+                raise ValueError(f"speed_cone_limit must be finite and above its margins, got {self.speed_cone_limit}")
         lo_T, hi_T = self.bounds_at(self.horizon)
         if np.any(self.state_lower > self.state_upper) or np.any(lo_T > hi_T):
             raise ValueError("state bounds (after tightening) are empty")
@@ -92,10 +101,27 @@ class PlannerProblem(StateActionNames):
         m = self.stage_margin + (self.terminal_margin if t == self.horizon else 0.0)
         return self.state_lower + m, self.state_upper - m
 
+    @property
+    def cone_indices(self) -> tuple[int, int] | None:
+        """The indices of the speed cone's two states (None: no cone)."""
+        return None if self.speed_cone is None else tuple(self.state_names.index(n) for n in self.speed_cone)
+
+    def cone_limit_at(self, t: int) -> float:
+        """The cone's bound on x_t, tightened as a bound of its first state is."""
+        i = self.state_names.index(self.speed_cone[0])
+        return float(
+            self.speed_cone_limit - self.stage_margin[i] - (self.terminal_margin[i] if t == self.horizon else 0)
+        )
+
     def state_violation(self, X: NDArray) -> NDArray:
-        """Largest violation [len(X)] of the untightened state bounds by each row of X [n, p] (0 inside)."""
+        """Largest violation [len(X)] of the untightened state bounds (and the cone) by each row of X
+        [n, p] (0 inside)."""
         over = np.maximum(X - self.state_upper, self.state_lower - X)
-        return np.maximum(np.nan_to_num(over, nan=np.inf, neginf=0.0).max(axis=1), 0.0)
+        worst = np.nan_to_num(over, nan=np.inf, neginf=0.0).max(axis=1)
+        if self.speed_cone is not None:
+            i, j = self.cone_indices
+            worst = np.maximum(worst, np.nan_to_num(np.hypot(X[:, i], X[:, j]) - self.speed_cone_limit, nan=np.inf))
+        return np.maximum(worst, 0.0)
 
 
 WEIGHT_FIELDS = ("state_weights", "terminal_weights", "action_weights", "rate_weights")

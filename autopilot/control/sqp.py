@@ -306,8 +306,11 @@ class SqpPlanner:
         tol = self.settings.feasibility_tol
         lb, ub = self.qp.lb_T, self.qp.ub_T  # this cycle's bounds (with any extra margins)
         x = f[0] + d
+        cone = self.qp.cone
         for t in range(1, self.block + 1):
             if np.any(x > ub[t - 1] + tol) or np.any(x < lb[t - 1] - tol):
+                return True
+            if cone is not None and np.hypot(x[cone[0]], x[cone[1]]) > self.qp.cone_limit_T[t - 1] + tol:
                 return True
             if t < self.block:
                 x = f[t] + d + Fx[t] @ (x - X[t])

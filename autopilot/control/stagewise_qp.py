@@ -11,6 +11,10 @@ A z + s = b, s in {0}^(eq) x R+^(ineq). Rows:
   (`set_margins` tightens the state and general rows per stage: only b changes, not the pattern)
   actions    +-da_t <= (ub - abar_t) or (abar_t - lb)
 
+  cone       (limit_t + sigma_t, xbar_t[i] + dx_t[i], xbar_t[j] + dx_t[j]) in the second-order cone
+             (t = 1..T, only with the problem's `speed_cone`: |(x_i, x_j)| <= limit_t; after every
+             other row, as Clarabel orders its cones)
+
 Relaxation (the paper's, 5 % of the horizon at a time from the first stages) makes the state
 and general rows of stages 1..k soft: each (stage, state) and (stage, general row) has a slack
 sigma >= 0 with an exact L1 penalty, x <= ub + sigma, -x <= -lb + sigma, costing
@@ -152,14 +156,27 @@ class StagewiseQp:
         slack_of_row[np.flatnonzero(soft_state)] = state_slack
         n_state_rows = len(self.state_row_stage)
         slack_of_row[n_state_rows + gen_soft] = n_state_slack + np.arange(len(gen_soft))
-        ns = n_state_slack + len(gen_soft)
+        ns_rows = n_state_slack + len(gen_soft)
+        self.cone = pr.cone_indices
+        cone_soft = np.arange(1, soft_stages + 1) if self.cone is not None else np.zeros(0, int)
+        ns = ns_rows + len(cone_soft)  # then one slack per soft stage of the cone
         slack_rows = np.flatnonzero(slack_of_row >= 0)
         self.slack_row_stage = self.relax_stage[slack_rows]
         self.slack_stage = np.zeros(ns, int)
         self.slack_stage[slack_of_row[slack_rows]] = self.slack_row_stage
+        self.slack_stage[ns_rows:] = cone_soft
         add("slack_in_rows", slack_rows - (nrow - start_state), nx + slack_of_row[slack_rows], 0)
         add("slack_nonneg", np.arange(ns), nx + np.arange(ns), ns)
         self.ns = ns
+        self.n_nonneg_end = nrow  # the cone rows follow
+        self.cone_stage = cone_soft
+        if self.cone is not None:
+            i, j = self.cone
+            r_v = np.concatenate([3 * tt + 1, 3 * tt + 2])
+            add("cone_v", r_v, np.concatenate([xcol(tt + 1, i), xcol(tt + 1, j)]), 0)
+            add("cone_slack", 3 * (cone_soft - 1), nx + ns_rows + np.arange(len(cone_soft)), 3 * T)
+            self._cone_base = np.array([pr.cone_limit_at(t) for t in range(1, T + 1)])
+            self.cone_limit_T = self._cone_base.copy()
         nz = nx + ns
         self.nx, self.nz, self.nrow = nx, nz, nrow
         self.A_pat = CscPattern(np.concatenate(rows), np.concatenate(cols), (nrow, nz))
@@ -175,6 +192,8 @@ class StagewiseQp:
         self._A_vals[self._seg_slices["a_ub"]] = 1.0
         self._A_vals[self._seg_slices["a_lb"]] = -1.0
         self._A_vals[self._seg_slices["slack_nonneg"]] = -1.0
+        if self.cone is not None:
+            self._A_vals[self._seg_slices["cone_v"]] = -1.0  # s = b - A z = xbar + dx
         self._g_x_vals = self._general_values(pr.G_x, pr.G_a, T)
         self._h_x_vals = self._general_values(pr.H_x, pr.H_a, T)
         if "G" in self._seg_slices:
@@ -227,10 +246,14 @@ class StagewiseQp:
         T, p, ng = self.T, self.p, len(self.problem.g)
         if state_margin is None:
             self.lb_T, self.ub_T = self._lb_base.copy(), self._ub_base.copy()
+            if self.cone is not None:
+                self.cone_limit_T = self._cone_base.copy()
         else:
             m = np.asarray(state_margin, dtype=float)
             if m.shape != (T, p) or not np.all(np.isfinite(m)) or np.any(m < 0):
                 raise ValueError(f"state_margin must be [{T}, {p}] finite numbers >= 0")
+            if self.cone is not None:  # never past half the bound
+                self.cone_limit_T = self._cone_base - np.minimum(m[:, list(self.cone)].max(axis=1), self._cone_base / 2)
             half = np.where(np.isfinite(self._ub_base - self._lb_base), (self._ub_base - self._lb_base) / 2, np.inf)
             m = np.minimum(m, half)
             self.lb_T, self.ub_T = self._lb_base + m, self._ub_base - m
@@ -288,6 +311,10 @@ class StagewiseQp:
         al = (A - pr.action_lower)[:, self.al_mask].ravel()
         b[i : i + len(au)] = au
         b[i + len(au) : i + len(au) + len(al)] = al
+        if self.cone is not None:
+            cone_b = b[self.n_nonneg_end :].reshape(T, 3)
+            cone_b[:, 0] = self.cone_limit_T
+            cone_b[:, 1:] = Xs[:, list(self.cone)]
         # relaxation: stages 1..relaxed lose their state and general rows
         self._relax_values()
         # gradient of the cost at the current trajectory
@@ -305,6 +332,8 @@ class StagewiseQp:
         """Stages 1..relaxed get their slacks (coefficient -1); the others' slacks are cut off (0)."""
         on = self.slack_row_stage <= self.relaxed
         self._A_vals[self._seg_slices["slack_in_rows"]] = np.where(on, -1.0, 0.0)
+        if self.cone is not None:
+            self._A_vals[self._seg_slices["cone_slack"]] = np.where(self.cone_stage <= self.relaxed, -1.0, 0.0)
 
     def solve(self, X, A, a_prev, Fx, Fa, f, relaxed: int, time_limit_s: float) -> QpResult:
         """Solve (8) around (X, A) with the first `relaxed` stages relaxed."""
@@ -357,7 +386,9 @@ class StagewiseQp:
         s.tol_gap_abs = s.tol_gap_rel = self.settings.qp_gap_tol
         s.max_iter = self.settings.qp_max_iter
         s.iterative_refinement_enable = self.settings.iterative_refinement
-        cones = [clarabel.ZeroConeT(self.n_eq), clarabel.NonnegativeConeT(self.nrow - self.n_eq)]
+        cones = [clarabel.ZeroConeT(self.n_eq), clarabel.NonnegativeConeT(self.n_nonneg_end - self.n_eq)]
+        if self.cone is not None:
+            cones += [clarabel.SecondOrderConeT(3)] * self.T
         P = self.P_pat.matrix(self._P_vals)
         A = self.A_pat.matrix(self._A_vals)
         self.solver = clarabel.DefaultSolver(P, self._c.copy(), A, self._b.copy(), cones, s)

@@ -128,3 +128,20 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
     summary, log, m = fly_rectangle(trained(), 14, tmp_path, "mavproxy", router=through_mavproxy)
     assert summary.result == "complete"
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+
+
+def test_facing_120_degrees_the_disk_speed_limit_holds_on_the_firmware(arducopter_binary, tmp_path):
+    """The rectangle facing 120 deg with `speed_shape="disk"` over our physics in lockstep: the true
+    horizontal speed (SIM_STATE) within the limit, every waypoint, inside the fence."""
+    model = trained(data=JSBSIM_DATA)
+    with arducopter_process(instance=18, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
+        mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
+        settings = FlightSettings(heading_deg=120.0, speed_shape="disk")
+        summary, log = fly(ac.url, settings, model, mission, tmp_path / "disk.mcap")
+    m = flight_metrics(log)
+    print(m)
+    assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["waypoints_reached"] == 4
+    assert m["max_horizontal_speed_mps"] == m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    assert m["fallbacks"] == 0 and m["leg_time_ratio_max"] <= 1.6
+    text = format_summary(summarize(log))
+    assert "max |v| " in text and "above the speed limit |v|" in text

@@ -40,6 +40,30 @@ def pipeline(tmp_path_factory):
     return run_pipeline(out, collect_s=90.0, restarts=3, seed=1), out
 
 
+def test_facing_120_degrees_a_disk_holds_the_horizontal_speed_the_box_does_not(pipeline, tmp_path):
+    """The rectangle flown facing 120 deg (the rectangle's edges diagonal in the vehicle's axes): with
+    the paper's per-axis box the true horizontal speed passes the limit; with `speed_shape="disk"`
+    (a second-order cone in every QP, the monitor and the metrics judging |v|) it stays within it."""
+    from autopilot.companion.missions import Fence
+    from autopilot.experiments.pipeline import RECTANGLE
+    from autopilot.vocabulary import RECTANGLE_FENCE_M
+
+    r, _ = pipeline
+    model, mission = load_model(r["model"]), Mission(RECTANGLE, Fence.box(*RECTANGLE_FENCE_M))
+    flown = {}
+    for shape in ("box", "disk"):
+        with sitl_process(speedup=20.0, lockstep=True, log_path=tmp_path / f"sitl_{shape}.log") as sitl:
+            settings = FlightSettings(heading_deg=120.0, speed_shape=shape)
+            summary, log = fly(sitl.url, settings, model, mission, tmp_path / f"{shape}.mcap", force=True)
+        flown[shape] = (summary, flight_metrics(log))
+    summary, m = flown["disk"]
+    assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["waypoints_reached"] == 4
+    assert m["max_horizontal_speed_mps"] == m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    assert m["fallbacks"] <= 0.01 * m["cycles"]
+    _, m = flown["box"]
+    assert m["max_speed_mps"] <= 1.05 < 1.1 < m["max_horizontal_speed_mps"]  # inside its box, not the disk
+
+
 def test_pipeline_flies_the_rectangle_inside_the_box(pipeline):
     r, _ = pipeline
     m = r["metrics"]

@@ -191,3 +191,22 @@ def test_estimator_samples_refuse_broken_ratios():
     assert estimator_sample(report(0.2)).position_flags_ok
     for bad in (float("nan"), float("inf"), -0.1, 1e30):
         assert estimator_sample(report(bad)) is None
+
+
+def test_a_disk_speed_limit_judges_the_horizontal_speed_and_the_box_each_axis():
+    diagonal = [state(vx=0.85, vy=0.85)] * 3  # 1.20 m/s along the diagonal, 0.85 on each axis
+    box = SafetyMonitor(0.0, FENCE)
+    assert all(v.action == "fly" for v in run(box, diagonal))
+    disk = SafetyMonitor(0.0, FENCE, limits=MonitorLimits(speed_shape="disk"))
+    verdicts = run(disk, diagonal)
+    assert verdicts[-1].action == "hold" and "1.20 m/s above the 1 m/s speed limit" in verdicts[-1].reason
+
+
+def test_the_limited_speed_is_the_largest_axis_for_the_box_and_the_norm_for_the_disk():
+    from autopilot.geometry import limited_speed_mps
+
+    assert limited_speed_mps(0.6, -0.8, "box") == pytest.approx(0.8)
+    assert limited_speed_mps(0.6, -0.8, "disk") == pytest.approx(1.0)
+    assert limited_speed_mps(np.array([0.3, 1.0]), np.array([0.4, 0.0]), "disk") == pytest.approx([0.5, 1.0])
+    with pytest.raises(ValueError, match="box or a disk"):
+        limited_speed_mps(1.0, 1.0, "circle")

@@ -243,3 +243,66 @@ def test_a_long_lived_planner_keeps_its_budget_despite_clarabels_clock():
         planner.reset()
         statuses.append(planner.plan(np.zeros(2), objective, deadline_s=3 * real_solve_s).status)
     assert statuses.count("optimal") >= 15, statuses
+
+
+def planar_double_integrator(dt=0.1):
+    """States x, y, vx, vy; actions ax, ay."""
+    Ad = np.eye(4)
+    Ad[0, 2] = Ad[1, 3] = dt
+    Bd = np.zeros((4, 2))
+    Bd[0, 0] = Bd[1, 1] = 0.5 * dt**2
+    Bd[2, 0] = Bd[3, 1] = dt
+    return LinearModel(Ad, Bd)
+
+
+def test_a_speed_cone_matches_an_independent_solution_and_holds_the_norm_not_the_box():
+    """|(vx, vy)| <= 0.5 as a second-order cone, towards a diagonal target: the same problem with the
+    norm as a nonlinear constraint, solved by SLSQP, agrees; the per-axis box lets |v| reach 0.5 sqrt 2."""
+    model, T = planar_double_integrator(), 15
+    names, actions = ("x_m", "y_m", "vx_mps", "vy_mps"), ("ax_mps2", "ay_mps2")
+    limits = dict(action_lower=[-2.0, -2.0], action_upper=[2.0, 2.0])
+    cone = PlannerProblem(names, actions, horizon=T, speed_cone=("vx_mps", "vy_mps"), speed_cone_limit=0.5, **limits)
+    box = PlannerProblem(names, actions, horizon=T, state_lower=[-np.inf] * 2 + [-0.5] * 2,
+                         state_upper=[np.inf] * 2 + [0.5] * 2, **limits)  # fmt: skip
+    objective = Objective([2.0, 2.0, 0, 0], [1.0, 1.0, 0, 0], action_weights=[0.01, 0.01], rate_weights=[0.05, 0.05])
+    x0 = np.zeros(4)
+    plan = SqpPlanner(cone, model, TIGHT).plan(x0, objective)
+    speeds = np.hypot(plan.states[1:, 2], plan.states[1:, 3])
+    assert plan.status == "optimal" and speeds.max() <= 0.5 + 1e-6 and speeds.max() > 0.5 - 1e-4  # active
+    boxed = SqpPlanner(box, model, TIGHT).plan(x0, objective)
+    assert np.hypot(boxed.states[1:, 2], boxed.states[1:, 3]).max() > 0.69  # the box's corner, 0.707
+
+    def cost(a):
+        A = a.reshape(T, 2)
+        X = rollout(model, x0, A)
+        dA = np.diff(np.vstack([np.zeros(2), A]), axis=0)
+        return np.sum((X[1:, :2] - 2.0) ** 2) + 0.01 * np.sum(A**2) + 0.05 * np.sum(dA**2)
+
+    def norm_slack(a):
+        X = rollout(model, x0, a.reshape(T, 2))
+        return 0.25 - X[1:, 2] ** 2 - X[1:, 3] ** 2
+
+    ref = minimize(
+        cost,
+        np.zeros(2 * T),
+        method="SLSQP",
+        bounds=[(-2, 2)] * (2 * T),
+        constraints=[{"type": "ineq", "fun": norm_slack}],
+        options={"ftol": 1e-14, "maxiter": 2000},
+    )
+    assert ref.success
+    assert np.max(np.abs(plan.actions.ravel() - ref.x)) < 1e-3
+    assert cost(plan.actions.ravel()) <= ref.fun + 1e-6
+
+
+def test_a_start_outside_the_speed_cone_is_relaxed_and_returns_inside():
+    model, T = planar_double_integrator(), 20
+    names, actions = ("x_m", "y_m", "vx_mps", "vy_mps"), ("ax_mps2", "ay_mps2")
+    problem = PlannerProblem(names, actions, horizon=T, speed_cone=("vx_mps", "vy_mps"), speed_cone_limit=0.5,
+                             action_lower=[-1.0, -1.0], action_upper=[1.0, 1.0])  # fmt: skip
+    plan = SqpPlanner(problem, model).plan(np.array([0, 0, 0.6, 0.6]), Objective(np.zeros(4), [1.0, 1.0, 0, 0]))
+    speeds = np.hypot(plan.states[:, 2], plan.states[:, 3])
+    assert plan.status in ("relaxed", "optimal") and speeds[0] > 0.8
+    assert speeds[-5:].max() <= 0.5 + 1e-4  # back inside once the actions can get it there
+    with pytest.raises(ValueError, match="speed_cone"):
+        PlannerProblem(names, actions, speed_cone=("vx_mps", "vz_mps"), speed_cone_limit=0.5)
