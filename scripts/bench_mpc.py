@@ -236,6 +236,12 @@ def main() -> None:
         help="emulate a computer N times slower: 1/N of the budget, cycle times times N (default 1)",
     )
     ap.add_argument("--only", choices=["all", "companion"], default="all", help="companion: only its quadrotor")
+    ap.add_argument(
+        "--speed-shape",
+        choices=["box", "disk"],
+        default="box",
+        help="the quadrotor's speed limit: the paper's box, or the horizontal speed as a cone (default box)",
+    )
     args = ap.parse_args()
     if not args.cpu_slowdown >= 1.0:
         ap.error("--cpu-slowdown must be >= 1")
@@ -245,7 +251,7 @@ def main() -> None:
 
     result = {"horizon": 100, "num_linearizations": 4, "runs": args.runs, "budget_fraction": args.budget}
     result["cpu_slowdown"] = args.cpu_slowdown
-    cp_problem, quad_problem = cartpole_problem(), quadrotor_problem()
+    cp_problem, quad_problem = cartpole_problem(), quadrotor_problem(speed_shape=args.speed_shape)
     quad_truth = QuadLateralModel(substeps=10)
     if args.only == "companion":
         X, A, Xn = quad_excitation(quad_truth, args.quad_samples, args.seed)
