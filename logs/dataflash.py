@@ -82,7 +82,7 @@ class DataflashFlight:
     def armed_at(self, t_s: np.ndarray) -> np.ndarray:
         """Armed at each time: the ARM records; before the first, the opposite of it (a log opens
         at arming, so its first ARM record is usually the disarm)."""
-        armed = np.full(len(t_s), bool(self.arm and not self.arm[0][1]) or not self.arm)
+        armed = np.full(len(t_s), not self.arm[0][1] if self.arm else True)
         for t, state in self.arm:
             armed[t_s >= t] = state
         return armed
@@ -205,14 +205,13 @@ def _grid(flight: DataflashFlight, dt_s: float, grid_s: np.ndarray | None = None
         x,
         y,
     ]
-    guided = _guided_targets(flight.series["GUIA"], grid, dt_s) & np.isin(modes, list(GUIDED_MODE_NAMES))
     guia = flight.series["GUIA"]
+    latest = np.searchsorted(guia["t_s"], grid + dt_s / 2, side="right") - 1  # the target in force mid-interval
+    guided = _fresh(guia["t_s"], latest, grid + dt_s / 2) & np.isin(modes, list(GUIDED_MODE_NAMES))
     for name, field_name in (("DesRoll", "Roll"), ("DesPitch", "Pitch")):
         u = shaping_input_rad(ang["t_s"], np.radians(ang[name]), tc)
         action = _interval_means(ang["t_s"], u, grid, dt_s)
-        if guided.any():  # the companion's own target, as logged on arrival
-            latest = np.searchsorted(guia["t_s"], grid + dt_s / 2, side="right") - 1
-            action[guided] = np.radians(guia[field_name][latest[guided]])
+        action[guided] = np.radians(guia[field_name][latest[guided]])  # the companion's own, as it arrived
         columns.append(action)
     data = np.column_stack(columns) if len(grid) else np.zeros((0, len(columns)))
     attitude_modes = np.isin(modes, list(ATTITUDE_TARGET_MODES)) | guided
@@ -221,15 +220,13 @@ def _grid(flight: DataflashFlight, dt_s: float, grid_s: np.ndarray | None = None
     return _Grid(grid, data, yaw, altitude, modes, use)
 
 
-def _guided_targets(guia: dict[str, np.ndarray], grid: np.ndarray, dt_s: float) -> np.ndarray:
-    """At each grid point: an attitude target arrived within GUIDED_TARGET_FRESH_S before the
-    interval's middle."""
-    if len(guia["t_s"]) == 0:
-        return np.zeros(len(grid), dtype=bool)
-    latest = np.searchsorted(guia["t_s"], grid + dt_s / 2, side="right") - 1
+def _fresh(arrived_s: np.ndarray, latest: np.ndarray, at_s: np.ndarray) -> np.ndarray:
+    """Whether the latest attitude target before each time `at_s` (its index `latest`, -1: none)
+    arrived within GUIDED_TARGET_FRESH_S of it."""
+    if len(arrived_s) == 0:
+        return np.zeros(len(at_s), dtype=bool)
     ok = latest >= 0
-    age = np.where(ok, grid + dt_s / 2 - guia["t_s"][np.maximum(latest, 0)], np.inf)
-    return ok & (age <= GUIDED_TARGET_FRESH_S)
+    return ok & (at_s - arrived_s[np.maximum(latest, 0)] <= GUIDED_TARGET_FRESH_S)
 
 
 def _samples(flight: DataflashFlight, dt_s: float) -> tuple[dict[str, np.ndarray], list[tuple[float, float, str]]]:

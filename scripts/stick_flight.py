@@ -52,7 +52,12 @@ def parse() -> argparse.Namespace:
     ap.add_argument("--seed", type=int, default=0, help="the pilot's random sticks (default 0)")
     ap.add_argument("--speedup", type=float, default=4.0, help="ArduCopter SITL's speedup (default 4)")
     ap.add_argument("--instance", type=int, default=8, help="ArduCopter SITL instance: TCP 5760 + 10 N (default 8)")
-    ap.add_argument("--out", type=Path, default=Path("runs/sticks/manual.BIN"), help="where the .BIN goes")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/sticks/manual.BIN"),
+        help="where the .BIN goes (default runs/sticks/manual.BIN)",
+    )
     ap.add_argument(
         "--sysid",
         default="",

@@ -218,6 +218,7 @@ class WaypointController:
         self.done = False
         self.result = FlightResult.COMPLETE
         self._leg_start_s: float | None = None  # vehicle time the current leg began
+        speed_limit_mps, speed_shape = speed_limit_of(self.problem)
         self._events.append(
             (
                 "mission",
@@ -225,8 +226,8 @@ class WaypointController:
                     "waypoints": [[w.north_m, w.east_m, w.down_m] for w in self.waypoints],
                     "waypoint_index": 0,
                     "heading_rad": self.heading_rad,
-                    "speed_limit_mps": speed_limit_of(self.problem)[0],
-                    "speed_shape": speed_limit_of(self.problem)[1],
+                    "speed_limit_mps": speed_limit_mps,
+                    "speed_shape": speed_shape,
                     "tilt_limit_rad": float(self.problem.action_upper[ROLL_TARGET]),
                     "north_m": self.waypoints[0].north_m,
                     "east_m": self.waypoints[0].east_m,

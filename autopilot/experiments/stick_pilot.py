@@ -27,6 +27,7 @@ import numpy as np
 from autopilot.companion.preflight import arm_with_retries, set_mode_with_retries, wait_until
 from autopilot.geometry import to_heading_frame
 from autopilot.vehicle import Attitude, LocalPosition, Vehicle
+from autopilot.vehicle.params import get_param, set_param
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +69,7 @@ class StickSchedule:
     def __init__(self, seed: int, amplitude_rad: float = 0.12, max_lean_rad: float = 0.2) -> None:
         self.rng = np.random.default_rng(seed)
         self.amplitude_rad, self.max_lean_rad = amplitude_rad, max_lean_rad
-        self._from = self._to = np.zeros(2)
+        self._from, self._to = np.zeros(2), np.zeros(2)  # the ramp from one wanted lean to the next
         self._t_change = self._t_next = None
 
     def intent(self, t_s: float) -> np.ndarray:
@@ -128,8 +129,6 @@ async def fly_sticks(
     from STABILIZE, as it must be: the pilot holds the altitude with the throttle stick and the
     position with small leans), with `sid` (SID_* parameters; SID_SETTINGS by default) set before
     and restored after. `progress(seconds flown)` now and then."""
-    from autopilot.vehicle.params import get_param, set_param
-
     v = await Vehicle.connect(url, source=PILOT_SOURCE)
     flight, sid = StickFlight(), dict(SID_SETTINGS if sid is None else sid)
     saved: dict[str, float] = {}

@@ -30,4 +30,4 @@ def read_dataflash(path: str | Path, types: list[str]) -> Iterator[tuple[str, di
                 return
             yield msg.get_type(), msg.to_dict()
     finally:
-        log.close() if hasattr(log, "close") else None
+        log.close()
