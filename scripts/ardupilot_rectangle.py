@@ -13,6 +13,9 @@ fallback_fraction, deadline_misses, leg_time_ratio_max, cycle_ms_p99 and the mod
 effectiveness_sign_ok_fraction. Needs the ArduCopter SITL binary: $ARDUCOPTER_SITL or
 ../shared/ardupilot/arducopter (see sim/ardupilot.py). About 5 minutes per seed plus 2 per episode.
 
+`--speed-limit 3 --half-size 10,15` flies a faster, larger rectangle (the fence 1 m outside it; the
+collection then flies fast runs across a field of 3.5 s times the limit around home).
+
 `--physics jsbsim` flies the firmware over our JSBSim quadrotor instead (ArduPilot's JSON backend,
 `sim/json_backend.py`), collection and flight in lockstep: about 1 minute per seed; `--wind` and
 `--gust` are then our physics' wind and gusts.
@@ -28,7 +31,9 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.experiments.ardupilot import run_ardupilot_rectangle, worst  # noqa: E402
+from autopilot.experiments.pipeline import rectangle  # noqa: E402
 from autopilot.experiments.progress import log_lines  # noqa: E402
 from sim.ardupilot import find_arducopter  # noqa: E402
 
@@ -49,7 +54,24 @@ def main() -> int:
         "quadrotor through the JSON backend, in lockstep",
     )
     ap.add_argument("--gust", type=float, default=0.0, help="gusts in m/s: SIM_WIND_TURB, or ours with jsbsim")
+    ap.add_argument(
+        "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
+    )
+    ap.add_argument(
+        "--half-size",
+        default="2,3",
+        metavar="N,E",
+        help="the rectangle's half sizes, m, the fence 1 m outside it (default 2,3: the paper's rectangle)",
+    )
     args = ap.parse_args()
+    try:
+        settings = FlightSettings(speed_limit_mps=args.speed_limit)
+        half = [float(v) for v in args.half_size.split(",")]
+        if len(half) != 2:
+            raise ValueError(f"--half-size takes N,E in metres, got {args.half_size!r}")
+        waypoints, fence = rectangle(*half)
+    except ValueError as e:
+        ap.error(str(e))
     binary, why = find_arducopter()
     if binary is None:
         print(f"ardupilot_rectangle: {why}", file=sys.stderr)
@@ -74,10 +96,14 @@ def main() -> int:
             turbulence_mps=args.gust,
             instance=args.instance,
             physics=args.physics,
+            settings=settings,
+            waypoints=waypoints,
+            fence=fence,
         )
         print(f"[seed {s}] {json.dumps(r['passes'][0])}", file=sys.stderr, flush=True)
         runs.append(r)
     out = {"seeds": [dict(seed=r["seed"], **r["passes"][0]) for r in runs], "wind": wind}
+    out.update(speed_limit_mps=args.speed_limit, half_size_m=half)
     out["worst"] = worst(out["seeds"])
     if args.episodes > 1:
         first = runs[0]
@@ -91,6 +117,9 @@ def main() -> int:
             training_logs=(Path(first["logs"]["collect"]),),
             turbulence_mps=args.gust,
             physics=args.physics,
+            settings=settings,
+            waypoints=waypoints,
+            fence=fence,
         )
         out["episodes"] = e["passes"]
         out["episodes_result"] = e["result"]

@@ -1,5 +1,7 @@
 """The paper's quadrotor experiment on the SITL: collect -> train -> fly the rectangle
 (+-2, +-3) m under the 1 m/s velocity box; prints one JSON object and writes Figures 4 and 5.
+`--speed-limit 3 --half-size 10,15` flies a faster, larger mission (the fence 1 m outside it; the
+collection then flies fast runs across a field of 3.5 s times the limit around home).
 
 Everything runs over real sockets: `autopilot sim` (JSBSim quadrotor, ArduCopter-like flight
 controller, lockstep) in a child process and the companion in this one. The metrics come from the
@@ -7,11 +9,11 @@ flight log through `logs.metrics` (the same module `autopilot logs inspect` uses
 simulator's ground truth (SIM_STATE):
 
   waypoints_reached / waypoints_total   within 10 cm
-  max_speed_mps        largest true |v_x| or |v_y| during the mission        (target <= 1.05)
+  max_speed_mps        largest true |v_x| or |v_y| during the mission        (target <= limit + 0.05)
   max_overshoot_m      largest distance past a waypoint along the corner's outward bisector (<= 0.10)
   overshoot_along_leg_m  the same along the leg's own direction (the definition before 2026-12-16)
   max_cross_track_m    largest distance from a leg's line while flying it
-  leg_times_s, leg_time_ratio_max   leg time over distance / 1 m/s + 1 m/s / (g tan(max tilt)) (<= 1.5)
+  leg_times_s, leg_time_ratio_max   leg time over distance / v + v / (g tan(max tilt)) (<= 1.5)
   cycle_ms_median, cycle_ms_p99     the control cycle's compute, wall time     (p99 < 40)
   deadline_misses      cycles whose compute exceeded the 40 ms period          (target 0)
   relaxations          cycles whose plan relaxed constraints (Algorithm 1)
@@ -27,7 +29,8 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from autopilot.experiments.pipeline import RECTANGLE, run_pipeline  # noqa: E402
+from autopilot.companion.settings import FlightSettings  # noqa: E402
+from autopilot.experiments.pipeline import RECTANGLE, rectangle, run_pipeline  # noqa: E402
 from autopilot.experiments.progress import log_lines  # noqa: E402
 from logs.figures import flight_series, plot_flight  # noqa: E402
 from logs.reader import read_log  # noqa: E402
@@ -39,7 +42,7 @@ def main() -> int:
         "--collect", type=float, default=480.0, help="seconds of excitation flight (default 480, as the paper)"
     )
     ap.add_argument("--restarts", type=int, default=10, help="GP hyperparameter restarts (default 10)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="the simulator's and the collection's seed (default 0)")
     ap.add_argument("--wind", default=None, metavar="N,E", help="steady wind, m/s (default none)")
     ap.add_argument("--gust", type=float, default=0.0, help="gust standard deviation, m/s (default 0)")
     ap.add_argument(
@@ -57,7 +60,27 @@ def main() -> int:
     ap.add_argument(
         "--prior-mean", choices=("zero", "linear"), default=None, help="GP prior mean (default: the preset's)"
     )
+    ap.add_argument(
+        "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
+    )
+    ap.add_argument(
+        "--half-size",
+        default=None,
+        metavar="N,E",
+        help="the rectangle's half sizes, m, with the fence 1 m outside it (default 2,3, the paper's, with the "
+        "default fence 2 m outside)",
+    )
     args = ap.parse_args()
+    try:
+        settings = FlightSettings(speed_limit_mps=args.speed_limit)
+        waypoints, fence = RECTANGLE, None
+        if args.half_size is not None:
+            half = [float(v) for v in args.half_size.split(",")]
+            if len(half) != 2:
+                raise ValueError(f"--half-size takes N,E in metres, got {args.half_size!r}")
+            waypoints, fence = rectangle(*half)
+    except ValueError as e:
+        ap.error(str(e))
     sim_args = ["--seed", str(args.seed)]
     if args.wind:
         sim_args += ["--wind", args.wind]
@@ -79,14 +102,19 @@ def main() -> int:
         training=training,
         link_faults=faults,
         progress=True,
+        waypoints=waypoints,
+        fence=fence,
+        settings=settings,
     )
     m = r["metrics"]
-    wps = [(w.north_m, w.east_m) for w in RECTANGLE]
-    figures = plot_flight(flight_series(read_log(r["logs"]["fly"])), args.out, 1.0, wps)
+    wps = [(w.north_m, w.east_m) for w in waypoints]
+    figures = plot_flight(flight_series(read_log(r["logs"]["fly"])), args.out, args.speed_limit, wps)
     keys = (
         "waypoints_reached",
         "waypoints_total",
         "max_speed_mps",
+        "max_speed_flight_mps",
+        "fence_breach_m",
         "max_overshoot_m",
         "overshoot_m",
         "overshoot_along_leg_m",
@@ -110,6 +138,8 @@ def main() -> int:
         late_cycles=r["flight"]["late_cycles"],
         collect_s=r["collect_s"],
         collect_samples=r["collect_samples"],
+        speed_limit_mps=args.speed_limit,
+        half_size_m=args.half_size,
         wind=args.wind,
         gust_mps=args.gust,
         loss=args.loss,

@@ -25,6 +25,14 @@ def _common(p: argparse.ArgumentParser) -> None:
         "(default tcp:127.0.0.1:5760, where `autopilot sim` and ArduPilot's SITL serve)",
     )
     add("--altitude", type=float, default=2.0, help="flight altitude above home, m (default 2)")
+    add(
+        "--speed-limit",
+        type=float,
+        default=1.0,
+        metavar="M_S",
+        help="the speed limit, m/s: `fly` plans and is monitored under it, `collect` flies up to it, so that a "
+        "model for a fast mission knows speed (default 1, the paper's)",
+    )
     add("--heading", type=float, default=None, help="heading to hold, deg from north (default: the vehicle's at start)")
     add("--mode", choices=("GUIDED", "GUIDED_NOGPS"), default="GUIDED", help="guided mode to fly in (default GUIDED)")
     add("--log", type=Path, default=None, help="the MCAP flight log to write (default runs/flights/KIND-TIME.mcap)")
@@ -67,19 +75,29 @@ def add_parser(sub) -> list[str]:
         help="take off and fly an excitation pattern to record training data",
         description="Take off and fly smooth random attitude targets inside a safe box (like a pilot keeping "
         "a drone in a room) for --duration seconds of vehicle time, recording everything to an MCAP log; "
-        "then land. Train on the log with `autopilot train LOG --preset quadrotor`.",
+        "then land. Above a 1 m/s --speed-limit it flies fast runs across a --field around home instead. "
+        "Train on the log with `autopilot train LOG --preset quadrotor`.",
     )
     _common(c)
     c.add_argument(
         "--duration", type=float, default=480.0, help="seconds of vehicle time (default 480: ~12 000 samples)"
     )
     c.add_argument("--seed", type=int, default=0, help="seed of the random attitude targets (default 0)")
+    c.add_argument(
+        "--field",
+        type=float,
+        default=None,
+        metavar="M",
+        help="fly fast straight runs between random points of the square +-M m around home (0: smooth random "
+        "targets pulled back to home, below 0.9 of the speed limit; default 0 up to a 1 m/s limit, else 3.5 s "
+        "times the limit, e.g. +-10.5 m at 3 m/s: keep that square clear)",
+    )
 
     f = sub.add_parser(
         "fly",
         help="fly a waypoint mission with the learned-GP MPC",
         description="Fly waypoints (local frame of home: north, east, down in metres) with the RL-RCO planner "
-        "on a learned model, at 25 Hz, under the velocity box |vx|, |vy| <= 1 m/s, the angle, rate "
+        "on a learned model, at 25 Hz, under the --speed-limit (the paper's box |vx|, |vy| <= 1 m/s), the angle, rate "
         "and attitude-target limits the training data covered, and the fence. A waypoint is reached within "
         "10 cm. Ctrl-C lands.",
     )
@@ -96,8 +114,8 @@ def add_parser(sub) -> list[str]:
         "--speed-shape",
         choices=("box", "disk"),
         default="box",
-        help="the 1 m/s speed limit: box, |vx| and |vy| each in the held heading's frame (the paper's; up to "
-        "1.41 m/s along a diagonal), or disk, the horizontal speed |v| in every direction (default box)",
+        help="the speed limit's shape: box, |vx| and |vy| each in the held heading's frame (the paper's; up to "
+        "1.41 times the limit along a diagonal), or disk, the horizontal speed |v| in every direction (default box)",
     )
     f.add_argument(
         "--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence; default none)"
@@ -184,7 +202,9 @@ def settings_from_args(args):
         heading_deg=args.heading,
         mode=args.mode,
         gcs_sysids=sysids,
+        speed_limit_mps=args.speed_limit,
         speed_shape=getattr(args, "speed_shape", "box"),  # `fly` has it, `collect` does not
+        excitation_field_m=getattr(args, "field", None),  # `collect` has it
     )
 
 

@@ -75,10 +75,19 @@ class Controller(Protocol):
         """Mission events since the last call, (name, fields), for the log."""
 
 
+RUN_TIMEOUT_S = 30.0  # the longest fast run of the excitation pilot
+
+
 class ExcitationPilot:
     """Attitude targets = an Ornstein-Uhlenbeck process (time constant `tau_s`, stationary std
     about sigma sqrt(tau/2)) plus a pilot's pull back towards the box centre and below
-    `max_speed_mps`; clipped to +-`max_tilt_rad`. Done after `duration_s` of vehicle time."""
+    `max_speed_mps`; clipped to +-`max_tilt_rad`. Done after `duration_s` of vehicle time.
+
+    `field_m` > 0: fast runs instead of the pull to the centre, for a model that must know speed
+    (and drag): the pilot flies straight at a random speed of 0.4-1.2 `max_speed_mps` (short of it
+    by the drag) to a random point of the square +-`field_m` m around home (heading frame), the
+    farthest of three draws, and on to the next one within 1 m of it. The pull to the centre keeps
+    the speed near its start and end, so the data would barely reach a fast box otherwise."""
 
     def __init__(
         self,
@@ -91,14 +100,19 @@ class ExcitationPilot:
         tau_s: float = 1.0,
         sigma: float = 0.12,
         pull_per_s: float = 0.4,
+        field_m: float = 0.0,
         on_step=None,
     ) -> None:
         if duration_s <= 0:
             raise ValueError(f"collection duration must be positive, got {duration_s}")
         self.duration_s, self.altitude_m, self.period_s = duration_s, altitude_m, period_s
         self.max_tilt_rad, self.max_speed_mps, self.tau_s, self.sigma = max_tilt_rad, max_speed_mps, tau_s, sigma
-        self.pull_per_s = pull_per_s
+        self.pull_per_s, self.field_m = pull_per_s, field_m
         self.rng = np.random.default_rng(seed)
+        self.goal_rng = np.random.default_rng([seed, 1])  # the runs' own draws: the OU sequence stays the seed's
+        self.goal: NDArray | None = None  # the run's end point, m (heading frame)
+        self.run_speed_mps = 0.0
+        self.goal_t_s = 0.0  # vehicle time the run began
         self.ou = np.zeros(2)
         self.t0: float | None = None
         self.done = False
@@ -120,7 +134,10 @@ class ExcitationPilot:
         dt = self.period_s
         self.ou += -self.ou * dt / self.tau_s + self.sigma * math.sqrt(dt) * self.rng.normal(size=2)
         x = state.values
-        v_des = np.clip(-self.pull_per_s * x[POSITION], -self.max_speed_mps, self.max_speed_mps)
+        if self.field_m > 0:
+            v_des = self._run_velocity(state.t_s, x[POSITION])
+        else:
+            v_des = np.clip(-self.pull_per_s * x[POSITION], -self.max_speed_mps, self.max_speed_mps)
         # roll right accelerates +y, pitch up accelerates -x
         pilot = np.array([0.25 * (v_des[1] - x[VY]), -0.25 * (v_des[0] - x[VX])])
         a = np.clip(pilot + self.ou, -self.max_tilt_rad, self.max_tilt_rad)
@@ -128,6 +145,17 @@ class ExcitationPilot:
         if self.on_step is not None:
             self.on_step(state.t_s - self.t0, self.samples)
         return (float(a[0]), float(a[1])), None
+
+    def _run_velocity(self, t_s: float, p_m: NDArray) -> NDArray:
+        """The wanted velocity of a fast run: towards the run's end point at the run's speed (a new
+        run within 1 m of it, or after RUN_TIMEOUT_S, should wind keep the vehicle off it)."""
+        if self.goal is None or np.hypot(*(self.goal - p_m)) < 1.0 or t_s - self.goal_t_s > RUN_TIMEOUT_S:
+            self.goal_t_s = t_s
+            draws = self.goal_rng.uniform(-self.field_m, self.field_m, size=(3, 2))
+            self.goal = draws[np.argmax(np.hypot(*(draws - p_m).T))]
+            self.run_speed_mps = self.goal_rng.uniform(0.4, 1.2) * self.max_speed_mps
+        v = self.pull_per_s * (self.goal - p_m)
+        return v * min(1.0, self.run_speed_mps / max(float(np.hypot(*v)), 1e-9))
 
 
 # the waypoint objective's weights (control.presets.waypoint_objective). The damping -w |v|^2 makes

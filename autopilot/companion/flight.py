@@ -94,12 +94,26 @@ def fly(
 
 
 def excitation_pilot(duration_s, settings: FlightSettings, seed: int, progress, heading_rad: float, mission):
-    return ExcitationPilot(duration_s, settings.altitude_m, seed, settings.period_s, on_step=progress)
+    """The collection's pilot: the pull to home below 0.9 of the speed limit, or fast runs across
+    the field at up to the limit (`FlightSettings.field_m`)."""
+    field_m, v = settings.field_m, settings.speed_limit_mps
+    top_mps = v if field_m > 0 else 0.9 * v
+    return ExcitationPilot(
+        duration_s,
+        settings.altitude_m,
+        seed,
+        settings.period_s,
+        max_speed_mps=top_mps,
+        field_m=field_m,
+        on_step=progress,
+    )
 
 
 def mpc_controller(model, settings: FlightSettings, wrap, heading_rad: float, mission: Mission) -> Controller:
     """The learned-GP MPC over the mission's waypoints, planning inside its fence."""
-    planner = planner_for(model, heading_rad, mission.fence, speed_shape=settings.speed_shape)
+    planner = planner_for(
+        model, heading_rad, mission.fence, speed_limit_mps=settings.speed_limit_mps, speed_shape=settings.speed_shape
+    )
     waypoints = list(mission.waypoints)
     budget_s = settings.planning_budget_s
     return wrap(

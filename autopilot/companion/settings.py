@@ -16,8 +16,13 @@ class FlightSettings:
     """How the companion flies; every field can come from the CLI or a TOML file."""
 
     altitude_m: float = 2.0  # flight altitude above home (a waypoint's D overrides it)
-    # the 1 m/s speed limit: "box" |vx|, |vy| in the held heading's frame (the paper's), "disk" |v|
+    speed_limit_mps: float = 1.0  # the MPC's speed limit (the paper's 1 m/s); the collection flies up to it
+    # the speed limit's shape: "box" |vx|, |vy| in the held heading's frame (the paper's), "disk" |v|
     speed_shape: str = "box"
+    # the collection's field: > 0 fast runs across the square +-this many m around home at up to the
+    # speed limit; 0 the pull back to home (below 0.9 of the limit); None: 0 up to 1 m/s, else
+    # 3.5 s times the limit (room to reach it and brake)
+    excitation_field_m: float | None = None
     heading_deg: float | None = None  # held heading, deg from north; None: the vehicle's heading at start
     control_rate_hz: float = 1.0 / QUAD_DT_S  # control cycles per second of vehicle time (the paper's 0.04 s)
     telemetry_rate_hz: float = 50.0  # ATTITUDE and LOCAL_POSITION_NED rates asked for
@@ -45,6 +50,11 @@ class FlightSettings:
             raise ValueError("control rate must be 1..100 Hz and telemetry at least as fast")
         if self.speed_shape not in ("box", "disk"):
             raise ValueError(f"the speed limit's shape is box or disk, not {self.speed_shape!r}")
+        if not (math.isfinite(self.speed_limit_mps) and 0.2 <= self.speed_limit_mps <= 10.0):
+            raise ValueError(f"the speed limit must be within 0.2..10 m/s, got {self.speed_limit_mps}")
+        field_m = self.excitation_field_m
+        if field_m is not None and not (math.isfinite(field_m) and 0 <= field_m <= 100):
+            raise ValueError(f"the collection's field must be within 0..100 m (0: the pull to home), got {field_m}")
         if self.heading_deg is not None and not math.isfinite(self.heading_deg):
             raise ValueError("heading must be a finite number of degrees")
         if not 0 < self.planning_budget_s <= self.period_s:
@@ -53,6 +63,13 @@ class FlightSettings:
     @property
     def period_s(self) -> float:
         return 1.0 / self.control_rate_hz
+
+    @property
+    def field_m(self) -> float:
+        """The collection's field half-size, m (0: the pull back to home)."""
+        if self.excitation_field_m is not None:
+            return self.excitation_field_m
+        return 0.0 if self.speed_limit_mps <= 1.0 else 3.5 * self.speed_limit_mps
 
 
 @dataclass

@@ -40,6 +40,7 @@ REPORT_KEYS = (
     "waypoints_reached",
     "waypoints_total",
     "max_speed_mps",
+    "max_speed_flight_mps",
     "fence_breach_m",
     "fence_breach_s",
     "fallback_fraction",
@@ -79,14 +80,16 @@ def run_ardupilot_rectangle(
     waypoints=RECTANGLE,
     fence: Fence | None = None,
     physics: str = "builtin",
+    settings: FlightSettings | None = None,
 ) -> dict:
     """One seed: collect (unless `model` is given, trained on `training_logs`), train, fly; returns
     {"passes": [...], ...}. With `episodes` > 1 the models are re-learned after each pass from the
     collection (or `training_logs`) plus the flight so far (Algorithm 1). `fence`: default the box
     FENCE_BOX_M around the rectangle; `turbulence_mps`: SIM_WIND_TURB on ArduPilot's physics, the
-    gusts' standard deviation on ours (`physics="jsbsim"`, in lockstep)."""
+    gusts' standard deviation on ours (`physics="jsbsim"`, in lockstep). `settings`: how the companion
+    flies both flights (default FlightSettings(): the 1 m/s box)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    settings = FlightSettings()
+    settings = settings or FlightSettings()
     fence = Fence.box(*FENCE_BOX_M) if fence is None else fence
     if physics == "jsbsim":
         north, east = wind if wind is not None else (0.0, 0.0)
@@ -162,6 +165,7 @@ def pass_metrics(fly_log: Path, first_model: Path) -> list[dict]:
         used = load_model(models[min(k, len(models) - 1)])
         row = {key: m.get(key) for key in REPORT_KEYS if key != "fallback_fraction"}
         row["fallback_fraction"] = m.get("fallbacks", 0) / max(m.get("cycles", 0), 1)
+        row["truth_source"] = m.get("truth_source")
         row["effectiveness_sign_ok_fraction"] = (used.check or {}).get("effectiveness_sign_ok_fraction")
         row["model_check_passed"] = (used.check or {}).get("passed")
         row["model"] = models[min(k, len(models) - 1)]

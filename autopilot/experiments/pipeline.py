@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from autopilot.companion.flight import collect, fly
-from autopilot.companion.missions import Mission, Waypoint
+from autopilot.companion.missions import Fence, Mission, Waypoint
 from autopilot.companion.settings import FlightSettings
 from autopilot.companion.training import train_from_logs
 from autopilot.experiments.progress import VEHICLE_TIME_BAR, Progress, collection_progress, progress_bar
@@ -31,6 +31,16 @@ log = logging.getLogger(__name__)
 RECTANGLE = [Waypoint(n, e) for n, e in RECTANGLE_NE_M]  # the paper's rectangle (+-2, +-3) m
 
 
+def rectangle(half_n_m: float, half_e_m: float, fence_outside_m: float = 1.0) -> tuple[list[Waypoint], Fence]:
+    """The rectangle (+-half_n, +-half_e) m around home, in the paper's order (north-east corner
+    first, then south, west, north), and a box fence `fence_outside_m` outside it."""
+    if not (half_n_m > 0 and half_e_m > 0):
+        raise ValueError(f"a rectangle's half sizes are positive metres, got {half_n_m:g}, {half_e_m:g}")
+    corners = [(sn * half_n_m, se * half_e_m) for sn, se in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
+    d = fence_outside_m
+    return [Waypoint(n, e) for n, e in corners], Fence.box(-half_n_m - d, half_n_m + d, -half_e_m - d, half_e_m + d)
+
+
 def run_pipeline(
     out_dir: Path,
     collect_s: float = 180.0,
@@ -42,6 +52,7 @@ def run_pipeline(
     link_faults=(),
     fence=None,
     progress: bool = False,
+    settings: FlightSettings | None = None,
 ) -> dict:
     """Collect, train, fly; returns the flight summary, the metrics and where everything went.
     `training`: FitcSettings fields that override the quadrotor preset's (e.g. objective="fitc").
@@ -50,9 +61,10 @@ def run_pipeline(
     or late message stalls every frame), after a clean collection in lockstep.
     `fence`: the mission's fence (a `missions.Fence`; default: the default fence around the waypoints).
     `progress`: live progress lines for the collection (vehicle time) and the training (per restart),
-    on a terminal only."""
+    on a terminal only. `settings`: how the companion flies both flights (default FlightSettings(): the
+    1 m/s box; a faster speed limit also makes the collection fly fast runs)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    settings = FlightSettings()
+    settings = settings or FlightSettings()
     t0 = time.perf_counter()
     with sitl_process(sim_args, log_path=out_dir / "sitl.log") as sitl:
         url = sitl.url
