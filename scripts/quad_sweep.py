@@ -74,6 +74,15 @@ def main() -> int:
     ap.add_argument("--restarts", type=int, default=10, help="GP hyperparameter restarts (default 10)")
     ap.add_argument("--plan", type=Path, default=None, help="a QGroundControl .plan mission (default: the rectangle)")
     ap.add_argument(
+        "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
+    )
+    ap.add_argument(
+        "--half-size",
+        default=None,
+        metavar="N,E",
+        help="fly a rectangle of these half sizes, m, the fence 1 m outside it (default: the paper's rectangle)",
+    )
+    ap.add_argument(
         "--engine", choices=ENGINES, default=default_engine(), help=f"Ray or processes (default {default_engine()})"
     )
     ap.add_argument("--address", default=None, metavar="auto|HOST:PORT", help="join this Ray cluster (default none)")
@@ -109,6 +118,16 @@ def main() -> int:
     if args.plan is not None and not args.plan.is_file():
         ap.error(f"--plan {args.plan}: no such file")
     winds = args.wind or [parse_wind(w) for w in DEFAULT_WINDS]
+    if not 0.2 <= args.speed_limit <= 10.0:
+        ap.error(f"--speed-limit takes 0.2..10 m/s, got {args.speed_limit:g}")
+    half_size = None
+    if args.half_size is not None:
+        try:
+            half_size = [float(v) for v in args.half_size.split(",")]
+        except ValueError:
+            half_size = []
+        if len(half_size) != 2 or min(half_size) <= 0 or args.plan is not None:
+            ap.error(f"--half-size takes N,E in positive metres, without --plan; got {args.half_size!r}")
 
     jobs = []
     for v in vehicles:
@@ -125,6 +144,8 @@ def main() -> int:
                     "loss": args.loss,
                     "latency_s": args.latency,
                 }
+                if args.speed_limit != 1.0 or half_size:  # (so that earlier sweeps' keys stay valid)
+                    kwargs.update(speed_limit_mps=args.speed_limit, half_size_m=half_size)
                 # a folder per job's arguments: another --collect never overwrites what runs.jsonl points to
                 tag = hashlib.sha1(json.dumps(kwargs, sort_keys=True).encode()).hexdigest()[:8]
                 where = args.out / f"{v}-{wind_label(w).replace(',', '_')}-seed{s}-{tag}"

@@ -14,8 +14,9 @@ import statistics
 from pathlib import Path
 
 from autopilot.companion.missions import Fence, Waypoint, load_plan
+from autopilot.companion.settings import FlightSettings
 from autopilot.experiments.ardupilot import run_ardupilot_rectangle
-from autopilot.experiments.pipeline import RECTANGLE, run_pipeline
+from autopilot.experiments.pipeline import RECTANGLE, rectangle, run_pipeline
 from autopilot.outcomes import FlightResult
 from sim.ardupilot import reserve_instance
 
@@ -27,6 +28,7 @@ REPORT_KEYS = (
     "waypoints_reached",
     "waypoints_total",
     "max_speed_mps",
+    "max_speed_flight_mps",
     "max_overshoot_m",
     "max_cross_track_m",
     "fence_breach_m",
@@ -54,16 +56,21 @@ def fly_condition(
     plan: str | None = None,
     loss: float = 0.0,
     latency_s: float = 0.0,
+    speed_limit_mps: float = 1.0,
+    half_size_m: list[float] | None = None,
 ) -> dict:
     """One sweep job: collect (seed) -> train -> fly, in `wind` (north, east) m/s with gusts of
     `gust_mps` (our SITL's --gust; ArduCopter's SIM_WIND_TURB). `loss` (0..1, both ways) and
     `latency_s` (the vehicle's messages) fault our SITL's link during the flight, which then runs at
-    real time (`pipeline.run_pipeline`). Returns the report (REPORT_KEYS)."""
+    real time (`pipeline.run_pipeline`). `speed_limit_mps`: the box (the collection flies fast runs
+    above 1 m/s); `half_size_m` (N, E): a rectangle of that size, its fence 1 m outside, instead of
+    the paper's. Returns the report (REPORT_KEYS)."""
     if vehicle not in VEHICLES:
         raise ValueError(f"unknown vehicle {vehicle!r}: use one of {', '.join(VEHICLES)}")
     if vehicle.startswith("arducopter") and (loss or latency_s):
         raise ValueError("link faults (loss, latency) are our SITL's: ArduCopter SITL has none to set")
-    waypoints, fence = mission_of(plan)
+    waypoints, fence = rectangle(*half_size_m) if half_size_m else mission_of(plan)
+    settings = FlightSettings(speed_limit_mps=speed_limit_mps)
     out = Path(out_dir)
     windy = wind is not None and (wind[0] != 0 or wind[1] != 0)
     if vehicle == "sitl":
@@ -71,7 +78,9 @@ def fly_condition(
         if windy:
             sim_args += ["--wind", f"{wind[0]},{wind[1]}"] + (["--gust", str(gust_mps)] if gust_mps else [])
         faults = (["--loss", str(loss)] if loss else []) + (["--latency", str(latency_s)] if latency_s else [])
-        r = run_pipeline(out, collect_s, restarts, seed, sim_args, waypoints, link_faults=faults, fence=fence)
+        r = run_pipeline(
+            out, collect_s, restarts, seed, sim_args, waypoints, link_faults=faults, fence=fence, settings=settings
+        )
         m = r["metrics"]
         row = {k: m.get(k) for k in REPORT_KEYS if k != "fallback_fraction"}
         row["fallback_fraction"] = m.get("fallbacks", 0) / max(m.get("cycles", 0), 1)
@@ -90,11 +99,12 @@ def fly_condition(
                 waypoints=waypoints,
                 fence=fence,
                 physics="jsbsim" if vehicle == "arducopter-jsbsim" else "builtin",
+                settings=settings,
             )
         row = {k: r["passes"][0].get(k) for k in (*REPORT_KEYS, "effectiveness_sign_ok_fraction")}
         row["result"] = r["result"]
     condition = {"vehicle": vehicle, "wind": wind_label(wind), "gust_mps": gust_mps if windy else 0.0, "seed": seed}
-    return {**condition, "loss": loss, "latency_s": latency_s, **row}
+    return {**condition, "loss": loss, "latency_s": latency_s, "speed_limit_mps": speed_limit_mps, **row}
 
 
 def mission_of(plan: str | None) -> tuple[list[Waypoint], Fence | None]:
