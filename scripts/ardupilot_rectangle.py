@@ -33,7 +33,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.experiments.ardupilot import run_ardupilot_rectangle, worst  # noqa: E402
-from autopilot.experiments.pipeline import rectangle  # noqa: E402
+from autopilot.experiments.pipeline import parse_half_size, rectangle  # noqa: E402
 from autopilot.experiments.progress import log_lines  # noqa: E402
 from sim.ardupilot import find_arducopter  # noqa: E402
 
@@ -58,6 +58,13 @@ def main() -> int:
         "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
     )
     ap.add_argument(
+        "--speed-shape",
+        choices=("box", "disk"),
+        default="box",
+        help="the speed limit's shape: |vx|, |vy| in the heading frame (the paper's) or the horizontal speed "
+        "(default box)",
+    )
+    ap.add_argument(
         "--half-size",
         default="2,3",
         metavar="N,E",
@@ -65,10 +72,8 @@ def main() -> int:
     )
     args = ap.parse_args()
     try:
-        settings = FlightSettings(speed_limit_mps=args.speed_limit)
-        half = [float(v) for v in args.half_size.split(",")]
-        if len(half) != 2:
-            raise ValueError(f"--half-size takes N,E in metres, got {args.half_size!r}")
+        settings = FlightSettings(speed_limit_mps=args.speed_limit, speed_shape=args.speed_shape)
+        half = parse_half_size(args.half_size)
         waypoints, fence = rectangle(*half)
     except ValueError as e:
         ap.error(str(e))
@@ -103,7 +108,7 @@ def main() -> int:
         print(f"[seed {s}] {json.dumps(r['passes'][0])}", file=sys.stderr, flush=True)
         runs.append(r)
     out = {"seeds": [dict(seed=r["seed"], **r["passes"][0]) for r in runs], "wind": wind}
-    out.update(speed_limit_mps=args.speed_limit, half_size_m=half)
+    out.update(speed_limit_mps=args.speed_limit, speed_shape=args.speed_shape, half_size_m=half)
     out["worst"] = worst(out["seeds"])
     if args.episodes > 1:
         first = runs[0]

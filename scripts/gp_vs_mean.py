@@ -7,6 +7,7 @@ ArduCopter SITL over our JSBSim physics, both in lockstep. Prints one JSON objec
 
     python scripts/gp_vs_mean.py --vehicles sitl,arducopter-jsbsim --collect 300
     python scripts/gp_vs_mean.py --wind 2,0 --gust 0.5     # in our physics' wind, collection and flights
+    python scripts/gp_vs_mean.py --speed-limit 3 --half-size 10,15   # fast runs, the 3 m/s box, 20 x 30 m
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from autopilot.companion.model_check import refusal  # noqa: E402
 from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.companion.training import load_training_table, settings_for, train_and_check  # noqa: E402
 from autopilot.experiments.ardupilot import FENCE_BOX_M  # noqa: E402
-from autopilot.experiments.pipeline import RECTANGLE  # noqa: E402
+from autopilot.experiments.pipeline import RECTANGLE, parse_half_size, rectangle  # noqa: E402
 from autopilot.learning.presets import quadrotor_layout  # noqa: E402
 from autopilot.learning.validation import multistep_rmse, split_episodes  # noqa: E402
 from logs.metrics import flight_metrics  # noqa: E402
@@ -76,12 +77,14 @@ def say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def run_vehicle(kind: str, vehicles: Vehicles, out: Path, collect_s: float, seed: int) -> dict:
+def run_vehicle(
+    kind: str, vehicles: Vehicles, out: Path, collect_s: float, seed: int, flight: FlightSettings, mission: Mission
+) -> dict:
     logs = {}
     for name, duration, s in (("train", collect_s, seed), ("heldout", collect_s / 5, seed + 100)):
         say(f"{kind}: collecting {duration:.0f} s ({name}, seed {s})")
         with vehicles.start(kind, f"{kind}_{name}") as url:
-            summary, logs[name] = collect(url, FlightSettings(), duration, out / f"{kind}_{name}.mcap", seed=s)
+            summary, logs[name] = collect(url, flight, duration, out / f"{kind}_{name}.mcap", seed=s)
         if summary.result != "complete":
             raise RuntimeError(f"{kind}: the {name} collection ended {summary.result}")
     table, layout = load_training_table(logs["train"]), quadrotor_layout()
@@ -103,8 +106,7 @@ def run_vehicle(kind: str, vehicles: Vehicles, out: Path, collect_s: float, seed
         else:
             say(f"{kind}: flying the rectangle with {variant}")
             with vehicles.start(kind, f"{kind}_{variant}") as url:
-                mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
-                summary, log = fly(url, FlightSettings(), model, mission, out / f"{kind}_{variant}.mcap")
+                summary, log = fly(url, flight, model, mission, out / f"{kind}_{variant}.mcap")
             m = flight_metrics(log)
             entry["flight"] = {"result": str(summary.result), "truth": m["truth_source"]}
             entry["flight"].update({k: (round(m[k], 3) if isinstance(m[k], float) else m[k]) for k in FLIGHT_KEYS})
@@ -121,7 +123,21 @@ def main() -> int:
     ap.add_argument("--wind", default="0,0", metavar="N,E", help="steady wind towards north, east, m/s (default 0,0)")
     ap.add_argument("--gust", type=float, default=0.0, help="gusts' standard deviation, m/s (default 0)")
     ap.add_argument("--out", type=Path, default=Path("runs/gp_vs_mean"), help="output folder (default runs/gp_vs_mean)")
+    ap.add_argument("--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1)")
+    ap.add_argument(
+        "--half-size",
+        default=None,
+        metavar="N,E",
+        help="fly a rectangle of these half sizes, m, its fence 1 m outside (default: the paper's, fence 1 m outside)",
+    )
     args = ap.parse_args()
+    try:
+        flight = FlightSettings(speed_limit_mps=args.speed_limit)
+        mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
+        if args.half_size is not None:
+            mission = Mission(*rectangle(*parse_half_size(args.half_size)))
+    except ValueError as e:
+        ap.error(str(e))
     kinds = [k.strip() for k in args.vehicles.split(",") if k.strip()]
     if bad := [k for k in kinds if k not in ("sitl", "arducopter-jsbsim")]:
         print(f"gp_vs_mean: unknown vehicle(s) {', '.join(bad)}", file=sys.stderr)
@@ -139,10 +155,10 @@ def main() -> int:
     vehicles, t0, out = (
         Vehicles(args.instance, args.out, wind),
         time.monotonic(),
-        {"wind": args.wind, "gust": args.gust},
+        {"wind": args.wind, "gust": args.gust, "speed_limit_mps": args.speed_limit, "half_size_m": args.half_size},
     )
     for kind in kinds:
-        out[kind] = run_vehicle(kind, vehicles, args.out, args.collect, args.seed)
+        out[kind] = run_vehicle(kind, vehicles, args.out, args.collect, args.seed, flight, mission)
     out["wall_s"] = round(time.monotonic() - t0, 1)
     print(json.dumps(out, indent=1))
     return 0

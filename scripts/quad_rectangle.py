@@ -30,7 +30,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from autopilot.companion.settings import FlightSettings  # noqa: E402
-from autopilot.experiments.pipeline import RECTANGLE, rectangle, run_pipeline  # noqa: E402
+from autopilot.experiments.pipeline import RECTANGLE, parse_half_size, rectangle, run_pipeline  # noqa: E402
 from autopilot.experiments.progress import log_lines  # noqa: E402
 from logs.figures import flight_series, plot_flight  # noqa: E402
 from logs.reader import read_log  # noqa: E402
@@ -64,6 +64,13 @@ def main() -> int:
         "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
     )
     ap.add_argument(
+        "--speed-shape",
+        choices=("box", "disk"),
+        default="box",
+        help="the speed limit's shape: |vx|, |vy| in the heading frame (the paper's) or the horizontal speed "
+        "(default box)",
+    )
+    ap.add_argument(
         "--half-size",
         default=None,
         metavar="N,E",
@@ -72,13 +79,10 @@ def main() -> int:
     )
     args = ap.parse_args()
     try:
-        settings = FlightSettings(speed_limit_mps=args.speed_limit)
+        settings = FlightSettings(speed_limit_mps=args.speed_limit, speed_shape=args.speed_shape)
         waypoints, fence = RECTANGLE, None
         if args.half_size is not None:
-            half = [float(v) for v in args.half_size.split(",")]
-            if len(half) != 2:
-                raise ValueError(f"--half-size takes N,E in metres, got {args.half_size!r}")
-            waypoints, fence = rectangle(*half)
+            waypoints, fence = rectangle(*parse_half_size(args.half_size))
     except ValueError as e:
         ap.error(str(e))
     sim_args = ["--seed", str(args.seed)]
@@ -139,6 +143,7 @@ def main() -> int:
         collect_s=r["collect_s"],
         collect_samples=r["collect_samples"],
         speed_limit_mps=args.speed_limit,
+        speed_shape=args.speed_shape,
         half_size_m=args.half_size,
         wind=args.wind,
         gust_mps=args.gust,

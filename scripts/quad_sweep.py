@@ -25,6 +25,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from autopilot.experiments.pipeline import parse_half_size  # noqa: E402
 from autopilot.experiments.quad_sweep import (  # noqa: E402
     FLY_CONDITION,
     VEHICLES,
@@ -77,6 +78,13 @@ def main() -> int:
         "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
     )
     ap.add_argument(
+        "--speed-shape",
+        choices=("box", "disk"),
+        default="box",
+        help="the speed limit's shape: |vx|, |vy| in the heading frame (the paper's) or the horizontal speed "
+        "(default box)",
+    )
+    ap.add_argument(
         "--half-size",
         default=None,
         metavar="N,E",
@@ -122,12 +130,12 @@ def main() -> int:
         ap.error(f"--speed-limit takes 0.2..10 m/s, got {args.speed_limit:g}")
     half_size = None
     if args.half_size is not None:
+        if args.plan is not None:
+            ap.error("--half-size flies a rectangle: give it or --plan, not both")
         try:
-            half_size = [float(v) for v in args.half_size.split(",")]
-        except ValueError:
-            half_size = []
-        if len(half_size) != 2 or min(half_size) <= 0 or args.plan is not None:
-            ap.error(f"--half-size takes N,E in positive metres, without --plan; got {args.half_size!r}")
+            half_size = list(parse_half_size(args.half_size))
+        except ValueError as e:
+            ap.error(str(e))
 
     jobs = []
     for v in vehicles:
@@ -144,8 +152,8 @@ def main() -> int:
                     "loss": args.loss,
                     "latency_s": args.latency,
                 }
-                if args.speed_limit != 1.0 or half_size:  # (so that earlier sweeps' keys stay valid)
-                    kwargs.update(speed_limit_mps=args.speed_limit, half_size_m=half_size)
+                if args.speed_limit != 1.0 or half_size or args.speed_shape != "box":  # earlier sweeps' keys stay valid
+                    kwargs.update(speed_limit_mps=args.speed_limit, half_size_m=half_size, speed_shape=args.speed_shape)
                 # a folder per job's arguments: another --collect never overwrites what runs.jsonl points to
                 tag = hashlib.sha1(json.dumps(kwargs, sort_keys=True).encode()).hexdigest()[:8]
                 where = args.out / f"{v}-{wind_label(w).replace(',', '_')}-seed{s}-{tag}"

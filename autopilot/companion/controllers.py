@@ -76,6 +76,7 @@ class Controller(Protocol):
 
 
 RUN_TIMEOUT_S = 30.0  # the longest fast run of the excitation pilot
+RETURN_S = 60.0  # the longest flight home after the fast runs
 
 
 class ExcitationPilot:
@@ -86,8 +87,9 @@ class ExcitationPilot:
     `field_m` > 0: fast runs instead of the pull to the centre, for a model that must know speed
     (and drag): the pilot flies straight at a random speed of 0.4-1.2 `max_speed_mps` (short of it
     by the drag) to a random point of the square +-`field_m` m around home (heading frame), the
-    farthest of three draws, and on to the next one within 1 m of it. The pull to the centre keeps
-    the speed near its start and end, so the data would barely reach a fast box otherwise."""
+    farthest of three draws, and on to the next one within 1 m of it; after `duration_s` it flies
+    home and is done there. The pull to the centre keeps the speed near its start and end, so the
+    data would barely reach a fast box otherwise."""
 
     def __init__(
         self,
@@ -129,13 +131,21 @@ class ExcitationPilot:
     def step(self, state: QuadState, cycle: int):
         if self.t0 is None:
             self.t0 = state.t_s
-        if state.t_s - self.t0 >= self.duration_s:
+        x, flown_s = state.values, state.t_s - self.t0
+        returning = self.field_m > 0 and flown_s >= self.duration_s
+        if returning:
+            # fast runs end anywhere in the field: fly home first (the mission's fence is around home,
+            # and a pilot lands where it took off), without the noise; done there and slow, or after RETURN_S
+            at_home = np.hypot(*x[POSITION]) < 0.5 and np.hypot(x[VX], x[VY]) < 0.3
+            self.done = at_home or flown_s >= self.duration_s + RETURN_S
+            self.ou[:] = 0.0
+        elif flown_s >= self.duration_s:
             self.done = True
-        dt = self.period_s
-        self.ou += -self.ou * dt / self.tau_s + self.sigma * math.sqrt(dt) * self.rng.normal(size=2)
-        x = state.values
+        if not returning:
+            dt = self.period_s
+            self.ou += -self.ou * dt / self.tau_s + self.sigma * math.sqrt(dt) * self.rng.normal(size=2)
         if self.field_m > 0:
-            v_des = self._run_velocity(state.t_s, x[POSITION])
+            v_des = self._run_velocity(state.t_s, x[POSITION], home=returning)
         else:
             v_des = np.clip(-self.pull_per_s * x[POSITION], -self.max_speed_mps, self.max_speed_mps)
         # roll right accelerates +y, pitch up accelerates -x
@@ -143,13 +153,16 @@ class ExcitationPilot:
         a = np.clip(pilot + self.ou, -self.max_tilt_rad, self.max_tilt_rad)
         self.samples += 1
         if self.on_step is not None:
-            self.on_step(state.t_s - self.t0, self.samples)
+            self.on_step(flown_s, self.samples)
         return (float(a[0]), float(a[1])), None
 
-    def _run_velocity(self, t_s: float, p_m: NDArray) -> NDArray:
+    def _run_velocity(self, t_s: float, p_m: NDArray, home: bool) -> NDArray:
         """The wanted velocity of a fast run: towards the run's end point at the run's speed (a new
-        run within 1 m of it, or after RUN_TIMEOUT_S, should wind keep the vehicle off it)."""
-        if self.goal is None or np.hypot(*(self.goal - p_m)) < 1.0 or t_s - self.goal_t_s > RUN_TIMEOUT_S:
+        run within 1 m of it, or after RUN_TIMEOUT_S, should wind keep the vehicle off it); `home`:
+        towards home at the top speed."""
+        if home:
+            self.goal, self.run_speed_mps = np.zeros(2), self.max_speed_mps
+        elif self.goal is None or np.hypot(*(self.goal - p_m)) < 1.0 or t_s - self.goal_t_s > RUN_TIMEOUT_S:
             self.goal_t_s = t_s
             draws = self.goal_rng.uniform(-self.field_m, self.field_m, size=(3, 2))
             self.goal = draws[np.argmax(np.hypot(*(draws - p_m).T))]

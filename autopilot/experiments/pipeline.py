@@ -31,6 +31,17 @@ log = logging.getLogger(__name__)
 RECTANGLE = [Waypoint(n, e) for n, e in RECTANGLE_NE_M]  # the paper's rectangle (+-2, +-3) m
 
 
+def parse_half_size(text: str) -> tuple[float, float]:
+    """--half-size 'N,E': a rectangle's half sizes in positive metres (ValueError in the option's words)."""
+    try:
+        half = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        half = ()
+    if len(half) != 2 or not all(0 < v <= 100 for v in half):
+        raise ValueError(f"--half-size takes N,E, the rectangle's half sizes in metres (0..100), got {text!r}")
+    return half
+
+
 def rectangle(half_n_m: float, half_e_m: float, fence_outside_m: float = 1.0) -> tuple[list[Waypoint], Fence]:
     """The rectangle (+-half_n, +-half_e) m around home, in the paper's order (north-east corner
     first, then south, west, north), and a box fence `fence_outside_m` outside it."""

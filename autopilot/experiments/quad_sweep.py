@@ -58,19 +58,20 @@ def fly_condition(
     latency_s: float = 0.0,
     speed_limit_mps: float = 1.0,
     half_size_m: list[float] | None = None,
+    speed_shape: str = "box",
 ) -> dict:
     """One sweep job: collect (seed) -> train -> fly, in `wind` (north, east) m/s with gusts of
     `gust_mps` (our SITL's --gust; ArduCopter's SIM_WIND_TURB). `loss` (0..1, both ways) and
     `latency_s` (the vehicle's messages) fault our SITL's link during the flight, which then runs at
-    real time (`pipeline.run_pipeline`). `speed_limit_mps`: the box (the collection flies fast runs
-    above 1 m/s); `half_size_m` (N, E): a rectangle of that size, its fence 1 m outside, instead of
-    the paper's. Returns the report (REPORT_KEYS)."""
+    real time (`pipeline.run_pipeline`). `speed_limit_mps`: the speed limit (the collection flies fast
+    runs above 1 m/s), `speed_shape` its shape (box or disk); `half_size_m` (N, E): a rectangle of
+    that size, its fence 1 m outside, instead of the paper's. Returns the report (REPORT_KEYS)."""
     if vehicle not in VEHICLES:
         raise ValueError(f"unknown vehicle {vehicle!r}: use one of {', '.join(VEHICLES)}")
     if vehicle.startswith("arducopter") and (loss or latency_s):
         raise ValueError("link faults (loss, latency) are our SITL's: ArduCopter SITL has none to set")
     waypoints, fence = rectangle(*half_size_m) if half_size_m else mission_of(plan)
-    settings = FlightSettings(speed_limit_mps=speed_limit_mps)
+    settings = FlightSettings(speed_limit_mps=speed_limit_mps, speed_shape=speed_shape)
     out = Path(out_dir)
     windy = wind is not None and (wind[0] != 0 or wind[1] != 0)
     if vehicle == "sitl":
@@ -104,7 +105,14 @@ def fly_condition(
         row = {k: r["passes"][0].get(k) for k in (*REPORT_KEYS, "effectiveness_sign_ok_fraction")}
         row["result"] = r["result"]
     condition = {"vehicle": vehicle, "wind": wind_label(wind), "gust_mps": gust_mps if windy else 0.0, "seed": seed}
-    return {**condition, "loss": loss, "latency_s": latency_s, "speed_limit_mps": speed_limit_mps, **row}
+    return {
+        **condition,
+        "loss": loss,
+        "latency_s": latency_s,
+        "speed_limit_mps": speed_limit_mps,
+        "speed_shape": speed_shape,
+        **row,
+    }
 
 
 def mission_of(plan: str | None) -> tuple[list[Waypoint], Fence | None]:

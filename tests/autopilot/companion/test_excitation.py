@@ -16,9 +16,11 @@ DRAG_PER_S = 0.15  # linear drag, 1/s (our JSBSim quadrotor's is about this at 3
 
 
 def fly(pilot: ExcitationPilot, seconds: float, dt: float = 0.04) -> np.ndarray:
-    """The states [t, 8] the pilot flies the point mass through."""
+    """The states [t, 8] the pilot flies the point mass through (until it is done, at most `seconds`)."""
     x, states = np.zeros(8), []
     for k in range(int(seconds / dt)):
+        if pilot.done:
+            break
         (roll, pitch), _ = pilot.step(QuadState(k * dt, x.copy(), 2.0, 0.0, 0.0), k)
         x[ROLL], x[PITCH] = roll, pitch
         accel = np.array([-math.tan(pitch), math.tan(roll)]) * GRAVITY_MPS2 - DRAG_PER_S * x[[VX, VY]]
@@ -34,6 +36,14 @@ def test_the_fast_runs_reach_the_speed_limit_and_stay_in_their_field():
     assert speed.max() >= 2.8  # the data reaches the 3 m/s box on both axes
     assert np.percentile(speed[:, 0], 99) >= 2.0 and np.percentile(speed[:, 1], 99) >= 2.0
     assert np.abs(states[:, [X, Y]]).max() <= 10.5 + 3.0  # braking into the end points, never far past
+
+
+def test_after_the_fast_runs_the_pilot_flies_home_before_it_is_done():
+    pilot = ExcitationPilot(60.0, 2.0, seed=1, max_speed_mps=3.0, field_m=10.5)
+    states = fly(pilot, 200.0)
+    assert pilot.done and 60.0 < len(states) * 0.04 < 60.0 + 60.0
+    assert np.hypot(*states[-1, [X, Y]]) < 0.5 and np.hypot(*states[-1, [VX, VY]]) < 0.3
+    assert np.hypot(*states[1400, [X, Y]]) > 2.0  # it had flown away from home (the test can fail)
 
 
 def test_without_a_field_the_pilot_stays_near_home_below_the_slow_box():
