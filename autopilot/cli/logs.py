@@ -32,7 +32,12 @@ def add_parser(sub) -> list[str]:
     plot_p = logs_sub.add_parser("plot", help="the paper's Figure 4 and 5 style PNGs of a flight")
     plot_p.add_argument("file", type=Path, help="an MCAP flight log")
     plot_p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: beside the log)")
-    plot_p.add_argument("--speed-limit", type=float, default=1.0, help="the velocity box to draw, m/s (default 1)")
+    plot_p.add_argument(
+        "--speed-limit",
+        type=float,
+        default=None,
+        help="the velocity box to draw, m/s (default: the flight's own, from its mission event; 1 in older logs)",
+    )
     return ["logs"]
 
 
@@ -71,12 +76,17 @@ def run(args) -> int:
         n = export_rerun(args.file, args.out, spawn=args.spawn)
         print(f"converted {n} messages" + ("" if args.spawn else f" to {args.out or args.file.with_suffix('.rrd')}"))
     elif args.logs_command == "plot":
+        from logs import topics
         from logs.figures import flight_series, plot_flight, waypoints_of
         from logs.reader import read_log
 
         records = list(read_log(args.file))
         out = args.out or args.file.with_suffix("")
-        for p in plot_flight(flight_series(records), out, args.speed_limit, waypoints_of(records)):
+        limit = args.speed_limit
+        if limit is None:
+            mission = [r.data for r in records if r.topic == topics.MISSION and r.data.get("event") == "mission"]
+            limit = float(mission[0].get("speed_limit_mps", 1.0)) if mission else 1.0
+        for p in plot_flight(flight_series(records), out, limit, waypoints_of(records)):
             print(f"wrote {p}")
     else:
         raise ValueError("choose a tool: autopilot logs inspect | tlog | rerun | plot (see --help)")
