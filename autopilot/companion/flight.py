@@ -21,7 +21,7 @@ from autopilot.companion.backstop import AutopilotBackstop
 from autopilot.companion.controllers import Controller, ExcitationPilot, WaypointController
 from autopilot.companion.estimate import QuadState
 from autopilot.companion.missions import Mission, Waypoint
-from autopilot.companion.model_check import refusal
+from autopilot.companion.model_check import refusal, speed_refusal
 from autopilot.companion.monitor import MonitorLimits, SafetyMonitor
 from autopilot.companion.planning import planner_for
 from autopilot.companion.session import run_flight
@@ -73,16 +73,18 @@ def fly(
     key: bytes | None = None,
 ) -> tuple[FlightSummary, Path]:
     """Fly `mission` with the learned-GP MPC; returns (summary, log path). A model that failed its
-    check (`model_check.refusal`) is refused before connecting (ValueError) unless `force`; so is a
-    mission that is not inside its fence or too far from home. `episodes` > 1: the paper's learning
-    loop (re-learned from `training_logs` plus this flight between passes). `vehicle_fence`: the
+    check (`model_check.refusal`), or whose data is far slower than the speed limit (`speed_refusal`),
+    is refused before connecting (ValueError) unless `force`; so is a mission that is not inside its
+    fence or too far from home. `episodes` > 1: the paper's learning loop (re-learned from
+    `training_logs` plus this flight between passes). `vehicle_fence`: the
     autopilot's own fence 1 m outside the companion's while flying (its holds fly at HOLD_SPEED_MPS
     at most either way). `key`: MAVLink 2 signing (unsigned frames refused). `wrap_controller(controller)`:
     a controller around the MPC's (tests)."""
-    if (reason := refusal(model)) is not None and not force:
-        raise ValueError(f"{model_name}: {reason}. Not flying it (--force flies it anyway)")
-    if reason is not None:
-        log.warning("warning: %s: %s; flying it anyway (--force)", model_name, reason)
+    for reason in (refusal(model), speed_refusal(model, settings.speed_limit_mps)):
+        if reason is not None and not force:
+            raise ValueError(f"{model_name}: {reason}. Not flying it (--force flies it anyway)")
+        if reason is not None:
+            log.warning("warning: %s: %s; flying it anyway (--force)", model_name, reason)
     if mission.waypoints is not None:
         mission = mission.fenced()  # checked, and the default fence announced, before anything connects
     warn_if_slow(*planning_cycle_s(model, settings, mission), settings.period_s)

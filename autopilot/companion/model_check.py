@@ -26,6 +26,9 @@ from autopilot.vocabulary import POSITION, QUAD_STATES, RECTANGLE_FENCE_M, RECTA
 CHECK_WAYPOINTS_M = RECTANGLE_NE_M  # north, east from the start
 CHECK_FENCE_M = RECTANGLE_FENCE_M  # north min, max, east min, max
 SPEED_TOLERANCE_MPS = 0.05  # above the 1 m/s box, as the flight tests allow
+# a speed limit this many times the speed the training data covered flies the model where it knows
+# nothing (the monitor holds the vehicle at twice the covered speed: `MonitorLimits.data_margin`)
+SPEED_BEYOND_DATA = 1.6
 
 
 def closed_loop(
@@ -114,3 +117,19 @@ def refusal(model: DynamicsModel) -> str | None:
     if not check.get("passed", False):
         return "the model failed its check: " + "; ".join(check.get("reasons", ["(no reason recorded)"]))
     return None
+
+
+def speed_refusal(model: DynamicsModel, speed_limit_mps: float) -> str | None:
+    """Why `fly` should not fly this model under `speed_limit_mps` (None: its data covers it): the
+    speed its training data reached on both axes (the smaller of the four directions) against the limit."""
+    lo, hi = model.data_min, model.data_max
+    vx, vy = QUAD_STATES.index("vx_mps"), QUAD_STATES.index("vy_mps")
+    covered_mps = float(min(-lo[vx], hi[vx], -lo[vy], hi[vy]))
+    if speed_limit_mps <= SPEED_BEYOND_DATA * covered_mps:
+        return None
+    return (
+        f"its training data reached {max(covered_mps, 0.0):.2f} m/s on each axis, and a {speed_limit_mps:g} m/s "
+        f"speed limit would fly it far beyond that (the safety monitor would hold it near "
+        f"{2 * max(covered_mps, 0.0):.1f} m/s). Collect faster data first: autopilot collect --speed-limit "
+        f"{speed_limit_mps:g}"
+    )

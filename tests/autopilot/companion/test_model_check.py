@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from autopilot.cli import main
-from autopilot.companion.model_check import closed_loop, refusal
+from autopilot.companion.model_check import closed_loop, refusal, speed_refusal
 from autopilot.companion.training import settings_for, train_and_check
 from autopilot.learning.dataset import load_table
 from autopilot.learning.model_file import load_model, save_model
@@ -91,3 +91,14 @@ def test_effectiveness_is_measured_on_the_data_not_assumed(good, table):
     for e in good.check["effectiveness"].values():
         assert 50.0 < e["median"] < 200.0
     assert np.isfinite(list(good.check["heldout"]["vx_mps"].values())).all()
+
+
+def test_fly_refuses_a_speed_limit_far_beyond_the_training_data(good, tmp_path, capsys):
+    """The committed data reached about 0.8 m/s: 1 m/s is flown, 3 m/s is refused with what to do."""
+    assert speed_refusal(good, 1.0) is None
+    path = save_model(good, tmp_path / "slow.npz")
+    argv = ["fly", "--model", str(path), "--waypoint", "1,1", "--connect", "tcp:127.0.0.1:9", "--speed-limit", "3"]
+    assert main(argv) != 0
+    err = capsys.readouterr().err
+    assert "reached 0.80 m/s" in err and "autopilot collect --speed-limit 3" in err and "--force" in err
+    assert len(err.strip().splitlines()) == 1 and not list(tmp_path.glob("*.mcap"))
