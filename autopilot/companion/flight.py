@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from functools import partial
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 from autopilot.companion.backstop import AutopilotBackstop
 from autopilot.companion.controllers import Controller, ExcitationPilot, WaypointController
 from autopilot.companion.estimate import QuadState
-from autopilot.companion.missions import Mission, Waypoint
+from autopilot.companion.missions import Fence, Mission, Waypoint
 from autopilot.companion.model_check import refusal, speed_refusal
 from autopilot.companion.monitor import MonitorLimits, SafetyMonitor
 from autopilot.companion.planning import planner_for
@@ -51,9 +52,24 @@ def collect(
     key: bytes | None = None,
 ) -> tuple[FlightSummary, Path]:
     """Fly the excitation pattern for `duration_s` of vehicle time; returns (summary, log path).
-    `progress(seconds flown, samples)` is called every control cycle; `key`: MAVLink 2 signing."""
+    `progress(seconds flown, samples)` is called every control cycle; `key`: MAVLink 2 signing.
+    Fast runs across a field (`settings.field_m` > 0) fly inside the autopilot's own fence around it
+    (`field_fence`, restored after landing)."""
     pilot = partial(excitation_pilot, duration_s, settings, seed, progress)
-    return asyncio.run(run_flight(connect, settings, log_path, rerun, key, make_controller=pilot))
+    session = dict(make_controller=pilot)
+    if settings.field_m > 0:
+        session.update(backstop=AutopilotBackstop(fence=True), field_fence=field_fence(settings.field_m))
+    return asyncio.run(run_flight(connect, settings, log_path, rerun, key, **session))
+
+
+FIELD_FENCE_MARGIN_M = 3.0  # beyond the field's corners: the runs brake into their end points (tests: < 2 m)
+
+
+def field_fence(field_m: float) -> Fence:
+    """The box around the fast runs' field: +-`field_m` in the heading frame, any heading (its corners
+    at sqrt 2 `field_m`), plus FIELD_FENCE_MARGIN_M; the backstop arms the autopilot's fence 1 m outside it."""
+    half_m = math.sqrt(2.0) * field_m + FIELD_FENCE_MARGIN_M
+    return Fence.box(-half_m, half_m, -half_m, half_m)
 
 
 def fly(

@@ -34,7 +34,7 @@ from autopilot.companion.estimate import StateEstimator
 from autopilot.companion.ground_station import MissionChanges
 from autopilot.companion.journal import FlightJournal
 from autopilot.companion.loop import ControlLoop
-from autopilot.companion.missions import Mission, waypoints_from_items
+from autopilot.companion.missions import Fence, Mission, waypoints_from_items
 from autopilot.companion.monitor import SafetyMonitor
 from autopilot.companion.preflight import (
     arm_with_retries,
@@ -69,17 +69,20 @@ class FlightSession:
         make_monitor: MonitorFactory | None = None,
         mission: Mission | None = None,
         backstop: AutopilotBackstop | None = None,
+        field_fence: Fence | None = None,
         episodes: int = 1,
         training_logs: tuple = (),
         stop: asyncio.Event | None = None,
     ) -> None:
         """`mission` None: no waypoints (an excitation flight); its waypoints None: the vehicle's own.
+        `field_fence`: without a mission, the fence the backstop arms around an excitation's field.
         `episodes` > 1: re-learn from `training_logs` plus this flight's log between passes."""
         if episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {episodes}")
         self.vehicle, self.settings, self.journal = vehicle, settings, journal
         self.make_controller, self.make_monitor = make_controller, make_monitor
         self.mission, self.backstop, self.episodes = mission, backstop, episodes
+        self.field_fence = field_fence
         self.stop = stop or asyncio.Event()  # set by SIGINT / SIGTERM: land and finish
         heading = 0.0 if settings.heading_deg is None else math.radians(settings.heading_deg)
         self.estimator = StateEstimator(heading, clock=lambda: vehicle.time_s)
@@ -163,8 +166,9 @@ class FlightSession:
             status.lock_home()
         else:
             await set_mode_with_retries(v, "GUIDED", s.arm_timeout_s)
-            if self.backstop is not None and self.mission is not None:
-                await self.backstop.arm(v, self.mission.fence, self.journal)
+            fence = self.mission.fence if self.mission is not None else self.field_fence
+            if self.backstop is not None and fence is not None:
+                await self.backstop.arm(v, fence, self.journal)
             await arm_with_retries(v, s.arm_timeout_s, self.stop)
             self.journal.event("home", home_e7=status.home_e7)  # locked at arming: the mission's frame
             await take_off(v, self.estimator, s, self.stop)

@@ -5,6 +5,8 @@ import pytest
 
 from autopilot.companion.settings import FlightSettings
 from autopilot.experiments.pipeline import rectangle, run_pipeline
+from logs import topics
+from logs.reader import read_log
 
 pytestmark = pytest.mark.sitl
 
@@ -21,3 +23,9 @@ def test_the_3_mps_box_over_a_20_by_30_m_rectangle(tmp_path):
     assert m["max_speed_mps"] >= 2.5  # it flew fast, not crept
     assert m["fence_breach_m"] == 0.0 and m["fallbacks"] == 0
     assert m["leg_time_ratio_max"] <= 1.35
+    # the fast runs flew inside the autopilot's own fence around their field, restored after landing
+    events = [r.data for r in read_log(r["logs"]["collect"], topics=[topics.MISSION])]
+    fences = [e for e in events if e["event"] == "vehicle_fence"]
+    assert fences and fences[0]["params"]["FENCE_ENABLE"] == 1
+    texts = [r.data["text"] for r in read_log(r["logs"]["collect"], topics=[topics.LOG])]
+    assert "the vehicle's previous fence is restored" in texts
