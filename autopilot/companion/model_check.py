@@ -130,6 +130,6 @@ def speed_refusal(model: DynamicsModel, speed_limit_mps: float) -> str | None:
     return (
         f"its training data reached {max(covered_mps, 0.0):.2f} m/s on each axis, and a {speed_limit_mps:g} m/s "
         f"speed limit would fly it far beyond that (the safety monitor would hold it near "
-        f"{2 * max(covered_mps, 0.0):.1f} m/s). Collect faster data first: autopilot collect --speed-limit "
-        f"{speed_limit_mps:g}"
+        f"{2 * max(covered_mps, 0.0):.1f} m/s). Collect data that flies that fast first: autopilot collect "
+        f"--speed-limit {speed_limit_mps:g}"
     )
