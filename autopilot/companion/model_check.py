@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from autopilot.companion.controllers import WaypointController
 from autopilot.companion.estimate import QuadState
 from autopilot.companion.missions import Fence, Waypoint
+from autopilot.companion.monitor import MonitorLimits
 from autopilot.companion.planning import planner_for
 from autopilot.geometry import distance_outside_polygon
 from autopilot.learning.check import CheckLimits, effectiveness, heldout_error, lengthscales
@@ -26,9 +27,6 @@ from autopilot.vocabulary import POSITION, QUAD_STATES, RECTANGLE_FENCE_M, RECTA
 CHECK_WAYPOINTS_M = RECTANGLE_NE_M  # north, east from the start
 CHECK_FENCE_M = RECTANGLE_FENCE_M  # north min, max, east min, max
 SPEED_TOLERANCE_MPS = 0.05  # above the 1 m/s box, as the flight tests allow
-# a speed limit this many times the speed the training data covered flies the model where it knows
-# nothing (the monitor holds the vehicle at twice the covered speed: `MonitorLimits.data_margin`)
-SPEED_BEYOND_DATA = 1.6
 
 
 def closed_loop(
@@ -120,16 +118,19 @@ def refusal(model: DynamicsModel) -> str | None:
 
 
 def speed_refusal(model: DynamicsModel, speed_limit_mps: float) -> str | None:
-    """Why `fly` should not fly this model under `speed_limit_mps` (None: its data covers it): the
-    speed its training data reached on both axes (the smaller of the four directions) against the limit."""
+    """Why `fly` should not fly this model under `speed_limit_mps` (None: it may): the safety monitor
+    takes the vehicle from a model outside the range its data covered, widened by
+    `MonitorLimits.data_margin` of its span; a speed limit beyond that, in any of the four directions
+    of vx and vy, is a flight the monitor would hold before it reaches its speed."""
     lo, hi = model.data_min, model.data_max
-    vx, vy = QUAD_STATES.index("vx_mps"), QUAD_STATES.index("vy_mps")
-    covered_mps = float(min(-lo[vx], hi[vx], -lo[vy], hi[vy]))
-    if speed_limit_mps <= SPEED_BEYOND_DATA * covered_mps:
+    margin = MonitorLimits().data_margin
+    axes = (QUAD_STATES.index("vx_mps"), QUAD_STATES.index("vy_mps"))
+    covered_mps = float(min(min(-lo[i], hi[i]) for i in axes))
+    held_mps = float(min(min(-lo[i], hi[i]) + margin * (hi[i] - lo[i]) for i in axes))
+    if speed_limit_mps <= held_mps:
         return None
     return (
-        f"its training data reached {max(covered_mps, 0.0):.2f} m/s on each axis, and a {speed_limit_mps:g} m/s "
-        f"speed limit would fly it far beyond that (the safety monitor would hold it near "
-        f"{2 * max(covered_mps, 0.0):.1f} m/s). Collect data that flies that fast first: autopilot collect "
-        f"--speed-limit {speed_limit_mps:g}"
+        f"its training data reached {max(covered_mps, 0.0):.2f} m/s on each axis, so the safety monitor would take "
+        f"the vehicle from it at {max(held_mps, 0.0):.2f} m/s (outside the data), below the {speed_limit_mps:g} m/s "
+        f"speed limit. Collect data that flies that fast first: autopilot collect --speed-limit {speed_limit_mps:g}"
     )
