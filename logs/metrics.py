@@ -14,9 +14,10 @@ metrics fall back to the estimated state (/state) and say so (`truth_source`).
   largest |v_x| or |v_y| in the heading frame; "disk", the horizontal speed |v|) between the mission
   start and its end; max_horizontal_speed_mps the largest |v| then, whatever the shape;
   max_speed_flight_mps the limit's measure over the whole log (by SIM_STATE only);
-- overshoot: for the leg that ends at waypoint i (direction u from the previous waypoint, or from
-  where the mission started), the largest (p - w_i) . u after w_i was reached, until the next
-  waypoint is reached (or the data ends);
+- overshoot: for the leg that ends at waypoint i, the largest distance past w_i along the corner's
+  outward bisector (`leg_metrics`), after w_i was reached, until the next waypoint is reached; past
+  the last waypoint, until the vehicle first stopped (below STOPPED_MPS: a landing's drift in wind
+  afterwards is not overshoot; before 2026-12-17 this ran to the end of the log);
 - leg time: from reaching the previous waypoint (or the mission start) to reaching this one; its
   minimum is distance / v_max + v_max / (g tan(tilt_max)) (accelerate, cruise, brake);
 - fence_breach_m / fence_breach_s: the largest distance outside the companion's fence (the /mission
@@ -254,7 +255,13 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     tilt = float(limits.get("tilt_limit_rad", 0.35))
     start = xy[np.argmin(np.abs(t - t0))]
     reached_t = dict(reached)
-    legs, overshoots, cross = leg_metrics(t, xy, wps, start, t0, reached_t, v_max, tilt)
+    # the last waypoint's overshoot: until the vehicle first stopped after it (not the drift of a
+    # landing in wind, or of a hover, long after)
+    stopped_t = None
+    if reached_t:
+        after = (t >= reached_t[max(reached_t)]) & (np.hypot(vxy[:, 0], vxy[:, 1]) < STOPPED_MPS)
+        stopped_t = float(t[after][0]) if after.any() else None
+    legs, overshoots, cross = leg_metrics(t, xy, wps, start, t0, reached_t, v_max, tilt, end_t=stopped_t)
     out["overshoot_along_leg_m"] = [leg["past_along_leg_m"] for leg in legs]  # the definition before 2026-12-16
     out["leg_times_s"] = [leg["time_s"] for leg in legs]
     out["leg_min_times_s"] = [leg["min_time_s"] for leg in legs]
@@ -276,6 +283,7 @@ def flight_metrics(path: str | Path, records=None) -> dict:
     return out
 
 
+STOPPED_MPS = 0.1  # a vehicle this slow has stopped (the end of the last waypoint's overshoot)
 RIPPLE_WINDOW_S = 0.5  # windows of this length ...
 CONSTANT_SPEED_MPS = 0.05  # ... over which the speed varies by less than this ...
 MOVING_MPS = 0.5  # ... above this speed count as flying at constant speed
@@ -300,7 +308,9 @@ def command_ripple(t_cmd, targets, t_est, v_est, t0: float, t1: float) -> tuple[
     return (float(np.median(p2p)) if p2p else None), len(p2p)
 
 
-def leg_metrics(t, xy, wps, start, t0: float, reached_t: dict, v_max: float, tilt_rad: float):
+def leg_metrics(
+    t, xy, wps, start, t0: float, reached_t: dict, v_max: float, tilt_rad: float, end_t: float | None = None
+):
     """Per leg (up to the first waypoint not reached): time against the minimum, the overshoot past
     its waypoint, and the cross-track error (max, RMS) while flying it. Positions [n, 2] in any
     consistent frame.
@@ -310,6 +320,8 @@ def leg_metrics(t, xy, wps, start, t0: float, reached_t: dict, v_max: float, til
     next leg's; n = u at the last waypoint or a reversal). Moving on along the next leg is never
     counted, whatever the turn angle (along u alone, a pentagon's 108 degree turns counted the next
     leg's progress as 0.85 m of overshoot).
+    The last waypoint's overshoot counts up to `end_t` (where the vehicle first stopped after it:
+    a landing's drift in wind afterwards is not overshoot; default the end of the log).
     Cross-track: the distance from the leg's line between its two ends, from leaving the previous
     waypoint to reaching this one."""
     legs, overshoots, cross = [], [], []
@@ -329,7 +341,7 @@ def leg_metrics(t, xy, wps, start, t0: float, reached_t: dict, v_max: float, til
             b = u - o / max(float(np.linalg.norm(o)), 1e-9)
             # straight on (b = 0): passing the waypoint is progress, not overshoot; a reversal gives n = u
             n = b / np.linalg.norm(b) if np.linalg.norm(b) > 1e-6 else None
-        until = reached_t.get(i + 1, t[-1])
+        until = reached_t.get(i + 1, t[-1] if end_t is None else end_t)
         after = (t >= r_t) & (t <= until)
         past = 0.0 if n is None or not after.any() else float(max(0.0, ((xy[after] - w) @ n).max()))
         overshoots.append(past)

@@ -90,6 +90,14 @@ def test_overshoot_is_right_for_any_turn_angle_and_cross_track_is_measured():
     assert over[0] == pytest.approx(0.2 / np.sqrt(2), abs=0.01)  # along the corner's outward bisector
     assert legs[0]["past_along_leg_m"] == pytest.approx(0.2, abs=0.01)
     assert cross[0][0] == pytest.approx(0.1, abs=0.005) and 0.0 < cross[0][1] < 0.1
+    # the last waypoint: 0.05 m past it when the vehicle stopped, then a landing drifted 0.3 m further
+    t, xy = _path([[0.0, 0.0], [2.0, 0.0], [2.05, 0.0], [2.35, 0.0]])
+    reached = {0: float(t[np.argmin(np.linalg.norm(xy - wps[0], axis=1))])}
+    stopped_t = float(t[np.argmin(np.linalg.norm(xy - [2.05, 0.0], axis=1))])
+    _, over, _ = leg_metrics(t, xy, wps[:1], np.zeros(2), 0.0, reached, 1.0, 0.35, end_t=stopped_t)
+    assert over[0] == pytest.approx(0.05, abs=0.01)
+    _, over, _ = leg_metrics(t, xy, wps[:1], np.zeros(2), 0.0, reached, 1.0, 0.35)
+    assert over[0] == pytest.approx(0.35, abs=0.01)  # to the end of the log: the drift counted
 
 
 def test_the_vehicle_fence_gap_is_the_longest_stretch_without_fence_status():
