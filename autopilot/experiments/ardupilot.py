@@ -140,8 +140,9 @@ def run_ardupilot_rectangle(
 
 def pass_metrics(fly_log: Path, first_model: Path) -> list[dict]:
     """The report of each pass over the mission in a `fly --episodes` log: each pass from the end of
-    the previous one (the hover while re-learning included) to its mission_complete, after the
-    flight's preamble (home, fence); a flight that did not complete is one pass up to the end."""
+    the previous one (the hover while re-learning included) to its mission_complete (its overshoot
+    and fence up to the next pass or the end of the log), after the flight's preamble (home,
+    fence); a flight that did not complete is one pass up to the end."""
     records = list(read_log(fly_log))
     cuts = [
         i + 1
@@ -161,7 +162,17 @@ def pass_metrics(fly_log: Path, first_model: Path) -> list[dict]:
     preamble = records[:first_mission]
     start = first_mission
     for k, cut in enumerate(cuts):
-        m = flight_metrics(fly_log, preamble + records[start:cut])
+        # on to the next pass (or the end of the log): the last waypoint's overshoot ends where the
+        # vehicle stopped after it, and the fence is judged through the hover or the landing
+        end = next(
+            (
+                i
+                for i in range(cut, len(records))
+                if records[i].topic == topics.MISSION and records[i].data.get("event") in ("episode", "mission")
+            ),
+            len(records),
+        )
+        m = flight_metrics(fly_log, preamble + records[start:end])
         used = load_model(models[min(k, len(models) - 1)])
         row = {key: m.get(key) for key in REPORT_KEYS if key != "fallback_fraction"}
         row["fallback_fraction"] = m.get("fallbacks", 0) / max(m.get("cycles", 0), 1)
