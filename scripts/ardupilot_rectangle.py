@@ -33,7 +33,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.experiments.ardupilot import run_ardupilot_rectangle, worst  # noqa: E402
-from autopilot.experiments.pipeline import parse_half_size, rectangle  # noqa: E402
+from autopilot.experiments.pipeline import add_mission_options, parse_half_size, rectangle  # noqa: E402
 from autopilot.experiments.progress import log_lines  # noqa: E402
 from sim.ardupilot import find_arducopter  # noqa: E402
 
@@ -54,26 +54,13 @@ def main() -> int:
         "quadrotor through the JSON backend, in lockstep",
     )
     ap.add_argument("--gust", type=float, default=0.0, help="gusts in m/s: SIM_WIND_TURB, or ours with jsbsim")
-    ap.add_argument(
-        "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
-    )
-    ap.add_argument(
-        "--speed-shape",
-        choices=("box", "disk"),
-        default="box",
-        help="the speed limit's shape: |vx|, |vy| in the heading frame (the paper's) or the horizontal speed "
-        "(default box)",
-    )
-    ap.add_argument(
-        "--half-size",
-        default="2,3",
-        metavar="N,E",
-        help="the rectangle's half sizes, m, the fence 1 m outside it (default 2,3: the paper's rectangle)",
+    add_mission_options(
+        ap, "the rectangle's half sizes, m, the fence 1 m outside it (default 2,3: the paper's rectangle)"
     )
     args = ap.parse_args()
     try:
         settings = FlightSettings(speed_limit_mps=args.speed_limit, speed_shape=args.speed_shape)
-        half = parse_half_size(args.half_size)
+        half = parse_half_size(args.half_size or "2,3")
         waypoints, fence = rectangle(*half)
     except ValueError as e:
         ap.error(str(e))

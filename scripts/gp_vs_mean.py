@@ -28,7 +28,7 @@ from autopilot.companion.model_check import refusal  # noqa: E402
 from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.companion.training import load_training_table, settings_for, train_and_check  # noqa: E402
 from autopilot.experiments.ardupilot import FENCE_BOX_M  # noqa: E402
-from autopilot.experiments.pipeline import RECTANGLE, parse_half_size, rectangle  # noqa: E402
+from autopilot.experiments.pipeline import RECTANGLE, add_mission_options, parse_half_size, rectangle  # noqa: E402
 from autopilot.learning.presets import quadrotor_layout  # noqa: E402
 from autopilot.learning.validation import multistep_rmse, split_episodes  # noqa: E402
 from logs.metrics import flight_metrics  # noqa: E402
@@ -123,12 +123,10 @@ def main() -> int:
     ap.add_argument("--wind", default="0,0", metavar="N,E", help="steady wind towards north, east, m/s (default 0,0)")
     ap.add_argument("--gust", type=float, default=0.0, help="gusts' standard deviation, m/s (default 0)")
     ap.add_argument("--out", type=Path, default=Path("runs/gp_vs_mean"), help="output folder (default runs/gp_vs_mean)")
-    ap.add_argument("--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1)")
-    ap.add_argument(
-        "--half-size",
-        default=None,
-        metavar="N,E",
-        help="fly a rectangle of these half sizes, m, its fence 1 m outside (default: the paper's, fence 1 m outside)",
+    add_mission_options(
+        ap,
+        "fly a rectangle of these half sizes, m, its fence 1 m outside (default: the paper's, fence 1 m outside)",
+        shape=False,
     )
     args = ap.parse_args()
     try:

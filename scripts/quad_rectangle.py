@@ -30,7 +30,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from autopilot.companion.settings import FlightSettings  # noqa: E402
-from autopilot.experiments.pipeline import RECTANGLE, parse_half_size, rectangle, run_pipeline  # noqa: E402
+from autopilot.experiments.pipeline import RECTANGLE, add_mission_options, parse_half_size, rectangle, run_pipeline  # noqa: E402
 from autopilot.experiments.progress import log_lines  # noqa: E402
 from logs.figures import flight_series, plot_flight  # noqa: E402
 from logs.reader import read_log  # noqa: E402
@@ -60,21 +60,9 @@ def main() -> int:
     ap.add_argument(
         "--prior-mean", choices=("zero", "linear"), default=None, help="GP prior mean (default: the preset's)"
     )
-    ap.add_argument(
-        "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
-    )
-    ap.add_argument(
-        "--speed-shape",
-        choices=("box", "disk"),
-        default="box",
-        help="the speed limit's shape: |vx|, |vy| in the heading frame (the paper's) or the horizontal speed "
-        "(default box)",
-    )
-    ap.add_argument(
-        "--half-size",
-        default=None,
-        metavar="N,E",
-        help="the rectangle's half sizes, m, with the fence 1 m outside it (default 2,3, the paper's, with the "
+    add_mission_options(
+        ap,
+        "the rectangle's half sizes, m, with the fence 1 m outside it (default 2,3, the paper's, with the "
         "default fence 2 m outside)",
     )
     args = ap.parse_args()

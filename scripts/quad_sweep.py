@@ -25,7 +25,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from autopilot.experiments.pipeline import parse_half_size  # noqa: E402
+from autopilot.experiments.pipeline import add_mission_options, parse_half_size  # noqa: E402
 from autopilot.experiments.quad_sweep import (  # noqa: E402
     FLY_CONDITION,
     VEHICLES,
@@ -74,21 +74,8 @@ def main() -> int:
     ap.add_argument("--collect", type=float, default=480.0, help="seconds of excitation flight (default 480)")
     ap.add_argument("--restarts", type=int, default=10, help="GP hyperparameter restarts (default 10)")
     ap.add_argument("--plan", type=Path, default=None, help="a QGroundControl .plan mission (default: the rectangle)")
-    ap.add_argument(
-        "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
-    )
-    ap.add_argument(
-        "--speed-shape",
-        choices=("box", "disk"),
-        default="box",
-        help="the speed limit's shape: |vx|, |vy| in the heading frame (the paper's) or the horizontal speed "
-        "(default box)",
-    )
-    ap.add_argument(
-        "--half-size",
-        default=None,
-        metavar="N,E",
-        help="fly a rectangle of these half sizes, m, the fence 1 m outside it (default: the paper's rectangle)",
+    add_mission_options(
+        ap, "fly a rectangle of these half sizes, m, the fence 1 m outside it (default: the paper's rectangle)"
     )
     ap.add_argument(
         "--engine", choices=ENGINES, default=default_engine(), help=f"Ray or processes (default {default_engine()})"

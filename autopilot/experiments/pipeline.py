@@ -18,6 +18,7 @@ from autopilot.companion.flight import collect, fly
 from autopilot.companion.missions import Fence, Mission, Waypoint
 from autopilot.companion.settings import FlightSettings
 from autopilot.companion.training import train_from_logs
+from autopilot.control.presets import SPEED_SHAPES
 from autopilot.experiments.progress import VEHICLE_TIME_BAR, Progress, collection_progress, progress_bar
 from autopilot.learning.presets import quadrotor_layout
 from autopilot.outcomes import FlightResult
@@ -29,6 +30,22 @@ from sim.process import sitl_process
 log = logging.getLogger(__name__)
 
 RECTANGLE = [Waypoint(n, e) for n, e in RECTANGLE_NE_M]  # the paper's rectangle (+-2, +-3) m
+
+
+def add_mission_options(parser, half_size_help: str, shape: bool = True) -> None:
+    """The experiment scripts' --speed-limit, --speed-shape (with `shape`) and --half-size options."""
+    parser.add_argument(
+        "--speed-limit", type=float, default=1.0, metavar="M_S", help="the velocity box, m/s (default 1, the paper's)"
+    )
+    if shape:
+        parser.add_argument(
+            "--speed-shape",
+            choices=SPEED_SHAPES,
+            default="box",
+            help="the speed limit's shape: |vx|, |vy| in the heading frame (the paper's) or the horizontal speed "
+            "(default box)",
+        )
+    parser.add_argument("--half-size", default=None, metavar="N,E", help=half_size_help)
 
 
 def parse_half_size(text: str) -> tuple[float, float]:
