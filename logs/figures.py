@@ -108,6 +108,12 @@ def flight_series(records) -> dict:
     return out
 
 
+def speed_limit_of(records) -> float:
+    """The speed limit (m/s) of a flight log's last mission (1, the paper's, in logs before it was logged)."""
+    missions = [m.data for m in records if m.topic == topics.MISSION and m.data.get("event") == "mission"]
+    return float(missions[-1].get("speed_limit_mps", 1.0)) if missions else 1.0
+
+
 def waypoints_of(records) -> list[tuple[float, float]] | None:
     """The (north, east) waypoints of a flight log's last mission, or None (logs written before
     /mission carried the whole list: the per-event waypoints)."""

@@ -23,12 +23,11 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from autopilot.companion.flight import collect, fly  # noqa: E402
-from autopilot.companion.missions import Fence, Mission  # noqa: E402
+from autopilot.companion.missions import Mission  # noqa: E402
 from autopilot.companion.model_check import refusal  # noqa: E402
 from autopilot.companion.settings import FlightSettings  # noqa: E402
 from autopilot.companion.training import load_training_table, settings_for, train_and_check  # noqa: E402
-from autopilot.experiments.ardupilot import FENCE_BOX_M  # noqa: E402
-from autopilot.experiments.pipeline import RECTANGLE, add_mission_options, parse_half_size, rectangle  # noqa: E402
+from autopilot.experiments.pipeline import add_mission_options, parse_half_size, rectangle  # noqa: E402
 from autopilot.learning.presets import quadrotor_layout  # noqa: E402
 from autopilot.learning.validation import multistep_rmse, split_episodes  # noqa: E402
 from logs.metrics import flight_metrics  # noqa: E402
@@ -131,9 +130,7 @@ def main() -> int:
     args = ap.parse_args()
     try:
         flight = FlightSettings(speed_limit_mps=args.speed_limit)
-        mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
-        if args.half_size is not None:
-            mission = Mission(*rectangle(*parse_half_size(args.half_size)))
+        mission = Mission(*rectangle(*parse_half_size(args.half_size or "2,3")))
     except ValueError as e:
         ap.error(str(e))
     kinds = [k.strip() for k in args.vehicles.split(",") if k.strip()]

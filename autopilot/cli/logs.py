@@ -76,16 +76,12 @@ def run(args) -> int:
         n = export_rerun(args.file, args.out, spawn=args.spawn)
         print(f"converted {n} messages" + ("" if args.spawn else f" to {args.out or args.file.with_suffix('.rrd')}"))
     elif args.logs_command == "plot":
-        from logs import topics
-        from logs.figures import flight_series, plot_flight, waypoints_of
+        from logs.figures import flight_series, plot_flight, speed_limit_of, waypoints_of
         from logs.reader import read_log
 
         records = list(read_log(args.file))
         out = args.out or args.file.with_suffix("")
-        limit = args.speed_limit
-        if limit is None:
-            mission = [r.data for r in records if r.topic == topics.MISSION and r.data.get("event") == "mission"]
-            limit = float(mission[0].get("speed_limit_mps", 1.0)) if mission else 1.0
+        limit = speed_limit_of(records) if args.speed_limit is None else args.speed_limit
         for p in plot_flight(flight_series(records), out, limit, waypoints_of(records)):
             print(f"wrote {p}")
     else:

@@ -16,7 +16,7 @@ from pathlib import Path
 from autopilot.companion.missions import Fence, Waypoint, load_plan
 from autopilot.companion.settings import FlightSettings
 from autopilot.experiments.ardupilot import run_ardupilot_rectangle
-from autopilot.experiments.pipeline import RECTANGLE, rectangle, run_pipeline
+from autopilot.experiments.pipeline import rectangle, run_pipeline
 from autopilot.outcomes import FlightResult
 from sim.ardupilot import reserve_instance
 
@@ -118,7 +118,7 @@ def fly_condition(
 def mission_of(plan: str | None) -> tuple[list[Waypoint], Fence | None]:
     """The rectangle (+-2, +-3) m in the box (-3, 3, -4, 4) m, or a .plan file's waypoints and fence."""
     if plan is None:
-        return list(RECTANGLE), Fence.box(-3.0, 3.0, -4.0, 4.0)
+        return rectangle(2.0, 3.0)
     waypoints, fence, _ = load_plan(plan)
     return waypoints, fence
 
