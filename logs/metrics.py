@@ -25,7 +25,7 @@ metrics fall back to the estimated state (/state) and say so (`truth_source`).
   log (0 when inside throughout; None without a fence);
 - speed_excess_mps / speed_excess_s: the largest speed (the limit's measure) above the mission's limit and
   the time spent above it (truth), speed_excess_estimate_mps the same by the estimate (/state);
-- safety_trips: the safety monitor's interventions (/mission safety_trip events);
+- safety_trips: the safety monitor's interventions (/mission safety_trip and safety_land events);
 - vehicle_fence_gap_s: when the companion armed the autopilot's fence (a /mission vehicle_fence
   event), the longest stretch from the first mission start to the end (vehicle time) without a
   FENCE_STATUS from the vehicle, which autopilots send only while their own fence is enabled (the
@@ -172,10 +172,9 @@ def flight_metrics(path: str | Path, records=None) -> dict:
                 reached.append((d["waypoint_index"], d["t_vehicle_s"]))
             elif ev == "mission_complete":
                 mission_t1 = d.get("t_vehicle_s")
-            elif ev == "safety_trip":
-                safety_trips.append(
-                    {"t_vehicle_s": d.get("t_vehicle_s"), "action": d.get("action"), "reason": d.get("reason")}
-                )
+            elif ev in ("safety_trip", "safety_land"):  # safety_land: the LAND after a second trip's hold
+                action = "land" if ev == "safety_land" else d.get("action")
+                safety_trips.append({"t_vehicle_s": d.get("t_vehicle_s"), "action": action, "reason": d.get("reason")})
             elif ev == "fence" and d.get("vertices_ne") is not None:
                 fence, fence_t0 = np.asarray(d["vertices_ne"], dtype=float), d.get("t_vehicle_s")
         elif m.topic == topics.COMMAND and d.get("kind") == "attitude_target":

@@ -7,10 +7,10 @@ from ATTITUDE and LOCAL_POSITION_NED) and the planner's status, and trips on any
   for `speed_cycles` cycles in a row, or above the box by `trend_margin_mps` while the measured
   tilt accelerates it further out by more than `trend_accel_mps2` (thrust tilted by theta
   accelerates g tan(theta): pitch up -x, roll right +y; physics, not the model);
-- fence: the point where the vehicle would stop, braking from its measured velocity after a
-  reaction time (p + v t_react + v |v| / (2 a_brake)), outside the companion's fence for
-  `fence_cycles` cycles in a row: physics, not the model, so it trips before the fence, in time
-  for the autopilot to brake;
+- fence: the point where the vehicle would stop (`stopping_point`: over the reaction time it keeps
+  the acceleration its measured tilt gives, then it brakes at `brake_mps2`), outside the companion's
+  fence, or less than `stop_margin_m` inside it, for `fence_cycles` cycles in a row: physics, not
+  the model, so it trips before the fence, in time for the autopilot to brake;
 - planner: `fallback_cycles` fallbacks in a row (the planner has lost the plot);
 - outside the data: tilt or velocity outside the range the model was trained on (widened by
   `data_margin` of its span) for `data_cycles` cycles: the model's predictions there are guesses;
@@ -28,7 +28,10 @@ target with zero velocity, independent of the learned model and of the companion
 mode stays GUIDED, so a pilot's mode change still wins). The point is where the vehicle is by its
 recent accepted positions (`StateEstimator.trusted_position_ne`, never one frame's word), pulled
 `hold_inset_m` inside the fence. The mission resumes when no condition has held for
-`clear_s` of vehicle time; a second trip within `second_trip_s` of the first lands the vehicle.
+`clear_s` of vehicle time; a second trip within `second_trip_s` of the first lands the vehicle: it
+holds first, and LAND follows once the vehicle has stopped (below `land_speed_mps`, or after
+`land_after_s`). ArduCopter's LAND brakes no harder than its position hold: handed a vehicle at
+3.8 m/s 2.5 m from the fence, it stopped 0.94 m outside it.
 
 A degraded estimate has its own response, and it ends the flight: *descend*. A GPS glitch moves the
 EKF's position smoothly (ArduCopter 4.7 SITL, 3 m north: the estimate slid 3 m in about 3 s, its
@@ -68,9 +71,15 @@ class MonitorLimits:
     speed_cycles: int = 2  # consecutive cycles above it that trip
     trend_margin_mps: float = 0.05  # above the box by this much and still accelerating outwards: trip
     trend_accel_mps2: float = 1.0
+    # the stopping model (`stopping_point`), measured on ArduCopter 4.7 over our physics (docs/safety.md):
+    # its position hold stopped from 1.2 m/s in 0.72 m and from 4.3 m/s in 5.2 m
     reaction_s: float = 0.3  # the autopilot's reaction to the hold (ArduCopter responds ~0.16 s late)
     brake_mps2: float = 2.5  # deceleration the autopilot's position controller achieves
-    fence_cycles: int = 2  # consecutive cycles with the stopping point outside the fence that trip
+    # the stopping point must stay this far inside the fence: the trip comes two cycles of evidence and
+    # a state one period old late (ArduCopter over our physics at 3 m/s, a wrong model: at 0 m the
+    # vehicle stopped 0.09 m inside; replayed over 97 logged flights at 1 and 3 m/s, 0.3 m never tripped)
+    stop_margin_m: float = 0.3
+    fence_cycles: int = 2  # consecutive cycles with the stopping point beyond that margin that trip
     fallback_cycles: int = 10  # consecutive planner fallbacks that trip
     # widening of the training data's range (fraction of its span) beyond which tilt or velocity
     # count as outside the data; the rates are not judged (differenced, spiky at every turn)
@@ -79,6 +88,8 @@ class MonitorLimits:
     clear_s: float = 2.0  # vehicle time without any condition before the mission resumes
     second_trip_s: float = 60.0  # a second trip within this long after the first lands
     hold_inset_m: float = 0.5  # the hold point is at least this far inside the fence
+    land_speed_mps: float = 0.3  # after a second trip: LAND once the hold has slowed the vehicle to this
+    land_after_s: float = 5.0  # ... or after this long holding (the hold stops 4.3 m/s in about 2 s)
     # EKF_STATUS_REPORT innovation ratio (1: the gate's edge) that counts as a degraded estimate: in
     # flight on ArduCopter SITL it stays below 0.05; a 3 m GPS glitch shows 0.6-0.7, a 1.5 m one about
     # 0.3 (the rectangle's corners are 1 m inside its fence: less than that must not go unnoticed)
@@ -113,6 +124,7 @@ class SafetyMonitor:
     _hold_ne: tuple[float, float] | None = None
     _clear_since_s: float | None = None
     _landing: bool = False
+    _land_hold_since_s: float | None = None  # a second trip: holding to a stop before LAND, since
     # per source ("ekf", "gps"): (degraded reports in a row, the latest one's words)
     _estimate: dict = field(default_factory=dict)
     _descending: str | None = None  # why the vehicle is descending (a degraded estimate; terminal)
@@ -133,7 +145,8 @@ class SafetyMonitor:
         recent positions (north, east; default: x's)."""
         if position_ne is None:
             position_ne = from_heading_frame(x[X], x[Y], self.heading_rad)
-        return self._judge(t_s, self._conditions(x, planner_status), position_ne)
+        speed = math.hypot(x[VX], x[VY]) if np.all(np.isfinite(x[VELOCITY])) else None
+        return self._judge(t_s, self._conditions(x, planner_status), position_ne, speed)
 
     def observe_stale(self, t_s: float, why: str, position_ne: tuple[float, float] | None) -> Verdict:
         """A cycle without a state the gate accepted (`why`): a condition of its own; the hold is
@@ -165,7 +178,10 @@ class SafetyMonitor:
         """The autopilot's estimate was judged degraded: the vehicle descends on velocity."""
         return self._descending is not None
 
-    def _judge(self, t_s: float, reasons: list[str], position_ne: tuple[float, float]) -> Verdict:
+    def _judge(
+        self, t_s: float, reasons: list[str], position_ne: tuple[float, float], speed_mps: float | None = None
+    ) -> Verdict:
+        """`speed_mps`: the measured horizontal speed (None: not known this cycle)."""
         if self._descending is not None:
             return Verdict(SafetyAction.DESCEND, self._descending)
         degraded = [p for n, p in self._estimate.values() if n >= self.limits.estimator_reports]
@@ -175,19 +191,25 @@ class SafetyMonitor:
             return Verdict(SafetyAction.DESCEND, self._descending, True)
         if self._landing:
             return Verdict(SafetyAction.LAND, "landing after a second safety trip")
+        if self._land_hold_since_s is not None:  # a second trip: hold to a stop, then LAND
+            stopped = speed_mps is not None and speed_mps < self.limits.land_speed_mps
+            if stopped or t_s - self._land_hold_since_s >= self.limits.land_after_s:
+                self._landing = True
+                how = f"stopped ({speed_mps:.2f} m/s)" if stopped else f"held {self.limits.land_after_s:.0f} s"
+                return Verdict(SafetyAction.LAND, f"{how} after a second safety trip: landing")
+            return Verdict(SafetyAction.HOLD, "holding to a stop before landing", hold_ne_m=self._hold_ne)
         if not self._holding:
             if not reasons:
                 return Verdict(SafetyAction.FLY)
             reason = "; ".join(reasons)
             previous_s = self.trips[-1][0] if self.trips else None
             self.trips.append((t_s, reason))
-            if previous_s is not None and t_s - previous_s <= self.limits.second_trip_s:
-                self._landing = True
-                return Verdict(
-                    SafetyAction.LAND, f"second safety trip within {self.limits.second_trip_s:.0f} s: {reason}", True
-                )
-            self._holding, self._clear_since_s = True, None
             self._hold_ne = self._hold_point(*position_ne)
+            if previous_s is not None and t_s - previous_s <= self.limits.second_trip_s:
+                self._land_hold_since_s = t_s
+                words = f"second safety trip within {self.limits.second_trip_s:.0f} s: {reason}; holding, then landing"
+                return Verdict(SafetyAction.HOLD, words, True, hold_ne_m=self._hold_ne)
+            self._holding, self._clear_since_s = True, None
             return Verdict(SafetyAction.HOLD, reason, True, hold_ne_m=self._hold_ne)
         if reasons:
             self._clear_since_s = None
@@ -210,7 +232,7 @@ class SafetyMonitor:
         reasons = []
         speed = float(limited_speed_mps(x[VX], x[VY], lim.speed_shape))
         s["speed"] = s["speed"] + 1 if speed > lim.speed_limit_mps + lim.speed_margin_mps else 0
-        accel = GRAVITY_MPS2 * np.array([-math.tan(x[PITCH]), math.tan(x[ROLL])])  # heading frame, from the tilt
+        accel = tilt_acceleration_mps2(x)
         if lim.speed_shape == "disk":  # along the velocity
             outwards = float(accel @ x[VELOCITY]) / speed if speed > 0 else 0.0
         else:
@@ -221,15 +243,17 @@ class SafetyMonitor:
             reasons.append(f"speed {speed:.2f} m/s above the {lim.speed_limit_mps:g} m/s {what}")
         if self.fence is not None:
             n, e = from_heading_frame(x[X], x[Y], self.heading_rad)
-            vn, ve = from_heading_frame(x[VX], x[VY], self.heading_rad)
-            v = math.hypot(vn, ve)
-            reach = lim.reaction_s + v / (2.0 * lim.brake_mps2)  # stopping distance / speed
-            stop_n, stop_e = n + vn * reach, e + ve * reach
+            stop_n, stop_e = from_heading_frame(*stopping_point(x, lim), self.heading_rad)
             inside = self.fence.margin_m(stop_n, stop_e)
-            s["fence"] = s["fence"] + 1 if inside < 0.0 else 0
+            s["fence"] = s["fence"] + 1 if inside < lim.stop_margin_m else 0
             if s["fence"] >= lim.fence_cycles:
-                where = "is outside" if self.fence.margin_m(n, e) < 0 else "would stop outside"
-                reasons.append(f"the vehicle {where} the fence ({-inside:.2f} m beyond at its stopping point)")
+                if self.fence.margin_m(n, e) < 0:
+                    words = f"is outside the fence ({-inside:.2f} m beyond at its stopping point)"
+                elif inside < 0:
+                    words = f"would stop outside the fence ({-inside:.2f} m beyond at its stopping point)"
+                else:
+                    words = f"would stop {inside:.2f} m inside the fence (closer than {lim.stop_margin_m:g} m)"
+                reasons.append(f"the vehicle {words}")
         s["fallback"] = s["fallback"] + 1 if planner_status == PlanStatus.FALLBACK else 0
         if s["fallback"] >= lim.fallback_cycles:
             reasons.append(f"{s['fallback']} planner fallbacks in a row")
@@ -258,3 +282,21 @@ class SafetyMonitor:
             if self.fence.margin_m(*q) >= self.limits.hold_inset_m:
                 return (float(q[0]), float(q[1]))
         return (float(c[0]), float(c[1]))
+
+
+def stopping_point(x: NDArray, lim: MonitorLimits) -> tuple[float, float]:
+    """Where the vehicle of state x [8] stops (heading frame, m) when the autopilot takes it over:
+    for `reaction_s` it keeps the acceleration its measured tilt gives (thrust tilted by theta
+    accelerates it; physics, not the model), then it brakes at
+    `brake_mps2` along its velocity: p + v t + a t^2 / 2 + w |w| / (2 a_brake), w = v + a t."""
+    accel = tilt_acceleration_mps2(x)
+    t = lim.reaction_s
+    w = x[VELOCITY] + accel * t
+    stop = x[[X, Y]] + x[VELOCITY] * t + 0.5 * accel * t * t + w * float(np.hypot(*w)) / (2.0 * lim.brake_mps2)
+    return float(stop[0]), float(stop[1])
+
+
+def tilt_acceleration_mps2(x: NDArray) -> NDArray:
+    """The horizontal acceleration (heading frame) that state x's tilt gives: thrust tilted by theta
+    accelerates g tan(theta), pitch up -x, roll right +y (physics, not the model; drag left out)."""
+    return GRAVITY_MPS2 * np.array([-math.tan(x[PITCH]), math.tan(x[ROLL])])

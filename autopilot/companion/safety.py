@@ -1,10 +1,11 @@
 """The safety layer: the monitor's verdict acted on, every cycle. A trip raises the alarm (log,
 /mission event, STATUSTEXT to the ground stations) and hands the vehicle to the autopilot's own
 position hold (GUIDED; a level attitude target in GUIDED_NOGPS, which has no position); a second
-trip lands; a degraded estimate of the autopilot's own (its EKF_STATUS_REPORT and GPS_RAW_INT, fed to
-the monitor as they arrive, every change of their verdict a /mission "estimator" event) descends on
-attitude targets that brake on the measured velocity, to the ground. The judging itself is the
-monitor's (`autopilot.companion.monitor`), on what the vehicle measures, never on the model."""
+trip holds to a stop, then lands; a degraded estimate of the autopilot's own (its EKF_STATUS_REPORT
+and GPS_RAW_INT, fed to the monitor as they arrive, every change of their verdict a /mission
+"estimator" event) descends on attitude targets that brake on the measured velocity, to the ground.
+The judging itself is the monitor's (`autopilot.companion.monitor`), on what the vehicle measures,
+never on the model."""
 
 from __future__ import annotations
 
@@ -44,6 +45,7 @@ class SafetyLayer:
         self.estimator, self.on_descend = estimator, on_descend
         self._descend_task: asyncio.Task | None = None
         self._estimate_words: dict[str, str] = {}  # the last journaled verdict on each of the autopilot's reports
+        self._landing_announced = False
         telemetry = commander.vehicle.telemetry
         telemetry.watch(EstimatorStatus, self._on_estimator)
         telemetry.watch(GpsFix, self._on_gps)
@@ -98,6 +100,10 @@ class SafetyLayer:
         if verdict.cleared:
             log.warning("safety: %s", verdict.reason)
             self.journal.event("safety_clear", reason=verdict.reason)
+        if verdict.action == SafetyAction.LAND and not self._landing_announced:  # held to a stop first
+            self._landing_announced = True
+            log.error("SAFETY: %s", verdict.reason)
+            self.journal.event("safety_land", reason=verdict.reason)
         return verdict
 
     async def _run_on_descend(self, reason: str) -> None:

@@ -49,12 +49,15 @@ def test_accelerating_out_of_the_box_trips_at_once():
 
 def test_stopping_point_outside_the_fence_trips_before_the_fence():
     m = SafetyMonitor(0.0, FENCE)
-    # 1 m/s towards north at 2.5 m: stops 0.3 + 1 / 5 = 0.5 m later, at 3.0 m: just inside
-    assert m.observe(0.0, state(vx=1.0, x=2.45), None).action == "fly"
-    assert m.observe(DT, state(vx=1.0, x=2.6), None).action == "fly"  # the evidence of one cycle
-    v = m.observe(2 * DT, state(vx=1.0, x=2.64), None)  # ... and of a second: the stopping point stays out
-    assert v.action == "hold" and "would stop outside the fence" in v.reason
+    # 1 m/s towards north at 2.15 m: stops 0.3 + 1 / 5 = 0.5 m later, at 2.65 m: 0.35 m inside the 3 m
+    # fence, outside the 0.3 m margin
+    assert m.observe(0.0, state(vx=1.0, x=2.15), None).action == "fly"
+    assert m.observe(DT, state(vx=1.0, x=2.3), None).action == "fly"  # the evidence of one cycle
+    v = m.observe(2 * DT, state(vx=1.0, x=2.34), None)  # ... and of a second: the stopping point stays in it
+    assert v.action == "hold" and "would stop 0.16 m inside the fence (closer than 0.3 m)" in v.reason
     assert FENCE.contains(*v.hold_ne_m, margin_m=0.5)
+    late = run(SafetyMonitor(0.0, FENCE), [state(vx=1.0, x=2.6)] * 2)[-1]
+    assert late.action == "hold" and "would stop outside the fence (0.10 m beyond" in late.reason
 
 
 def test_outside_the_fence_holds_at_a_point_pulled_inside():
@@ -81,7 +84,38 @@ def test_a_stale_state_holds_at_the_last_trusted_position_and_a_second_lands():
     assert v.action == "hold" and v.tripped and v.hold_ne_m == (1.5, -2.0) and "no trusted state" in v.reason
     run(m, [state()] * 20, t0=1.0)
     assert not m.holding
-    assert m.observe_stale(3.0, "samples refused", (0.0, 0.0)).action == "land"
+    second = m.observe_stale(3.0, "samples refused", (0.0, 0.0))
+    assert second.action == "hold" and second.tripped and "then landing" in second.reason
+    # without a state the speed is unknown: LAND after holding for land_after_s
+    assert m.observe_stale(7.9, "samples refused", (0.0, 0.0)).action == "hold"
+    assert m.observe_stale(8.0, "samples refused", (0.0, 0.0)).action == "land"
+
+
+def test_a_second_trip_that_never_slows_lands_after_holding_land_after_s():
+    m = SafetyMonitor(0.0, FENCE, limits=MonitorLimits(clear_s=0.5, land_after_s=2.0))
+    run(m, [state(vx=1.3)] * 2)
+    run(m, [state()] * 20, t0=1.0)
+    assert run(m, [state(vx=1.3)] * 2, t0=3.0)[-1].action == "hold"
+    assert run(m, [state(vx=1.3)] * 40, t0=3.1)[-1].action == "hold"  # until 4.66 s: held 1.6 s
+    assert m.observe(5.05, state(vx=1.3), None).action == "land"
+
+
+def test_the_stopping_point_keeps_the_tilts_acceleration_over_the_reaction_time():
+    """1 m/s north at 1.9 m: braking at once it stops at 1.9 + 0.3 + 0.2 = 2.4 m, well inside the 3 m
+    fence; pitched down 0.2 rad it is still accelerating (g tan 0.2 = 1.99 m/s^2) for the 0.3 s the
+    autopilot takes to respond: 1.9 + 0.39 + 1.6^2 / 5 = 2.80 m, within the 0.3 m margin: it trips."""
+    from autopilot.companion.monitor import stopping_point
+
+    lim = MonitorLimits()
+    assert stopping_point(state(vx=1.0, x=1.9), lim) == pytest.approx((2.4, 0.0))
+    accelerating = state(vx=1.0, x=1.9, pitch=-0.2)
+    w = 1.0 + 9.80665 * np.tan(0.2) * 0.3
+    expected = 1.9 + 0.3 + 0.5 * 9.80665 * np.tan(0.2) * 0.09 + w * w / 5.0
+    assert stopping_point(accelerating, lim) == pytest.approx((expected, 0.0))
+    assert expected == pytest.approx(2.80, abs=0.005)
+    assert [v.action for v in run(SafetyMonitor(0.0, FENCE), [state(vx=1.0, x=1.9)] * 3)] == ["fly"] * 3
+    tilted = run(SafetyMonitor(0.0, FENCE), [accelerating] * 2)
+    assert tilted[-1].action == "hold" and "would stop 0.20 m inside the fence" in tilted[-1].reason
 
 
 def test_heading_frame_is_rotated_into_north_east():
@@ -98,8 +132,15 @@ def test_resumes_after_clear_then_a_second_trip_lands():
     assert v[-1].action == "fly" and any(x.cleared for x in v)
     assert sum(x.cleared for x in v) == 1
     v = run(m, [state(vy=-1.3)] * 2, t0=5.0)
-    assert v[-1].action == "land" and "second safety trip" in v[-1].reason
-    assert m.observe(6.0, state(), None).action == "land"  # and stays landing
+    # the second trip holds until the vehicle has stopped (ArduCopter's LAND brakes no harder than
+    # its hold, and 4 m/s near the fence left it): then LAND, and it stays landing
+    assert v[-1].action == "hold" and v[-1].tripped and "second safety trip" in v[-1].reason
+    assert FENCE.contains(*v[-1].hold_ne_m, margin_m=0.5)
+    braking = run(m, [state(vy=-1.0), state(vy=-0.6), state(vy=-0.31)], t0=5.1)
+    assert [x.action for x in braking] == ["hold"] * 3
+    landing = m.observe(5.3, state(vy=-0.2), None)
+    assert landing.action == "land" and "stopped (0.20 m/s) after a second safety trip" in landing.reason
+    assert m.observe(6.0, state(vy=-1.0), None).action == "land"
 
 
 def test_a_second_trip_long_after_the_first_holds_again():
