@@ -6,6 +6,9 @@ Quadrotor (the paper's 8 states, 2 actions), in the heading frame (x forward, y 
 
     [roll_rad, pitch_rad, roll_rate_radps, pitch_rate_radps, vx_mps, vy_mps, x_m, y_m]
     [roll_target_rad, pitch_target_rad]
+
+A quadrotor model's state is the 8 measured states, then the targets of the two periods before
+(QUAD_TARGET_HISTORY), which the companion knows because it sent them.
 """
 
 from __future__ import annotations
@@ -16,6 +19,15 @@ CARTPOLE_DT_S = 0.02  # the cart pole's step, s
 
 QUAD_STATES = ("roll_rad", "pitch_rad", "roll_rate_radps", "pitch_rate_radps", "vx_mps", "vy_mps", "x_m", "y_m")
 QUAD_ACTIONS = ("roll_target_rad", "pitch_target_rad")
+# the attitude targets of the two control periods before, carried as states by the quadrotor models
+# (the autopilot is still executing them: ArduCopter follows a target about 0.16 s late); they follow
+# the 8 measured states, so QUAD_STATES' indices hold in a model's state too
+QUAD_TARGET_HISTORY = (
+    "roll_target_prev_rad",
+    "pitch_target_prev_rad",
+    "roll_target_prev2_rad",
+    "pitch_target_prev2_rad",
+)
 QUAD_DT_S = 0.04  # the quadrotor's control period, s (25 Hz)
 # the paper's quadrotor mission: the rectangle's corners (north, east from the start, m) and the fence
 # around it (north min, max, east min, max, m) that README's example, the model check and the

@@ -37,7 +37,7 @@ from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa
 from autopilot.outcomes import AtEnd, PlanStatus
 from autopilot.vocabulary import POSITION, QUAD_DT_S, RECTANGLE_NE_M, VX, VY, X, Y  # noqa: E402  # noqa: E402
 from sim.cartpole import CartPoleEnv  # noqa: E402
-from sim.reference_models import CartPoleModel, QuadLateralModel  # noqa: E402
+from sim.reference_models import CartPoleModel, QuadLateralModel, WithTargetHistory  # noqa: E402
 
 WAYPOINTS = list(RECTANGLE_NE_M)
 SLOWDOWN = [1.0]  # --cpu-slowdown: how many times slower than this machine the emulated computer is
@@ -97,11 +97,11 @@ def summarize(prefix: str, plans, X, A, problem, period_s, extra=None):
     return out
 
 
-def quad_excitation(truth: QuadLateralModel, n: int, seed: int):
+def quad_excitation(truth, n: int, seed: int):
     """Transitions from `manual-like` flight: smooth random attitude targets (an Ornstein-Uhlenbeck
     process) plus a pilot's pull back towards the room's centre and below 0.9 m/s."""
     rng = np.random.default_rng(seed)
-    x, ou = np.zeros(8), np.zeros(2)
+    x, ou = np.zeros(len(truth.state_names)), np.zeros(2)
     X, A, Xn = [], [], []
     for _ in range(n):
         ou += -ou * QUAD_DT_S / 1.0 + 0.12 * np.sqrt(QUAD_DT_S) * rng.normal(size=2)
@@ -116,9 +116,10 @@ def quad_excitation(truth: QuadLateralModel, n: int, seed: int):
     return np.array(X), np.array(A), np.array(Xn)
 
 
-def waypoint_follower(tolerance_m: float = 0.1):
-    """Objective schedule: the next waypoint once within `tolerance_m` of the current one."""
-    state = {"i": 0, "objs": [waypoint_objective(*w) for w in WAYPOINTS], "reached": []}
+def waypoint_follower(tolerance_m: float = 0.1, num_states: int = 8):
+    """Objective schedule: the next waypoint once within `tolerance_m` of the current one
+    (`num_states`: the planner's, the model's target history included)."""
+    state = {"i": 0, "objs": [waypoint_objective(*w, num_states=num_states) for w in WAYPOINTS], "reached": []}
 
     def objective_at(x, current):
         i = state["i"]
@@ -135,10 +136,10 @@ def bench_quad(args, prefix, model, truth, problem):
     plans, Xs, As, reached = [], [], [], 0
     for r in range(args.runs):
         planner = SqpPlanner(problem, model)
-        objective_at, state = waypoint_follower()
+        objective_at, state = waypoint_follower(num_states=problem.p)
         budget_s = args.budget * QUAD_DT_S / args.cpu_slowdown
         X, A, p, _ = closed_loop(
-            planner, truth, problem, np.zeros(8), objective_at, args.quad_cycles, QUAD_DT_S, budget_s
+            planner, truth, problem, np.zeros(problem.p), objective_at, args.quad_cycles, QUAD_DT_S, budget_s
         )
         plans += p
         Xs.append(X)
@@ -237,6 +238,11 @@ def main() -> None:
     )
     ap.add_argument("--only", choices=["all", "companion"], default="all", help="companion: only its quadrotor")
     ap.add_argument(
+        "--no-target-history",
+        action="store_true",
+        help="GP models of the 8 measured states only, as before the target history (default: with it)",
+    )
+    ap.add_argument(
         "--speed-shape",
         choices=["box", "disk"],
         default="box",
@@ -253,10 +259,16 @@ def main() -> None:
     result["cpu_slowdown"] = args.cpu_slowdown
     cp_problem, quad_problem = cartpole_problem(), quadrotor_problem(speed_shape=args.speed_shape)
     quad_truth = QuadLateralModel(substeps=10)
+    # the GP models' plant: the truth carrying the target history the models take as states
+    history = not args.no_target_history
+    result["quad_gp_target_history"] = history
+    gp_truth = WithTargetHistory(quad_truth) if history else quad_truth
+    gp_layout = quadrotor_layout(target_history=history)
+    gp_problem = quadrotor_problem(speed_shape=args.speed_shape, state_names=gp_layout.state_names)
     if args.only == "companion":
-        X, A, Xn = quad_excitation(quad_truth, args.quad_samples, args.seed)
-        quad_gp = train_dynamics(quadrotor_layout(), X, A, Xn, settings_for("quadrotor", seed=args.seed))
-        result.update(bench_quad_companion(args, quad_gp, quad_truth, quad_problem))
+        X, A, Xn = quad_excitation(gp_truth, args.quad_samples, args.seed)
+        quad_gp = train_dynamics(gp_layout, X, A, Xn, settings_for("quadrotor", seed=args.seed))
+        result.update(bench_quad_companion(args, quad_gp, quad_truth, gp_problem))
         print(json.dumps(result))
         return
 
@@ -288,13 +300,13 @@ def main() -> None:
 
     t = time.perf_counter()
     result.update(bench_quad(args, "analytic_", QuadLateralModel(), quad_truth, quad_problem))
-    X, A, Xn = quad_excitation(quad_truth, args.quad_samples, args.seed)
+    X, A, Xn = quad_excitation(gp_truth, args.quad_samples, args.seed)
     t_train = time.perf_counter()
-    quad_gp = train_dynamics(quadrotor_layout(), X, A, Xn, settings_for("quadrotor", seed=args.seed))
+    quad_gp = train_dynamics(gp_layout, X, A, Xn, settings_for("quadrotor", seed=args.seed))
     result["quad_gp_train_samples"] = len(X)
     result["quad_gp_train_s"] = time.perf_counter() - t_train
-    result.update(bench_quad(args, "", quad_gp, quad_truth, quad_problem))
-    result.update(bench_quad_companion(args, quad_gp, quad_truth, quad_problem))
+    result.update(bench_quad(args, "", quad_gp, gp_truth, gp_problem))
+    result.update(bench_quad_companion(args, quad_gp, quad_truth, gp_problem))
     log(f"quadrotor done in {time.perf_counter() - t:.0f} s")
     print(json.dumps(result))
 

@@ -34,7 +34,7 @@ from autopilot.control.sqp import SqpPlanner  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.presets import quadrotor_layout  # noqa: E402
 from autopilot.vocabulary import PITCH, QUAD_DT_S, ROLL, VX, VY  # noqa: E402
-from sim.reference_models import QuadLateralModel  # noqa: E402
+from sim.reference_models import QuadLateralModel, WithTargetHistory  # noqa: E402
 
 SETTINGS = {
     "today": {},
@@ -51,9 +51,10 @@ SETTINGS = {
 
 def capture(cycles: int, samples: int):
     """The first QP of each of `cycles` cycles of the GP quadrotor's closed loop, and the QP object."""
-    truth, problem = QuadLateralModel(substeps=10), quadrotor_problem()
+    layout = quadrotor_layout()  # with the target history, as `autopilot train` trains
+    truth, problem = WithTargetHistory(QuadLateralModel(substeps=10)), quadrotor_problem(state_names=layout.state_names)
     X, A, Xn = quad_excitation(truth, samples, 0)
-    model = train_dynamics(quadrotor_layout(), X, A, Xn, settings_for("quadrotor", seed=0))
+    model = train_dynamics(layout, X, A, Xn, settings_for("quadrotor", seed=0))
     planner = SqpPlanner(problem, model)
     kept, qp = [], planner.qp
     original = stagewise_qp.StagewiseQp.solve
@@ -67,8 +68,8 @@ def capture(cycles: int, samples: int):
 
     stagewise_qp.StagewiseQp.solve = solve
     try:
-        objective_at, _ = waypoint_follower()
-        closed_loop(planner, truth, problem, np.zeros(8), objective_at, cycles, QUAD_DT_S, 0.5 * QUAD_DT_S)
+        objective_at, _ = waypoint_follower(num_states=problem.p)
+        closed_loop(planner, truth, problem, np.zeros(problem.p), objective_at, cycles, QUAD_DT_S, 0.5 * QUAD_DT_S)
     finally:
         stagewise_qp.StagewiseQp.solve = original
     return kept, qp

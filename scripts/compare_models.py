@@ -50,7 +50,7 @@ def main() -> int:
             "rmse": {},
         }
         for data_name, table in tables.items():
-            states, actions = split_episodes(table, layout.state_names, layout.action_names)
+            states, actions = split_episodes(table, layout)
             rmse = multistep_rmse(model, states, actions)
             entry["rmse"][data_name] = {h: {s: round(v[s], 4) for s in SHOWN} for h, v in rmse.items()}
         out[name] = entry

@@ -87,7 +87,7 @@ def run_vehicle(
         if summary.result != "complete":
             raise RuntimeError(f"{kind}: the {name} collection ended {summary.result}")
     table, layout = load_training_table(logs["train"]), quadrotor_layout()
-    held = split_episodes(load_training_table(logs["heldout"]), layout.state_names, layout.action_names)
+    held = split_episodes(load_training_table(logs["heldout"]), layout)
     result = {}
     for variant, how in VARIANTS.items():
         say(f"{kind}: training {variant}")

@@ -39,7 +39,7 @@ from autopilot.control.sqp import SqpPlanner  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.presets import quadrotor_layout  # noqa: E402
 from autopilot.vocabulary import QUAD_DT_S  # noqa: E402
-from sim.reference_models import QuadLateralModel  # noqa: E402
+from sim.reference_models import QuadLateralModel, WithTargetHistory  # noqa: E402
 
 TIMER = re.compile(r"^\s*([A-Za-z\- ]+?)\s*:\s*([0-9.]+)\s*(ns|µs|us|ms|s)\s*$")
 UNIT_MS = {"ns": 1e-6, "µs": 1e-3, "us": 1e-3, "ms": 1.0, "s": 1e3}
@@ -115,12 +115,13 @@ def main() -> None:
     if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {args.cpu})
 
-    truth, problem = QuadLateralModel(substeps=10), quadrotor_problem()
+    layout = quadrotor_layout()  # with the target history, as `autopilot train` trains
+    truth, problem = WithTargetHistory(QuadLateralModel(substeps=10)), quadrotor_problem(state_names=layout.state_names)
     X, A, Xn = quad_excitation(truth, args.samples, 0)
-    model = train_dynamics(quadrotor_layout(), X, A, Xn, settings_for("quadrotor", seed=0))
+    model = train_dynamics(layout, X, A, Xn, settings_for("quadrotor", seed=0))
     planner = SqpPlanner(problem, model)
-    objective_at, _ = waypoint_follower()
-    x = np.zeros(8)
+    objective_at, _ = waypoint_follower(num_states=problem.p)
+    x = np.zeros(problem.p)
     Xw, *_ = closed_loop(planner, truth, problem, x, objective_at, args.warmup, QUAD_DT_S, 0.5 * QUAD_DT_S)
 
     qp, kept = planner.qp, []

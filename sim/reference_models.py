@@ -22,6 +22,7 @@ from autopilot.vocabulary import (
     QUAD_ACTIONS,
     QUAD_DT_S,
     QUAD_STATES,
+    QUAD_TARGET_HISTORY,
     ROLL,
     ROLL_RATE,
     ROLL_TARGET,
@@ -122,3 +123,19 @@ class QuadLateralModel(AnalyticModel):
         ax = -GRAVITY_MPS2 * np.tan(pitch) - p.drag_per_s * vx
         ay = GRAVITY_MPS2 * np.tan(roll) / np.cos(pitch) - p.drag_per_s * vy
         return np.stack([roll_rate, pitch_rate, roll_acc, pitch_acc, ax, ay, vx, vy], axis=1)
+
+
+class WithTargetHistory:
+    """An 8-state quadrotor model (QUAD_STATES) that also carries the targets of the two periods
+    before as states (QUAD_TARGET_HISTORY, shifted every step; its dynamics do not use them): the
+    plant of a benchmark for a model with a target history (`quadrotor_layout()`)."""
+
+    def __init__(self, model: AnalyticModel) -> None:
+        self.model = model
+        self.state_names = QUAD_STATES + QUAD_TARGET_HISTORY
+        self.action_names, self.dt_s = model.action_names, model.dt_s
+
+    def predict(self, X: NDArray, A: NDArray) -> NDArray:
+        X, A = np.asarray(X), np.asarray(A)
+        n = len(QUAD_STATES)
+        return np.concatenate([self.model.predict(X[:, :n], A), A, X[:, n : n + len(QUAD_ACTIONS)]], axis=1)

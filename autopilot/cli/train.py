@@ -28,7 +28,10 @@ def add_parser(sub) -> list[str]:
     train.add_argument("--out", type=Path, required=True, help="model file to write (.npz)")
     group = train.add_mutually_exclusive_group()
     group.add_argument(
-        "--preset", default="cartpole", help="layout preset: cartpole, cartpole-manual, quadrotor (default cartpole)"
+        "--preset",
+        default="cartpole",
+        help="layout preset: cartpole, cartpole-manual, quadrotor (with the target history), "
+        "quadrotor-no-history (the paper's 8 states) (default cartpole)",
     )
     group.add_argument(
         "--layout",

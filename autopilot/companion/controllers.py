@@ -26,7 +26,19 @@ from autopilot.control.presets import speed_limit_of, waypoint_objective
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import to_heading_frame
 from autopilot.outcomes import AtEnd, FlightResult, PlanStatus
-from autopilot.vocabulary import POSITION, QUAD_DT_S, ROLL_TARGET, VELOCITY, VX, VY, X, Y
+from autopilot.vocabulary import (
+    POSITION,
+    QUAD_DT_S,
+    QUAD_STATES,
+    QUAD_TARGET_HISTORY,
+    ROLL_TARGET,
+    TILT,
+    VELOCITY,
+    VX,
+    VY,
+    X,
+    Y,
+)
 
 
 @dataclass(frozen=True)
@@ -47,9 +59,9 @@ class CycleReport:
     qp_ms: float = 0.0
     linearize_ms: float = 0.0
     deadline_hit: bool = False
-    states: NDArray | None = None  # [T + 1, 8] the plan
+    states: NDArray | None = None  # [T + 1, p] the plan (the model's states)
     actions: NDArray | None = None  # [T, 2]
-    std: NDArray | None = None  # [T, 8] the model's latent std along the plan
+    std: NDArray | None = None  # [T, p] the model's latent std along the plan
     disturbance_mps2: list[float] | None = None  # the offset-free correction on vx, vy, as an acceleration
     speed_margin_mps: float = 0.0  # the largest uncertainty tightening of the box
     fence_margin_m: float = 0.0  # ... and of the fence rows
@@ -240,6 +252,10 @@ class WaypointController:
         )
         self.margins = margins
         self._sigma = None  # the model's latent std along the last plan [T, p] (next cycle's margins)
+        history = self.problem.state_names[len(QUAD_STATES) :]
+        if history and history != QUAD_TARGET_HISTORY[: len(history)]:
+            raise ValueError(f"the model's states after the 8 measured ones are {QUAD_TARGET_HISTORY}, not {history}")
+        self._history: NDArray | None = None  # the targets of the last periods (QUAD_TARGET_HISTORY order)
         self.set_waypoints(waypoints)
 
     def set_waypoints(self, waypoints: list[Waypoint]) -> None:
@@ -248,9 +264,12 @@ class WaypointController:
             raise ValueError("a mission needs at least one waypoint")
         self.waypoints = list(waypoints)
         self.targets = [to_heading_frame(w.north_m, w.east_m, self.heading_rad) for w in self.waypoints]
-        self.objectives = [waypoint_objective(x, y, self.velocity_weight, self.rate_weight) for x, y in self.targets]
+        p = self.problem.p
+        self.objectives = [
+            waypoint_objective(x, y, self.velocity_weight, self.rate_weight, num_states=p) for x, y in self.targets
+        ]
         self.near_objectives = [
-            waypoint_objective(x, y, self.velocity_weight, self.rate_weight, position_weight=self.near_weight)
+            waypoint_objective(x, y, self.velocity_weight, self.rate_weight, self.near_weight, num_states=p)
             for x, y in self.targets
         ]
         self.index = 0
@@ -285,6 +304,23 @@ class WaypointController:
         """Start over: the vehicle was flown by something else (a hold, a link loss)."""
         self.planner.reset()
         self.reset_estimates()
+        self._history = None  # its targets were not ours
+
+    def model_state(self, x: NDArray) -> NDArray:
+        """The model's state for the measured state x [8]: x and the targets this controller sent in
+        the periods before (QUAD_TARGET_HISTORY; after a start or a hold the measured attitude stands
+        in for them: the autopilot was holding it). A state of the model's size is taken as it is."""
+        extra = self.problem.p - len(x)
+        if extra <= 0:
+            return x
+        if self._history is None:
+            self._history = np.tile(x[TILT], 2)
+        return np.concatenate([x, self._history[:extra]])
+
+    def _sent(self, action: NDArray) -> None:
+        """Shift the target history by the target sent this cycle."""
+        if self._history is not None:
+            self._history = np.concatenate([action, self._history[:2]])
 
     def set_model(self, model) -> None:
         """Fly a new (re-learned) model from the next cycle; its errors are not the old one's."""
@@ -303,7 +339,7 @@ class WaypointController:
         return events
 
     def step(self, state: QuadState, cycle: int):
-        x = state.values
+        x = self.model_state(state.values)
         if self._leg_start_s is None:
             self._leg_start_s = state.t_s
         if not self.finished and state.t_s - self._leg_start_s > self.max_leg_s:
@@ -364,6 +400,7 @@ class WaypointController:
             self._sigma = np.vstack([std[1:], std[-1:]])  # next cycle's plan starts one step later
         if self.disturbance is not None:
             self.disturbance.predicted(self.model.predict(x[None, :], action[None, :])[0])
+        self._sent(action)
         report = CycleReport(
             status=plan.status,
             message=message,

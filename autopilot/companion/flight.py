@@ -154,7 +154,7 @@ def planning_cycle_s(model, settings: FlightSettings, mission: Mission, cycles: 
     else:
         check = Mission((Waypoint(2.0, 0.0),), None, max_distance_m=None)
     controller = mpc_controller(model, settings, lambda c: c, 0.0, check)
-    x, times = np.zeros(len(QuadState.names)), []
+    x, times = np.zeros(model.layout.p), []  # the model's state (with its target history)
     for k in range(cycles):
         t0 = time.perf_counter()
         action, _ = controller.step(QuadState(k * settings.period_s, x, settings.altitude_m, 0.0, 0.0), k)

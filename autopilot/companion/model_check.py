@@ -44,7 +44,7 @@ def closed_loop(
     planner = planner_for(model, 0.0, fence, speed_limit_mps=speed_limit_mps)
     mission = [Waypoint(n, e) for n, e in waypoints_m]
     controller = WaypointController(planner, mission, 0.0, 2.0, AtEnd.LAND, tolerance_m, budget_s=None, model=model)
-    x = np.zeros(len(QUAD_STATES))
+    x = np.zeros(model.layout.p)  # the model's state: the 8 measured ones and its target history
     max_speed, outside, relaxed, fallbacks, cycles = 0.0, 0.0, 0, 0, 0
     for cycles in range(1, max_cycles + 1):  # noqa: B007  (the count is reported)
         action, report = controller.step(QuadState(cycles * planner.problem.dt_s, x, 2.0, 0.0, 0.0), cycles)
@@ -94,10 +94,10 @@ def check_model(
     report["lengthscales"], r = lengthscales(model, limits)
     reasons += r
     if held_states:
-        judged = ("vx_mps", "vy_mps") if model.layout.state_names == QUAD_STATES else None
+        judged = ("vx_mps", "vy_mps") if _quadrotor(model) else None
         report["heldout"], r = heldout_error(model, held_states, held_actions, limits, judged)
         reasons += r
-    if fly and model.layout.state_names == QUAD_STATES:
+    if fly and _quadrotor(model):
         report["closed_loop"], r = closed_loop(model)
         reasons += r
     fractions = [e["sign_ok_fraction"] for e in report["effectiveness"].values()]
@@ -105,6 +105,11 @@ def check_model(
     report["passed"] = not reasons
     report["reasons"] = reasons
     return report
+
+
+def _quadrotor(model: DynamicsModel) -> bool:
+    """A quadrotor model: its states start with QUAD_STATES (a target history may follow)."""
+    return model.layout.state_names[: len(QUAD_STATES)] == QUAD_STATES
 
 
 def refusal(model: DynamicsModel) -> str | None:

@@ -7,7 +7,7 @@ from autopilot.companion.missions import Fence
 from autopilot.control.presets import quadrotor_problem
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import heading_rotation
-from autopilot.vocabulary import PITCH, PITCH_RATE, PITCH_TARGET, QUAD_STATES, ROLL, ROLL_RATE, ROLL_TARGET
+from autopilot.vocabulary import PITCH, PITCH_RATE, PITCH_TARGET, ROLL, ROLL_RATE, ROLL_TARGET
 
 
 def planner_for(
@@ -24,7 +24,7 @@ def planner_for(
     the region the training data covered, and the fence as linear constraints in the heading frame."""
     lo, hi = model.data_min, model.data_max  # over [states, actions]
     sym = lambda i: float(min(-lo[i], hi[i]))  # noqa: E731  (largest symmetric range the data covers)
-    act = len(QUAD_STATES)  # actions follow the states
+    act = model.layout.p  # actions follow the states
     tilt = min(0.35, sym(ROLL), sym(PITCH))
     rate = min(3.0, sym(ROLL_RATE), sym(PITCH_RATE))
     action = min(0.35, sym(act + ROLL_TARGET), sym(act + PITCH_TARGET))
@@ -41,5 +41,6 @@ def planner_for(
         action_limit_rad=action,
         position_rows=rows,
         speed_shape=speed_shape,
+        state_names=model.layout.state_names,
     )
     return SqpPlanner(problem, model)

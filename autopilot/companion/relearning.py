@@ -39,8 +39,13 @@ class Relearner:
     """Re-learns from `training_logs` plus the flight's own log (`log_path`); one model file per
     episode beside the log (FLIGHT-model1.npz, ...)."""
 
-    def __init__(self, training_logs: tuple, log_path: Path, journal: FlightJournal) -> None:
+    def __init__(
+        self, training_logs: tuple, log_path: Path, journal: FlightJournal, target_history: bool = True
+    ) -> None:
+        """`target_history`: re-learn models that carry the target history (as the flown one must: the
+        planner's problem keeps its states for the whole flight)."""
         self.training_logs, self.log_path, self.journal = tuple(training_logs), Path(log_path), journal
+        self.target_history = target_history
         self._pool = None
 
     def model_path(self, episode: int) -> Path:
@@ -66,7 +71,7 @@ class Relearner:
 
         self._pool.apply_async(
             retrain,
-            (job, str(out), episode),
+            (job, str(out), episode, self.target_history),
             callback=lambda path: settle(future.set_result, path),
             error_callback=lambda e: settle(future.set_exception, e),
         )

@@ -50,6 +50,7 @@ from autopilot.companion.settings import FlightSettings, FlightSummary
 from autopilot.outcomes import AtEnd, FlightResult
 from autopilot.vehicle import Attitude, CommandRefused, CommandTimeout, LocalPosition, Vehicle, VehicleError
 from autopilot.vehicle.mission import download_mission
+from autopilot.vocabulary import QUAD_STATES
 from logs.recorder import Recorder
 
 log = logging.getLogger(__name__)
@@ -215,6 +216,7 @@ class FlightSession:
         c = self.controller
         c.at_end = AtEnd.HOVER
         c.set_waypoints(list(self.mission.waypoints[-1:]))
+        self.relearner.target_history = c.problem.p > len(QUAD_STATES)  # the states the planner was built with
         future = self.relearner.learn(episode)
         hold = await self.loop.run(HoldUntil(c, future))
         if hold.result == FlightResult.COMPLETE and (model := self.relearner.adopt(future, episode)) is not None:

@@ -69,19 +69,26 @@ def train_and_check(
     model = train_dynamics(layout, X, A, Xn, settings, progress=progress, restart_progress=restart_progress)
     if gp_off:
         model = mean_only(model)
-    held = split_episodes(held_part, layout.state_names, layout.action_names) if n_rows - cut >= 2 else ([], [])
+    held = split_episodes(held_part, layout) if n_rows - cut >= 2 else ([], [])
     report = check_model(model, X, A, *held)
     report["training"] = {"objective": settings.objective, "prior_mean": settings.prior_mean, "transitions": len(X)}
     return dataclasses.replace(model, check=report), {"states": held[0], "actions": held[1]}
 
 
 def train_from_logs(
-    logs: list[Path], out: Path, restarts: int = 10, seed: int = 0, restart_progress=None, **overrides
+    logs: list[Path],
+    out: Path,
+    restarts: int = 10,
+    seed: int = 0,
+    restart_progress=None,
+    target_history: bool = True,
+    **overrides,
 ) -> DynamicsModel:
     """The quadrotor models (m = 40, ARD, `restarts` restarts, the preset's defaults unless
     `overrides` (FitcSettings fields) say otherwise) from flight logs, checked and saved to `out`.
-    `restart_progress(state, k, n, nlml)` is called after every restart of every GP."""
-    layout = quadrotor_layout()
+    `restart_progress(state, k, n, nlml)` is called after every restart of every GP;
+    `target_history`: the models carry the previous targets as states (`quadrotor_layout`)."""
+    layout = quadrotor_layout(target_history)
     table = concat_tables([load_training_table(p) for p in logs])
     log.info("training the quadrotor GPs on %d samples (20 %% held out for the check) ...", len(table[EPISODE_COLUMN]))
     t0 = time.perf_counter()
@@ -99,7 +106,7 @@ def check_summary(check: dict) -> str:
     return "model check FAILED: " + "; ".join(check["reasons"])
 
 
-def retrain(logs: list[str], out: str, seed: int) -> str:
+def retrain(logs: list[str], out: str, seed: int, target_history: bool = True) -> str:
     """`train_from_logs` in a worker process (plain arguments); returns the model file."""
-    train_from_logs([Path(p) for p in logs], Path(out), seed=seed)
+    train_from_logs([Path(p) for p in logs], Path(out), seed=seed, target_history=target_history)
     return out

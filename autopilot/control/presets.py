@@ -60,6 +60,7 @@ def quadrotor_problem(
     action_limit_rad: float | None = None,
     position_rows: tuple[NDArray, NDArray] | None = None,
     speed_shape: str = "box",
+    state_names: tuple[str, ...] = QUAD_STATES,
 ) -> PlannerProblem:
     """The paper's indoor box |vx|, |vy| <= 1 m/s, plus limits on angles, rates and attitude targets.
     `speed_shape` "disk": the horizontal speed |(vx, vy)| <= `speed_limit_mps` instead, a second-order
@@ -69,8 +70,12 @@ def quadrotor_problem(
     error for model and observation error) and twice that at the terminal stage.
     `action_limit_rad` (default: the tilt limit) bounds the attitude targets, e.g. to the range the
     training data covered; `position_rows` = (P [r, 2], c [r]) adds the linear constraints
-    P @ [x_m, y_m] <= c on every stage (a geofence in the heading frame).
+    P @ [x_m, y_m] <= c on every stage (a geofence in the heading frame). `state_names`: the model's
+    states, QUAD_STATES first (states after them, such as the target history, are unbounded).
     """
+    if tuple(state_names[: len(QUAD_STATES)]) != QUAD_STATES:
+        raise ValueError(f"a quadrotor problem's states start with {QUAD_STATES}, got {state_names}")
+    extra = len(state_names) - len(QUAD_STATES)
     if speed_shape not in SPEED_SHAPES:
         raise ValueError(f"speed_shape is one of {SPEED_SHAPES}, not {speed_shape!r}")
     v, a, r = speed_limit_mps, tilt_limit_rad, rate_limit_radps
@@ -80,20 +85,20 @@ def quadrotor_problem(
     G_x = g = None
     if position_rows is not None:
         P, c = (np.asarray(m, dtype=float) for m in position_rows)
-        G_x = np.zeros((len(c), len(QUAD_STATES)))
+        G_x = np.zeros((len(c), len(state_names)))
         G_x[:, POSITION] = P
         g = -c
     return PlannerProblem(
-        QUAD_STATES,
+        tuple(state_names),
         QUAD_ACTIONS,
         horizon=horizon,
         dt_s=QUAD_DT_S,
-        state_lower=[-a, -a, -r, -r, -vb, -vb, -INF, -INF],
-        state_upper=[a, a, r, r, vb, vb, INF, INF],
+        state_lower=[-a, -a, -r, -r, -vb, -vb, -INF, -INF] + [-INF] * extra,
+        state_upper=[a, a, r, r, vb, vb, INF, INF] + [INF] * extra,
         action_lower=[-u, -u],
         action_upper=[u, u],
-        stage_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0],
-        terminal_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0],
+        stage_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0] + [0] * extra,
+        terminal_margin=[0, 0, 0, 0, speed_margin_mps, speed_margin_mps, 0, 0] + [0] * extra,
         G_x=G_x,
         g=g,
         speed_cone=("vx_mps", "vy_mps") if disk else None,
@@ -102,17 +107,24 @@ def quadrotor_problem(
 
 
 def waypoint_objective(
-    x_m: float, y_m: float, velocity_weight: float = 0.0, rate_weight: float = 1.0, position_weight: float = 1.0
+    x_m: float,
+    y_m: float,
+    velocity_weight: float = 0.0,
+    rate_weight: float = 1.0,
+    position_weight: float = 1.0,
+    num_states: int = len(QUAD_STATES),
 ) -> Objective:
     """Reward proportional to minus the squared distance to a target point (x forward, y right).
 
     `velocity_weight` (s^2) adds -|v|^2 times it: damping that makes the plan arrive slower
     (less overshoot when the next waypoint turns the path); `rate_weight` penalizes changes of
-    the attitude targets between steps (smoothness); `position_weight` scales the distance term."""
+    the attitude targets between steps (smoothness); `position_weight` scales the distance term.
+    `num_states`: the model's (states after QUAD_STATES are free)."""
     w = velocity_weight
+    free = [0] * (num_states - len(QUAD_STATES))
     return Objective(
-        target_state=[0, 0, 0, 0, 0, 0, x_m, y_m],
-        state_weights=[0, 0, 0, 0, w, w, position_weight, position_weight],
+        target_state=[0, 0, 0, 0, 0, 0, x_m, y_m] + free,
+        state_weights=[0, 0, 0, 0, w, w, position_weight, position_weight] + free,
         action_weights=[0.1, 0.1],
         rate_weights=[rate_weight, rate_weight],
     )

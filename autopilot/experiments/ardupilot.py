@@ -193,7 +193,7 @@ def _velocity_rmse(model, table: dict, records: list, start: int, cut: int) -> f
         return None
     keep = (table["t_vehicle_s"] >= times[0]) & (table["t_vehicle_s"] <= times[-1])
     part = {k: v[keep] for k, v in table.items()}
-    S, U = split_episodes(part, model.layout.state_names, model.layout.action_names)
+    S, U = split_episodes(part, model.layout)
     rmse = multistep_rmse(model, S, U, horizons=(25,))
     if not rmse:
         return None

@@ -1,8 +1,9 @@
 """The learned model's self-consistency, judged on data (no planner): what `autopilot train` checks.
 
 - control effectiveness: for every expected effect (state, action, sign) of the layout, the sign
-  and size of d(rate of state)/d(action) of the trained GP at the training points; the fraction
-  with the physically expected sign must be at least `min_sign_fraction`;
+  and size of d(rate of state)/d(action) of the trained GP at the training points (summed over the
+  action's past values where the layout carries them as delays: the effect of a target held that
+  long); the fraction with the physically expected sign must be at least `min_sign_fraction`;
 - length-scales relative to the data spread (the GPs standardize their inputs, so a length-scale
   of 1 is one standard deviation of that input): none shorter than `min_lengthscale`, where FITC
   overfits by explaining the data with wiggles and no noise (the collapse seen on ArduCopter data).
@@ -49,7 +50,8 @@ def effectiveness(model: DynamicsModel, X: NDArray, A: NDArray, limits: CheckLim
         k = [r.state for r in lay.learned].index(state)
         gp, cols = model.gps[k], model._cols[k]
         _, J = gp.mean_and_jacobian(Z[:, cols])
-        d = J[:, list(lay.learned[k].inputs).index(action)]
+        inputs = list(lay.learned[k].inputs)  # the action and its past values (delays): a held target's effect
+        d = J[:, [inputs.index(n) for n in lay.delayed_copies(action) if n in inputs]].sum(axis=1)
         ok = float(np.mean(np.sign(d) == sign))
         name = f"d({state})/dt <- {action}"
         report[name] = {

@@ -100,11 +100,35 @@ def save_table(table: dict[str, NDArray], path: str | Path) -> Path:
     return path
 
 
+def with_delays(table: dict[str, NDArray], layout: DynamicsLayout) -> dict[str, NDArray]:
+    """The table with a column for each delay state of the layout it lacks: its source one row
+    earlier within the episode (NaN where the episode has no such row yet: its first rows)."""
+    out = dict(table)
+    length = len(next(iter(table.values())))
+    episode = table.get(EPISODE_COLUMN, np.zeros(length))
+    first = np.r_[True, episode[1:] != episode[:-1]]
+    pending = [d for d in layout.delays if d[0] not in table]
+    while pending:  # a chain (a copy of a copy) in any order
+        ready = [(state, source) for state, source in pending if source in out]
+        if not ready:
+            break  # a source the table lacks: `transitions` names it
+        for state, source in ready:
+            col = np.r_[np.nan, np.asarray(out[source], dtype=float)[:-1]]
+            col[first] = np.nan
+            out[state] = col
+            pending.remove((state, source))
+    return out
+
+
 def transitions(table: dict[str, NDArray], layout: DynamicsLayout) -> tuple[NDArray, NDArray, NDArray]:
-    """(X [n, p], A [n, q], X_next [n, p]) from consecutive rows within each episode.
+    """(X [n, p], A [n, q], X_next [n, p]) from consecutive rows within each episode (delay states
+    derived from their sources where the table has no column for them: `with_delays`; the first
+    rows of an episode, without that history, give no transition).
 
     Raises ValueError naming a missing column or the first row with a NaN or inf.
     """
+    derived = {d for d, _ in layout.delays if d not in table}
+    table = with_delays(table, layout)
     missing = [n for n in layout.state_names + layout.action_names if n not in table]
     if missing:
         has = sorted(n for n in table if n != EPISODE_COLUMN)  # `episode` is added when tables are joined
@@ -114,13 +138,15 @@ def transitions(table: dict[str, NDArray], layout: DynamicsLayout) -> tuple[NDAr
         )
     S = np.column_stack([table[n] for n in layout.state_names])
     U = np.column_stack([table[n] for n in layout.action_names])
-    bad = ~np.isfinite(np.concatenate([S, U], axis=1))
+    names = layout.state_names + layout.action_names
+    measured = np.array([n not in derived for n in names])
+    bad = ~np.isfinite(np.concatenate([S, U], axis=1)) & measured
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        name = (layout.state_names + layout.action_names)[col]
-        raise ValueError(f"data row {row} has a NaN or inf in column {name!r}")
+        raise ValueError(f"data row {row} has a NaN or inf in column {names[col]!r}")
+    history = np.all(np.isfinite(S), axis=1)  # the derived delays exist from the episode's later rows
     episode = table.get(EPISODE_COLUMN, np.zeros(len(S)))
-    same = episode[1:] == episode[:-1]
+    same = (episode[1:] == episode[:-1]) & history[:-1] & history[1:]
     if not same.any():
         raise ValueError(f"data has no transitions (rows: {len(S)}; need two consecutive rows of one episode)")
     return S[:-1][same], U[:-1][same], S[1:][same]

@@ -8,6 +8,9 @@ The model is a composition, described by names:
   step: x_{t+1} = x_t + dt_s * rate_t (positions from velocities, angles from rates).
 
 Learned states are Euler-integrated too: x_{i,t+1} = x_{i,t} + dt_s * gp_i(z_t).
+- each delay (state, source) is a known shift: x_{state,t+1} = z_{source,t}, a past action (or a
+  past value of another state) carried as state, so that a GP can see what the vehicle is still
+  executing (the quadrotor's previous attitude targets: the autopilot follows them late).
 
 This is the seam with the planner: `linearize(X, A)` and `std(X, A)` over a whole trajectory.
 """
@@ -44,6 +47,8 @@ class DynamicsLayout(StateActionNames):
     # (learned state, action, +1 or -1): the physically expected sign of d(rate of state)/d(action),
     # which the model check holds the trained GPs to (e.g. a roll target rolls the vehicle right)
     effects: tuple[tuple[str, str, int], ...] = ()
+    # (state, source): x_{state,t+1} = the source (an action or a state) at t: a shift register
+    delays: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         names = self.state_names + self.action_names
@@ -51,7 +56,7 @@ class DynamicsLayout(StateActionNames):
             raise ValueError(f"state and action names must be unique, got {names}")
         if not (np.isfinite(self.dt_s) and self.dt_s > 0.0):
             raise ValueError(f"dt_s must be a positive number, got {self.dt_s}")
-        covered = [r.state for r in self.learned] + [k for k, _ in self.kinematics]
+        covered = [r.state for r in self.learned] + [k for k, _ in self.kinematics] + [d for d, _ in self.delays]
         for name in covered:
             if name not in self.state_names:
                 raise ValueError(f"unknown state name {name!r}; states are {self.state_names}")
@@ -60,14 +65,17 @@ class DynamicsLayout(StateActionNames):
             raise ValueError(
                 f"every state must be learned or kinematic exactly once; missing {sorted(missing)}"
                 if missing
-                else f"a state is both learned and kinematic or listed twice: {covered}"
+                else f"a state is more than one of learned, kinematic, delayed or listed twice: {covered}"
             )
+        for state, source in self.delays:
+            if source not in names or source == state:
+                raise ValueError(f"delay ({state!r}, {source!r}): the source must be another state or an action")
         for _, rate in self.kinematics:
             if rate not in self.state_names:
                 raise ValueError(f"unknown rate state {rate!r} in kinematics; states are {self.state_names}")
         learned_inputs = {r.state: r.inputs for r in self.learned}
         for state, action, sign in self.effects:
-            if action not in learned_inputs.get(state, ()) or sign not in (-1, 1):
+            if action not in learned_inputs.get(state, ()) or sign not in (-1, 1) or action not in self.action_names:
                 raise ValueError(f"effect ({state!r}, {action!r}, {sign}): needs a learned state, its input, +-1")
         for r in self.learned:
             if not r.inputs:
@@ -80,6 +88,18 @@ class DynamicsLayout(StateActionNames):
         """Column of a name in the joint [state, action] vector."""
         return (self.state_names + self.action_names).index(name)
 
+    def delayed_copies(self, name: str) -> tuple[str, ...]:
+        """`name` and the delay states that carry its past values (name, its copy one step old, ...)."""
+        out = [name]
+        grew = True  # a chain may be listed in any order
+        while grew:
+            grew = False
+            for state, source in self.delays:
+                if source in out and state not in out:
+                    out.append(state)
+                    grew = True
+        return tuple(out)
+
     def to_dict(self) -> dict:
         return {
             "state_names": list(self.state_names),
@@ -88,6 +108,7 @@ class DynamicsLayout(StateActionNames):
             "learned": [{"state": r.state, "inputs": list(r.inputs)} for r in self.learned],
             "kinematics": [list(k) for k in self.kinematics],
             "effects": [list(e) for e in self.effects],
+            "delays": [list(d) for d in self.delays],
         }
 
     @staticmethod
@@ -99,6 +120,7 @@ class DynamicsLayout(StateActionNames):
             learned=tuple(LearnedRate(r["state"], tuple(r["inputs"])) for r in d["learned"]),
             kinematics=tuple((k[0], k[1]) for k in d["kinematics"]),
             effects=tuple((e[0], e[1], int(e[2])) for e in d.get("effects", ())),
+            delays=tuple((k[0], k[1]) for k in d.get("delays", ())),
         )
 
 
@@ -138,6 +160,8 @@ class DynamicsModel:
             f[:, idx(r.state)] += dt * gp.mean(Z[:, c])
         for state, rate in self.layout.kinematics:
             f[:, idx(state)] += dt * Z[:, idx(rate)]
+        for state, source in self.layout.delays:
+            f[:, idx(state)] = Z[:, idx(source)]
         return f
 
     def linearize(self, X: NDArray, A: NDArray) -> tuple[NDArray, NDArray, NDArray]:
@@ -162,6 +186,11 @@ class DynamicsModel:
             i, j = idx(state), idx(rate)
             f[:, i] += dt * Z[:, j]
             J[:, i, j] += dt
+        for state, source in self.layout.delays:
+            i, j = idx(state), idx(source)
+            f[:, i] = Z[:, j]
+            J[:, i, i] = 0.0
+            J[:, i, j] = 1.0
         return J[:, :, :p], J[:, :, p:], f
 
     def rollout(self, x0: NDArray, A: NDArray, disturbance: NDArray | None = None) -> NDArray:
@@ -194,6 +223,8 @@ class DynamicsModel:
             )
         kin_i = np.array([idx(s) for s, _ in self.layout.kinematics], dtype=int)
         kin_j = np.array([idx(r) for _, r in self.layout.kinematics], dtype=int)
+        delay_i = np.array([idx(s) for s, _ in self.layout.delays], dtype=int)
+        delay_j = np.array([idx(r) for _, r in self.layout.delays], dtype=int)
         X = np.empty((len(A) + 1, self.layout.p))
         X[0] = x0
         for t in range(len(A)):
@@ -203,11 +234,12 @@ class DynamicsModel:
                 u = (z[c] - xm) / scale
                 nxt[i] += dt * (ym + ys * (w @ np.exp(-0.5 * ((U - u) ** 2).sum(1)) + ((z[c] - xm) / xs) @ beta))
             nxt[kin_i] += dt * z[kin_j]
+            nxt[delay_i] = z[delay_j]
             X[t + 1] = nxt if disturbance is None else nxt + disturbance
         return X
 
     def jacobian_pattern(self) -> NDArray:
-        """Structural nonzeros [p, p + q] of [F_x, F_a]: identity, each GP's inputs, kinematics."""
+        """Structural nonzeros [p, p + q] of [F_x, F_a]: identity, each GP's inputs, kinematics, delays."""
         p, idx = self.layout.p, self.layout.index
         mask = np.zeros((p, p + self.layout.q), dtype=bool)
         mask[np.arange(p), np.arange(p)] = True
@@ -215,10 +247,12 @@ class DynamicsModel:
             mask[idx(r.state), c] = True
         for state, rate in self.layout.kinematics:
             mask[idx(state), idx(rate)] = True
+        for state, source in self.layout.delays:
+            mask[idx(state), idx(source)] = True
         return mask
 
     def std(self, X: NDArray, A: NDArray, include_noise: bool = True) -> NDArray:
-        """Predictive standard deviation [T, p] of each next-state component (0 for kinematics)."""
+        """Predictive standard deviation [T, p] of each next-state component (0 for kinematics and delays)."""
         Z = self._joint(X, A)
         out = np.zeros((Z.shape[0], self.layout.p))
         for r, gp, c in zip(self.layout.learned, self.gps, self._cols):

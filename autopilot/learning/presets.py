@@ -3,7 +3,15 @@
 from __future__ import annotations
 
 from autopilot.learning.dynamics import DynamicsLayout, LearnedRate
-from autopilot.vocabulary import CARTPOLE_ACTIONS, CARTPOLE_DT_S, CARTPOLE_STATES, QUAD_ACTIONS, QUAD_DT_S, QUAD_STATES
+from autopilot.vocabulary import (
+    CARTPOLE_ACTIONS,
+    CARTPOLE_DT_S,
+    CARTPOLE_STATES,
+    QUAD_ACTIONS,
+    QUAD_DT_S,
+    QUAD_STATES,
+    QUAD_TARGET_HISTORY,
+)
 
 
 def cartpole_layout(selection: str = "ard") -> DynamicsLayout:
@@ -28,19 +36,27 @@ def cartpole_layout(selection: str = "ard") -> DynamicsLayout:
     )
 
 
-def quadrotor_layout() -> DynamicsLayout:
+def quadrotor_layout(target_history: bool = True) -> DynamicsLayout:
     """Quadrotor lateral dynamics (the paper's 8 states, 2 actions), physics-informed inputs.
 
-    Angular rates depend on their own axis' angle, rate and target; lateral accelerations on
-    the tilt and the own-axis velocity (drag). x, y and the angles are Euler kinematics.
+    Angular rates depend on their own axis' angle, rate and target, and (`target_history`) on the
+    targets of the two periods before: ArduCopter follows a target about 0.16 s late, so on its data
+    the rate responds mostly to the target one period old (a least-squares fit of the roll
+    acceleration on the firmware over our physics: 54 % of its spread unexplained from the current
+    target alone, 7 % with the two before; docs/quadrotor.md). Those targets are states with known
+    shift dynamics (delays), after the 8. Lateral accelerations depend on the tilt and the own-axis
+    velocity (drag). x, y and the angles are Euler kinematics.
     """
+    history = QUAD_TARGET_HISTORY if target_history else ()
+    roll_history = tuple(n for n in history if n.startswith("roll"))
+    pitch_history = tuple(n for n in history if n.startswith("pitch"))
     return DynamicsLayout(
-        state_names=QUAD_STATES,
+        state_names=QUAD_STATES + history,
         action_names=QUAD_ACTIONS,
         dt_s=QUAD_DT_S,
         learned=(
-            LearnedRate("roll_rate_radps", ("roll_rad", "roll_rate_radps", "roll_target_rad")),
-            LearnedRate("pitch_rate_radps", ("pitch_rad", "pitch_rate_radps", "pitch_target_rad")),
+            LearnedRate("roll_rate_radps", ("roll_rad", "roll_rate_radps", "roll_target_rad") + roll_history),
+            LearnedRate("pitch_rate_radps", ("pitch_rad", "pitch_rate_radps", "pitch_target_rad") + pitch_history),
             LearnedRate("vx_mps", ("roll_rad", "pitch_rad", "vx_mps")),
             LearnedRate("vy_mps", ("roll_rad", "pitch_rad", "vy_mps")),
         ),
@@ -51,6 +67,7 @@ def quadrotor_layout() -> DynamicsLayout:
             ("y_m", "vy_mps"),
         ),
         effects=(("roll_rate_radps", "roll_target_rad", 1), ("pitch_rate_radps", "pitch_target_rad", 1)),
+        delays=(tuple(zip(history[:2], QUAD_ACTIONS)) + tuple(zip(history[2:], history[:2])) if history else ()),
     )
 
 
@@ -62,10 +79,12 @@ TRAINING_DEFAULTS = {
     "cartpole": {"objective": "fitc", "prior_mean": "zero"},
     "cartpole-manual": {"objective": "fitc", "prior_mean": "zero"},
     "quadrotor": {"objective": "vfe", "prior_mean": "linear"},
+    "quadrotor-no-history": {"objective": "vfe", "prior_mean": "linear"},
 }
 
 PRESETS = {
     "cartpole": lambda: cartpole_layout("ard"),
     "cartpole-manual": lambda: cartpole_layout("manual"),
     "quadrotor": quadrotor_layout,
+    "quadrotor-no-history": lambda: quadrotor_layout(target_history=False),  # the paper's 8 states only
 }

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.learning.dynamics import DynamicsModel
+from autopilot.learning.dataset import EPISODE_COLUMN, with_delays
+from autopilot.learning.dynamics import DynamicsLayout, DynamicsModel
 
 
 def multistep_rmse(
@@ -35,11 +36,16 @@ def multistep_rmse(
     return out
 
 
-def split_episodes(table: dict[str, NDArray], state_names, action_names, episode_column: str = "episode"):
-    """Split a table into per-episode (states [L, p], actions [L, q]) lists."""
-    S = np.column_stack([table[n] for n in state_names])
-    U = np.column_stack([table[n] for n in action_names])
-    ep = table.get(episode_column, np.zeros(len(S)))
+def split_episodes(table: dict[str, NDArray], layout: DynamicsLayout):
+    """Split a table into per-episode (states [L, p], actions [L, q]) lists of the layout's names
+    (its delay states derived where the table lacks them; an episode's first rows, without that
+    history, are left out)."""
+    table = with_delays(table, layout)
+    S = np.column_stack([table[n] for n in layout.state_names])
+    U = np.column_stack([table[n] for n in layout.action_names])
+    ep = table.get(EPISODE_COLUMN, np.zeros(len(S)))
+    keep = np.all(np.isfinite(S[:, [layout.index(d) for d, _ in layout.delays]]), axis=1)
+    S, U, ep = S[keep], U[keep], ep[keep]
     cuts = np.flatnonzero(ep[1:] != ep[:-1]) + 1
     return np.split(S, cuts), np.split(U, cuts)
 

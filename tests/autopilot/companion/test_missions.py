@@ -140,5 +140,7 @@ def _checked_model():
     rng = np.random.default_rng(0)
     X, A = rng.normal(size=(60, 8)) * 0.2, rng.normal(size=(60, 2)) * 0.2
     X[:, 4:6] *= 5.0  # velocities up to about 1 m/s: data for the 1 m/s limit (`speed_refusal`)
-    m = train_dynamics(quadrotor_layout(), X, A, X + 0.01, FitcSettings(num_restarts=1, num_inducing=5))
+    # the 8 measured states only, as model files from before the target history hold: they still fly
+    layout = quadrotor_layout(target_history=False)
+    m = train_dynamics(layout, X, A, X + 0.01, FitcSettings(num_restarts=1, num_inducing=5))
     return DynamicsModel(m.layout, m.gps, m.data_min, m.data_max, {"passed": True, "reasons": []})

@@ -5,6 +5,7 @@ from autopilot.experiments.cartpole import random_force_episodes
 from autopilot.learning.dynamics import DynamicsLayout, LearnedRate, train_dynamics
 from autopilot.learning.fitc import FitcSettings
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout
+from autopilot.vocabulary import QUAD_STATES, QUAD_TARGET_HISTORY
 from sim.cartpole import CartPoleEnv
 
 
@@ -81,8 +82,57 @@ def test_bad_inputs(cartpole_model):
 
 def test_quadrotor_layout_is_consistent():
     layout = quadrotor_layout()
-    assert layout.p == 8 and layout.q == 2
+    assert layout.p == 12 and layout.q == 2 and layout.state_names[:8] == QUAD_STATES
+    assert layout.state_names[8:] == QUAD_TARGET_HISTORY
     assert DynamicsLayout.from_dict(layout.to_dict()) == layout
+    copies = ("roll_target_rad", "roll_target_prev_rad", "roll_target_prev2_rad")
+    assert layout.delayed_copies("roll_target_rad") == copies
+    plain = quadrotor_layout(target_history=False)
+    assert plain.state_names == QUAD_STATES and plain.delays == ()
+
+
+def test_delays_shift_the_targets_and_their_jacobians_are_exact():
+    """The target history is a shift register: next prev = this target, next prev2 = this prev;
+    the Jacobians of the delayed rows are exact (finite differences of `predict`), and `rollout`
+    agrees with repeated `predict`."""
+    rng = np.random.default_rng(3)
+    layout = quadrotor_layout()
+    X, A = rng.normal(size=(80, 12)) * 0.2, rng.normal(size=(80, 2)) * 0.2
+    Xn = X + 0.01 * rng.normal(size=X.shape)
+    model = train_dynamics(layout, X, A, Xn, FitcSettings(num_restarts=1, num_inducing=8))
+    x, a = X[:5], A[:5]
+    nxt = model.predict(x, a)
+    np.testing.assert_array_equal(nxt[:, 8:10], a)
+    np.testing.assert_array_equal(nxt[:, 10:12], x[:, 8:10])
+    Fx, Fa, f = model.linearize(x, a)
+    np.testing.assert_allclose(f, nxt)
+    h = 1e-6
+    for j in range(14):
+        dz = np.zeros(14)
+        dz[j] = h
+        up = model.predict(x + dz[:12], a + dz[12:])
+        dn = model.predict(x - dz[:12], a - dz[12:])
+        col = Fx[:, :, j] if j < 12 else Fa[:, :, j - 12]
+        np.testing.assert_allclose(col, (up - dn) / (2 * h), atol=1e-5)
+    mask = model.jacobian_pattern()
+    assert mask[8, 12] and mask[10, 8] and not mask[8, 0]
+    states = model.rollout(x[0], A[:6])
+    step = x[:1]
+    for t in range(6):
+        step = model.predict(step, A[t : t + 1])
+        np.testing.assert_allclose(states[t + 1], step[0], atol=1e-12)
+
+
+def test_a_delay_needs_a_known_source():
+    with pytest.raises(ValueError, match="source"):
+        DynamicsLayout(
+            ("x_m", "v_mps", "f_prev_n"),
+            ("f_n",),
+            0.1,
+            (LearnedRate("v_mps", ("f_n",)),),
+            (("x_m", "v_mps"),),
+            delays=(("f_prev_n", "bogus"),),
+        )
 
 
 def test_the_gp_switched_off_leaves_the_least_squares_plane_of_its_prior_mean():
