@@ -194,6 +194,11 @@ VELOCITY_WEIGHT_S2 = 0.5
 # smooth. The price is a slower final approach (the closed loop's bandwidth), which the offset-free
 # estimate keeps from stalling short of the waypoint. Measurements: docs/quadrotor.md, "Smooth commands"
 RATE_WEIGHT = 1.0e5
+# with the target history as state (`quadrotor_layout()`) the model knows what the autopilot is still
+# executing, and a weight ten times lighter keeps the targets smooth: the 1 m/s rectangle on both
+# vehicles flew its worst leg in 1.11-1.14 times its minimum (1.25-1.34 at 1e5), with half the ripple
+# of the 8-state model at this weight (docs/quadrotor.md, "The command lag as state")
+RATE_WEIGHT_WITH_HISTORY = 1.0e4
 # within NEAR_M of a waypoint the distance weighs NEAR_WEIGHT times more: with the rate weight above,
 # the last few centimetres are not worth a target change, and the vehicle would hover at the 10 cm
 # tolerance for seconds (one objective switch per waypoint, like reaching it); from 1 m the last
@@ -225,7 +230,7 @@ class WaypointController:
         max_stale_cycles: int = 3,
         max_leg_s: float = 120.0,
         velocity_weight: float = VELOCITY_WEIGHT_S2,
-        rate_weight: float = RATE_WEIGHT,
+        rate_weight: float | None = None,
         near_weight: float = NEAR_WEIGHT,
         offset_free: bool = True,
         margins: UncertaintyMargins | None = UncertaintyMargins(),
@@ -241,6 +246,8 @@ class WaypointController:
         self._events: list = []
         self.max_stale_cycles = max_stale_cycles
         self.max_leg_s = max_leg_s  # vehicle seconds to reach a waypoint before the flight is ended
+        if rate_weight is None:  # the weight the model's fidelity allows
+            rate_weight = RATE_WEIGHT_WITH_HISTORY if self.problem.p > len(QUAD_STATES) else RATE_WEIGHT
         self.velocity_weight, self.rate_weight = velocity_weight, rate_weight
         self.near_weight = near_weight
         self.fallbacks_in_row = 0

@@ -45,9 +45,10 @@ class SqpPlanner:
             pattern_fn = getattr(model, "jacobian_pattern", None)
             jacobian_pattern = pattern_fn() if pattern_fn is not None else np.ones((p, p + q), bool)
         self.jac_mask = np.asarray(jacobian_pattern, dtype=bool)
+        self.delays = delays_of(model, problem)
         self.block = max(1, round(settings.relax_fraction * problem.horizon))
         self.max_relax = max(self.block, round(settings.max_relax_fraction * problem.horizon))
-        self.qp = StagewiseQp(problem, self.jac_mask, settings, soft_stages=self.max_relax)
+        self.qp = StagewiseQp(problem, self.jac_mask, settings, soft_stages=self.max_relax, delays=self.delays)
         self._soft_qp: StagewiseQp | None = None  # the all-stages L1 form, built on first need
         span = np.concatenate([problem.state_upper - problem.state_lower, problem.action_upper - problem.action_lower])
         self._step_scale = np.where(np.isfinite(span) & (span > 0), span, 1.0)
@@ -71,6 +72,8 @@ class SqpPlanner:
 
     def set_model(self, model) -> None:
         """Plan with a new (e.g. re-learned) model from the next cycle on; keeps the warm start."""
+        if delays_of(model, self.problem) != self.delays:
+            raise ValueError("the new model's delayed states differ from the planner's (its QP is built for them)")
         self.model = model
         self._lin = None
 
@@ -121,6 +124,7 @@ class SqpPlanner:
             A = np.vstack([self._A[1:], self._A[-1:]])
             relaxed = max(0, self._relaxed - 1)
             budget = st.num_linearizations
+        consistent_delays(X, A, self.delays)  # the QP has no rows for them: they hold exactly
         if self.qp.objective is not resolved:  # also undoes an objective whose cycle raised
             self.qp.set_objective(resolved)
         stats = dict(sqp=0, qp_iters=0, qp_solves=0, lin_s=0.0, qp_s=0.0)
@@ -153,6 +157,7 @@ class SqpPlanner:
             X = X.copy()
             X[1:] += result.dX
             A = A + result.dA
+            consistent_delays(X, A, self.delays)  # (they are already, up to rounding)
             # the model's defects f_t - x_{t+1} at the new trajectory tell whether the step landed
             # where the model agrees (then another QP would hardly move: converged)
             f_new = self._predict(X, A, stats)
@@ -278,7 +283,7 @@ class SqpPlanner:
             relaxed += self.block
         T = self.problem.horizon
         if self._soft_qp is None:
-            self._soft_qp = StagewiseQp(self.problem, self.jac_mask, self.settings, soft_stages=T)
+            self._soft_qp = StagewiseQp(self.problem, self.jac_mask, self.settings, soft_stages=T, delays=self.delays)
             self._soft_qp.set_margins(*self._margins)
         if self._soft_qp.objective is not resolved:
             self._soft_qp.set_objective(resolved)
@@ -315,3 +320,28 @@ class SqpPlanner:
             if t < self.block:
                 x = f[t] + d + Fx[t] @ (x - X[t])
         return False
+
+
+def delays_of(model, problem: PlannerProblem) -> tuple[tuple[int, int], ...]:
+    """The model's delayed states as (state, source) indices into [states, actions], sources first
+    (`DynamicsLayout.delays`; none for a model without a layout)."""
+    layout = getattr(model, "layout", None)
+    pairs = tuple(getattr(layout, "delays", ()))
+    if not pairs:
+        return ()
+    if tuple(layout.state_names) != tuple(problem.state_names):
+        raise ValueError(f"the model's states {layout.state_names} are not the problem's {problem.state_names}")
+    out, pending = [], {layout.index(j): layout.index(s) for j, s in pairs}
+    while pending:  # sources before the delays that copy them
+        ready = [j for j, s in pending.items() if s not in pending]
+        if not ready:
+            raise ValueError("the model's delays form a cycle")
+        out += [(j, pending.pop(j)) for j in ready]
+    return tuple(out)
+
+
+def consistent_delays(X: NDArray, A: NDArray, delays) -> None:
+    """Set each delayed state of x_1..x_T (in place) to its source one stage earlier."""
+    p = X.shape[1]
+    for j, s in delays:
+        X[1:, j] = A[:, s - p] if s >= p else X[:-1, s]

@@ -78,8 +78,17 @@ class StagewiseQp:
     """One Clarabel instance for (8) over the horizon, with slacks for the first `soft_stages`."""
 
     def __init__(
-        self, problem: PlannerProblem, jac_mask: NDArray, settings: PlannerSettings, soft_stages: int = 0
+        self,
+        problem: PlannerProblem,
+        jac_mask: NDArray,
+        settings: PlannerSettings,
+        soft_stages: int = 0,
+        delays: tuple[tuple[int, int], ...] = (),
     ) -> None:
+        """`delays` (state j, source s): x_{t+1}[j] = z_t[s], s an index into [states, actions] (a
+        model's `DynamicsLayout.delays`). Such a state is no variable of the QP: dx_t[j] is the step
+        of its source one stage earlier (an earlier action's, for a target history), so the QP keeps
+        the size of the states without it (the planner keeps the trajectory consistent with it)."""
         pr, T, p, q = problem, problem.horizon, problem.p, problem.q
         soft_stages = int(min(max(soft_stages, 0), T))
         self.problem, self.settings, self.soft_stages = problem, settings, soft_stages
@@ -87,12 +96,39 @@ class StagewiseQp:
         jac_mask = np.asarray(jac_mask, dtype=bool)
         if jac_mask.shape != (p, p + q):
             raise ValueError(f"jacobian pattern must be [{p}, {p + q}], got {jac_mask.shape}")
-        self.fx_i, self.fx_j = np.nonzero(jac_mask[:, :p])
-        self.fa_i, self.fa_j = np.nonzero(jac_mask[:, p:])
-        nx = T * (p + q)
-        xcol = lambda t, i: (t - 1) * (p + q) + q + i  # noqa: E731  column of dx_t[i], t = 1..T
-        acol = lambda t, j: t * (p + q) + j  # noqa: E731  column of da_t[j], t = 0..T-1
+        source = dict(delays)
+        for j in source:
+            bounded = np.isfinite([pr.state_lower[j], pr.state_upper[j]]).any()
+            if bounded or np.any(pr.G_x[:, j]) or np.any(pr.H_x[:, j]):
+                raise ValueError(f"the delayed state {pr.state_names[j]!r} cannot be bounded or in general rows")
+        self.free = np.array([i for i in range(p) if i not in source], dtype=int)  # the QP's states
+        pf = len(self.free)
+        self.delays = tuple(delays)
+        nx = T * (pf + q)
+        acol = lambda t, j: t * (pf + q) + j  # noqa: E731  column of da_t[j], t = 0..T-1
+        # xcol[t, i]: the column of dx_t[i] (t = 0..T), -1 where it is fixed (dx_0 = 0); a delayed
+        # state's is its source's one stage earlier
+        xcol_of = np.full((T + 1, p), -1, dtype=int)
+        xcol_of[1:, self.free] = np.arange(T)[:, None] * (pf + q) + q + np.arange(pf)[None, :]
+        pending = dict(source)
+        while pending:
+            ready = [j for j, s in pending.items() if s >= p or s not in pending]
+            if not ready:
+                raise ValueError("the delays form a cycle")
+            for j in ready:
+                s_ = pending.pop(j)
+                xcol_of[1:, j] = acol(np.arange(T), s_ - p) if s_ >= p else xcol_of[:-1, s_]
+        self.xcol_of = xcol_of
+        xcol = lambda t, i: xcol_of[t, i]  # noqa: E731  column of dx_t[i], t = 1..T
         tt = np.arange(T)
+        free_row = np.full(p, -1, dtype=int)
+        free_row[self.free] = np.arange(pf)
+        self._free_row = free_row
+        fx_i, fx_j = np.nonzero(jac_mask[:, :p])
+        fa_i, fa_j = np.nonzero(jac_mask[:, p:])
+        keep_x, keep_a = free_row[fx_i] >= 0, free_row[fa_i] >= 0  # the delayed rows are no rows
+        self.fx_i, self.fx_j = fx_i[keep_x], fx_j[keep_x]
+        self.fa_i, self.fa_j = fa_i[keep_a], fa_j[keep_a]
 
         rows, cols, self._segments = [], [], []
         nrow = 0
@@ -106,13 +142,17 @@ class StagewiseQp:
             nrow += nrows_added
             return start
 
-        # dynamics: identity on dx_{t+1}, -F_x on dx_t (t >= 1), -F_a on da_t
-        r_dyn = tt[:, None] * p + np.arange(p)[None, :]
-        add("dyn_I", r_dyn, xcol(tt[:, None] + 1, np.arange(p)[None, :]), 0)
-        t1 = tt[1:, None]
-        add("dyn_Fx", t1 * p + self.fx_i[None, :], xcol(t1, self.fx_j[None, :]), 0)
-        add("dyn_Fa", tt[:, None] * p + self.fa_i[None, :], acol(tt[:, None], self.fa_j[None, :]), T * p)
-        self.n_eq_dyn = T * p
+        # dynamics (rows of the QP's states): identity on dx_{t+1}, -F_x on dx_t (t >= 1; a delayed
+        # input's column is its source's), -F_a on da_t
+        r_dyn = tt[:, None] * pf + np.arange(pf)[None, :]
+        add("dyn_I", r_dyn, xcol(tt[:, None] + 1, self.free[None, :]), 0)
+        t1 = np.repeat(tt[1:], len(self.fx_i))
+        i1, j1 = np.tile(self.fx_i, T - 1), np.tile(self.fx_j, T - 1)
+        live = xcol_of[t1, j1] >= 0  # a delayed input fixed by x_0 (early stages) has no column
+        self._fx_t, self._fx_ii, self._fx_jj = t1[live], i1[live], j1[live]
+        add("dyn_Fx", self._fx_t * pf + free_row[self._fx_ii], xcol_of[self._fx_t, self._fx_jj], 0)
+        add("dyn_Fa", tt[:, None] * pf + free_row[self.fa_i][None, :], acol(tt[:, None], self.fa_j[None, :]), T * pf)
+        self.n_eq_dyn = T * pf
 
         # general equalities H at t = 0..T-1 (dx_0 = 0: no x part at t = 0)
         ne = len(pr.h)
@@ -203,7 +243,7 @@ class StagewiseQp:
 
         # cost pattern: diagonal of every step variable, and a_{t-1}, a_t coupling (rate cost)
         self.a_cols = acol(tt[:, None], np.arange(q)[None, :])  # [T, q]
-        self.x_cols = xcol(tt[:, None] + 1, np.arange(p)[None, :])  # [T, p]
+        self.x_cols = xcol(tt[:, None] + 1, self.free[None, :])  # [T, pf] the QP's states
         prow = np.concatenate([np.arange(nx), self.a_cols[:-1].ravel()])
         pcol = np.concatenate([np.arange(nx), self.a_cols[1:].ravel()])
         self.P_pat = CscPattern(prow, pcol, (nz, nz))
@@ -268,11 +308,14 @@ class StagewiseQp:
     def set_objective(self, objective: Objective) -> None:
         """Write the cost Hessian for a (resolved) objective; rebuilds nothing."""
         T = self.T
+        delayed = [j for j, _ in self.delays]
+        if np.any(objective.state_weights[delayed]) or np.any(objective.terminal_weights[delayed]):
+            raise ValueError("a delayed state (a target history) cannot carry a state weight")
         self.objective = objective
         diag = np.zeros(self.nx)
         W = np.tile(objective.state_weights, (T, 1))
         W[-1] = objective.terminal_weights
-        diag[self.x_cols.ravel()] = 2.0 * W.ravel()
+        diag[self.x_cols.ravel()] = 2.0 * W[:, self.free].ravel()
         s = objective.rate_weights
         ad = np.tile(2.0 * objective.action_weights + 2.0 * s, (T, 1))
         ad[:-1] += 2.0 * s  # a_t appears in (a_t - a_{t-1}) and (a_{t+1} - a_t)
@@ -287,10 +330,10 @@ class StagewiseQp:
         """Numbers of (8) around the trajectory X [T+1, p] (x_0..x_T), A [T, q]."""
         pr, ob, T = self.problem, self.objective, self.T
         v = self._A_vals
-        v[self._seg_slices["dyn_Fx"]] = -Fx[1:, self.fx_i, self.fx_j].ravel()
+        v[self._seg_slices["dyn_Fx"]] = -Fx[self._fx_t, self._fx_ii, self._fx_jj]
         v[self._seg_slices["dyn_Fa"]] = -Fa[:, self.fa_i, self.fa_j].ravel()
         b = self._b
-        b[: self.n_eq_dyn] = (f - X[1:]).ravel()
+        b[: self.n_eq_dyn] = (f - X[1:])[:, self.free].ravel()
         Xs, Xr = X[1:], X[:-1]
         if self.h_rows is not None:
             b[self.n_eq_dyn : self.n_eq] = -(pr.h + Xr @ pr.H_x.T + A @ pr.H_a.T).ravel()
@@ -321,7 +364,7 @@ class StagewiseQp:
         c = self._c
         W = np.tile(ob.state_weights, (T, 1))
         W[-1] = ob.terminal_weights
-        c[self.x_cols.ravel()] = (2.0 * W * (Xs - ob.target_state)).ravel()
+        c[self.x_cols.ravel()] = (2.0 * W * (Xs - ob.target_state))[:, self.free].ravel()
         s = ob.rate_weights
         dA = np.diff(np.vstack([a_prev, A]), axis=0)  # a_t - a_{t-1}, t = 0..T-1
         grad_a = 2.0 * ob.action_weights * (A - ob.target_action) + 2.0 * s * dA
@@ -355,12 +398,15 @@ class StagewiseQp:
         status = sol.status
         x = np.asarray(sol.x)
         ok = status in OK and np.all(np.isfinite(x))
-        T, p, q = self.T, self.p, self.q
+        T, q = self.T, self.q
         dX = dA = None
         slack_stages = last_slack_stage = 0
         if ok:
-            Z = x[: self.nx].reshape(T, p + q)
-            dA, dX = Z[:, :q].copy(), Z[:, q:].copy()
+            Z = x[: self.nx].reshape(T, len(self.free) + q)
+            dA = Z[:, :q].copy()
+            # every state's step from its column (a delayed state's is its source's, 0 where fixed)
+            cols = self.xcol_of[1:]
+            dX = np.where(cols >= 0, x[np.maximum(cols, 0)], 0.0)
             active = x[self.nx :] > 1e-6
             active &= self.slack_stage <= self.relaxed
             slack_stages = int(np.unique(self.slack_stage[active]).size)

@@ -306,3 +306,60 @@ def test_a_start_outside_the_speed_cone_is_relaxed_and_returns_inside():
     assert speeds[-5:].max() <= 0.5 + 1e-4  # back inside once the actions can get it there
     with pytest.raises(ValueError, match="speed_cone"):
         PlannerProblem(names, actions, speed_cone=("vx_mps", "vz_mps"), speed_cone_limit=0.5)
+
+
+class DelayedDoubleIntegrator(LinearModel):
+    """The double integrator driven by the action of the step before, carried as the state
+    acc_prev_mps2 (x_{t+1}[acc_prev] = a_t: a delay, as the quadrotor's target history)."""
+
+    names = ("x_m", "v_mps", "acc_prev_mps2")
+
+    def __init__(self, dt=0.1, with_layout=True):
+        super().__init__([[1.0, dt, 0.5 * dt**2], [0.0, 1.0, dt], [0.0, 0.0, 0.0]], [[0.0], [0.0], [1.0]])
+        if with_layout:
+            joint = self.names + ("acc_mps2",)
+            self.layout = type(
+                "Layout",
+                (),
+                {"state_names": self.names, "delays": (("acc_prev_mps2", "acc_mps2"),), "index": joint.index},
+            )()
+
+
+def test_a_delayed_state_out_of_the_qp_gives_the_plan_of_the_full_qp():
+    """The planner takes the delayed state out of the QP (its step is the previous action's); the same
+    problem with the delay as an ordinary row of the dynamics (no layout) is the reference."""
+    T = 15
+    problem = PlannerProblem(
+        DelayedDoubleIntegrator.names,
+        ("acc_mps2",),
+        horizon=T,
+        state_lower=[-np.inf, -0.5, -np.inf],
+        state_upper=[np.inf, 0.5, np.inf],
+        action_lower=[-1.0],
+        action_upper=[1.0],
+    )
+    objective = Objective([1.0, 0.0, 0.0], [1.0, 0.0, 0.0], action_weights=[0.01], rate_weights=[0.05])
+    x0 = np.array([0.0, 0.2, 0.7])  # the action of the step before: 0.7 m/s^2, still acting
+    eliminated = SqpPlanner(problem, DelayedDoubleIntegrator(), TIGHT)
+    full = SqpPlanner(problem, DelayedDoubleIntegrator(with_layout=False), TIGHT)
+    assert eliminated.qp.nx == T * (2 + 1) and full.qp.nx == T * (3 + 1)
+    a, b = eliminated.plan(x0, objective), full.plan(x0, objective)
+    assert a.status == b.status == "optimal"
+    assert np.max(np.abs(a.actions - b.actions)) < 1e-6
+    assert np.max(np.abs(a.states - b.states)) < 1e-6
+    np.testing.assert_allclose(a.states[1:, 2], a.actions[:, 0], atol=1e-12)  # the delay holds exactly
+    assert np.any(np.isclose(np.abs(a.states[1:, 1]), 0.5, atol=1e-6))  # the box is active
+    for _ in range(3):  # warm-started cycles too
+        x0 = a.states[1]
+        a, b = eliminated.plan(x0, objective), full.plan(x0, objective)
+        assert np.max(np.abs(a.actions - b.actions)) < 1e-6
+
+
+def test_a_delayed_state_cannot_be_bounded_or_weighted():
+    model = DelayedDoubleIntegrator()
+    bounded = PlannerProblem(model.names, ("acc_mps2",), horizon=5, state_upper=[np.inf, np.inf, 1.0])
+    with pytest.raises(ValueError, match="cannot be bounded"):
+        SqpPlanner(bounded, model)
+    planner = SqpPlanner(PlannerProblem(model.names, ("acc_mps2",), horizon=5), model)
+    with pytest.raises(ValueError, match="cannot carry a state weight"):
+        planner.plan(np.zeros(3), Objective([0.0, 0.0, 0.0], [1.0, 0.0, 1.0]))
