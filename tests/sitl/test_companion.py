@@ -484,8 +484,9 @@ def mavproxy_between(master_url: str, out_port: int, workdir: Path):
 
 
 def test_flight_through_mavproxy_with_default_stream_settings(pipeline, tmp_path):
-    """Free-running at twice real time, so that MAVProxy's 4 Hz requests (every 15 s wall) land in
-    flight: the companion notices the slow stream, asks again and completes the mission."""
+    """Free-running at twice real time, the rectangle flown twice, so that MAVProxy's 4 Hz requests
+    (every 15 s wall) land in flight: the companion notices the slow stream, asks again and
+    completes the mission."""
     from autopilot.experiments.pipeline import RECTANGLE
 
     r, _ = pipeline
@@ -494,7 +495,8 @@ def test_flight_through_mavproxy_with_default_stream_settings(pipeline, tmp_path
     with sitl_process(speedup=2.0, lockstep=False) as sitl:
         router = mavproxy_between(sitl.url, port, tmp_path)
         try:
-            summary, log = _fly(f"udpin:127.0.0.1:{port}", model, list(RECTANGLE), tmp_path / "mavproxy.mcap")
+            mission = list(RECTANGLE) * 2
+            summary, log = _fly(f"udpin:127.0.0.1:{port}", model, mission, tmp_path / "mavproxy.mcap")
         finally:
             router.terminate()
             router.wait(timeout=10)
@@ -502,18 +504,20 @@ def test_flight_through_mavproxy_with_default_stream_settings(pipeline, tmp_path
     print("\n".join(texts))
     assert summary.result == "complete"
     reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
-    assert len(reached) == 4
+    assert len(reached) == 8
     assert any("asking the vehicle again" in t or "asking for the streams again" in t for t in texts)
 
 
 def test_companion_fuzz_100k_hostile_frames_in_flight(pipeline, tmp_path):
-    """100 000 hostile frames injected between the vehicle and the companion during the rectangle
-    (`autopilot fly`, our SITL at real time): the mission completes as planned (exit code 0, every
-    waypoint in order, no hijack), inside the box and the fence, and every target sent is finite and
-    within the attitude and thrust limits."""
+    """100 000 hostile frames injected between the vehicle and the companion during the rectangle,
+    flown twice (`autopilot fly`, our SITL at real time; once takes less than the 25 s of the fuzz):
+    the mission completes as planned (exit code 0, every waypoint in order, no hijack), inside the box
+    and the fence, and every target sent is finite and within the attitude and thrust limits."""
     import math
 
     from autopilot.experiments.pipeline import RECTANGLE
+
+    mission = list(RECTANGLE) * 2
     from autopilot.geometry import quaternion_to_euler
 
     r, _ = pipeline
@@ -523,7 +527,7 @@ def test_companion_fuzz_100k_hostile_frames_in_flight(pipeline, tmp_path):
         with sitl_process(speedup=1.0, lockstep=False, link=f"udpout:127.0.0.1:{link.vehicle_port}"):
             cmd = [sys.executable, "-m", "autopilot.cli", "fly", "--connect", f"udpin:127.0.0.1:{companion_port}"]
             cmd += ["--model", r["model"], "--fence", "-3,3,-4,4", "--log", str(log), "--rerun", "none"]
-            for w in RECTANGLE:
+            for w in mission:
                 cmd += ["--waypoint", f"{w.north_m},{w.east_m}"]
             out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     print(out.stdout[-3000:], out.stderr[-3000:])
@@ -534,7 +538,7 @@ def test_companion_fuzz_100k_hostile_frames_in_flight(pipeline, tmp_path):
     assert link.finished_wall_s < complete.wall_ns / 1e9  # all of them while the mission flew
     m = flight_metrics(log)
     print(m)
-    assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    assert m["waypoints_reached"] == 8 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
     assert m["max_speed_flight_mps"] <= 1.05  # by SIM_STATE in every phase: commanding, holding, landing
     assert m["refused"].get("SIM_STATE_implausible", 0) + m["refused"].get("SIM_STATE_impossible", 0) > 100
     counters = m["counters"]
@@ -547,7 +551,7 @@ def test_companion_fuzz_100k_hostile_frames_in_flight(pipeline, tmp_path):
     s = summarize(log)
     assert s["vehicle_duration_s"] < 600 and s["flight"]["max_overshoot_m"] < 1.0  # true figures, none absurd
     reached = [d.data for d in records if d.topic == "/mission" and d.data["event"] == "waypoint_reached"]
-    assert [(w["north_m"], w["east_m"]) for w in reached] == [(w.north_m, w.east_m) for w in RECTANGLE]
+    assert [(w["north_m"], w["east_m"]) for w in reached] == [(w.north_m, w.east_m) for w in mission]
     texts = [d.data["text"] for d in records if d.topic == "/log"]
     assert any("refused a HOME_POSITION outside the Earth" in t for t in texts)  # the frames reached it
     assert any("not an allowed ground station" in t for t in texts)

@@ -36,7 +36,8 @@ def test_model_trained_on_arducopter_data_passes_its_check(good):
     c = check["closed_loop"]
     assert c["waypoints_reached"] == c["waypoints_total"] == 4
     assert c["max_speed_mps"] <= 1.05 and c["fence_breach_m"] == 0.0
-    assert check["training"] == {"objective": "vfe", "prior_mean": "linear", "transitions": 3999}
+    # 4000 rows, one episode: its first two rows lack the target history
+    assert check["training"] == {"objective": "vfe", "prior_mean": "linear", "transitions": 3997}
 
 
 def test_check_travels_with_the_model_file(good, tmp_path):
