@@ -7,13 +7,13 @@ from autopilot.companion.missions import Fence
 from autopilot.control.presets import quadrotor_problem
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import heading_rotation
-from autopilot.vocabulary import PITCH, PITCH_RATE, PITCH_TARGET, QUAD_STATES, ROLL, ROLL_RATE, ROLL_TARGET
+from autopilot.vocabulary import PITCH, PITCH_RATE, PITCH_TARGET, ROLL, ROLL_RATE, ROLL_TARGET
 
-# the plan's margin below the speed limit (the paper's margin of error for model and observation):
-# a model with the target history predicts the speed well enough for half of the 8-state model's
-# (1 m/s rectangle, both vehicles, 3 seeds: at most 1.01 m/s true; docs/quadrotor.md)
+# the plan's margin below the speed limit (the paper's margin of error for model and observation).
+# With the target history 0.04 flew at most 1.01 m/s true, but the monitor's trend rule (above the
+# limit by 0.05 and tilted outwards, which cruising against drag also is) then held a normal flight
+# on ArduCopter's own physics at 1.06 m/s measured: the monitor does not allow less (docs/quadrotor.md)
 SPEED_MARGIN_MPS = 0.08
-SPEED_MARGIN_WITH_HISTORY_MPS = 0.04
 
 
 def planner_for(
@@ -21,18 +21,14 @@ def planner_for(
     heading_rad: float,
     fence: Fence | None,
     speed_limit_mps: float = 1.0,
-    speed_margin_mps: float | None = None,
+    speed_margin_mps: float = SPEED_MARGIN_MPS,
     fence_margin_m: float = 0.1,
     speed_shape: str = "box",
 ):
     """The SQP planner on the learned model: the speed limit (`speed_shape` "box": |vx|, |vy| in the
-    heading frame, the paper's; "disk": the horizontal speed) less `speed_margin_mps` (default: by
-    the model, SPEED_MARGIN_WITH_HISTORY_MPS with a target history), angle, rate and action limits
-    within the region the training data covered, and the fence as linear constraints in the heading
-    frame."""
-    if speed_margin_mps is None:
-        history = model.layout.p > len(QUAD_STATES)
-        speed_margin_mps = SPEED_MARGIN_WITH_HISTORY_MPS if history else SPEED_MARGIN_MPS
+    heading frame, the paper's; "disk": the horizontal speed) less `speed_margin_mps`, angle, rate
+    and action limits within the region the training data covered, and the fence as linear
+    constraints in the heading frame."""
     lo, hi = model.data_min, model.data_max  # over [states, actions]
     sym = lambda i: float(min(-lo[i], hi[i]))  # noqa: E731  (largest symmetric range the data covers)
     act = model.layout.p  # actions follow the states
