@@ -25,6 +25,10 @@ than 0 as its slack's coefficient, so the pattern never changes. With soft_stage
 stage relaxed this is the last-resort exact-penalty form. Only true structural nonzeros of
 F_x, F_a are in the pattern (`jac_mask`).
 Each SQP iteration writes numbers into preallocated arrays and calls `solver.update`.
+
+A delayed state (the model's `delays`: x_{t+1}[j] = a_t[k], a target history) is no variable and
+has no dynamics row: wherever dx_t[j] appears, da_{t-1}[k] stands (nothing at t = 1 for a copy
+of x_0's), so the QP keeps the size of the model without it.
 """
 
 from __future__ import annotations
@@ -123,7 +127,6 @@ class StagewiseQp:
         tt = np.arange(T)
         free_row = np.full(p, -1, dtype=int)
         free_row[self.free] = np.arange(pf)
-        self._free_row = free_row
         fx_i, fx_j = np.nonzero(jac_mask[:, :p])
         fa_i, fa_j = np.nonzero(jac_mask[:, p:])
         keep_x, keep_a = free_row[fx_i] >= 0, free_row[fa_i] >= 0  # the delayed rows are no rows
