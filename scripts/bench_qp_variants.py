@@ -80,7 +80,8 @@ def without_bound_rows(qps, qp, states=(), actions=False):
     A0 = qps[0][0].tocsr()
     per_row = np.diff(A0.indptr)
     keep = np.ones(A0.shape[0], bool)
-    stride = qp.p + qp.q
+    stride = len(qp.free) + qp.q  # a stage's variables: the QP's states (no delayed ones) and actions
+    states = [int(np.flatnonzero(qp.free == i)[0]) for i in states]  # their positions among the QP's states
     for r in range(qp.n_eq, A0.shape[0]):
         if per_row[r] != 1:
             continue
@@ -100,15 +101,14 @@ def without_bound_rows(qps, qp, states=(), actions=False):
 
 def decoupled(qps, qp):
     """The QPs with vx's dependence on roll and vy's on pitch removed from the dynamics rows."""
-    stride = qp.p + qp.q
-    xcol = lambda t, i: (t - 1) * stride + qp.q + i  # noqa: E731
+    row = lambda t, i: t * len(qp.free) + int(np.flatnonzero(qp.free == i)[0])  # noqa: E731  (the QP's states only)
     out = []
     for A, b, c, P in qps:
         M = A.tocoo()
         drop = np.zeros(M.nnz, bool)
         for t in range(1, qp.T):
-            drop |= (M.row == t * qp.p + VX) & (M.col == xcol(t, ROLL))
-            drop |= (M.row == t * qp.p + VY) & (M.col == xcol(t, PITCH))
+            drop |= (M.row == row(t, VX)) & (M.col == qp.xcol_of[t, ROLL])
+            drop |= (M.row == row(t, VY)) & (M.col == qp.xcol_of[t, PITCH])
         B = sp.csc_matrix((M.data[~drop], (M.row[~drop], M.col[~drop])), shape=M.shape)
         B.sort_indices()
         out.append((B, b, c, P))
