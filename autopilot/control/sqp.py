@@ -331,13 +331,7 @@ def delays_of(model, problem: PlannerProblem) -> tuple[tuple[int, int], ...]:
         return ()
     if tuple(layout.state_names) != tuple(problem.state_names):
         raise ValueError(f"the model's states {layout.state_names} are not the problem's {problem.state_names}")
-    out, pending = [], {layout.index(j): layout.index(s) for j, s in pairs}
-    while pending:  # sources before the delays that copy them
-        ready = [j for j, s in pending.items() if s not in pending]
-        if not ready:
-            raise ValueError("the model's delays form a cycle")
-        out += [(j, pending.pop(j)) for j in ready]
-    return tuple(out)
+    return tuple((layout.index(j), layout.index(s)) for j, s in pairs)  # the layout lists sources first
 
 
 def consistent_delays(X: NDArray, A: NDArray, delays) -> None:

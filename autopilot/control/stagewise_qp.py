@@ -90,7 +90,7 @@ class StagewiseQp:
         delays: tuple[tuple[int, int], ...] = (),
     ) -> None:
         """`delays` (state j, source s): x_{t+1}[j] = z_t[s], s an index into [states, actions] (a
-        model's `DynamicsLayout.delays`). Such a state is no variable of the QP: dx_t[j] is the step
+        model's `DynamicsLayout.delays`, sources first). Such a state is no variable of the QP: dx_t[j] is the step
         of its source one stage earlier (an earlier action's, for a target history), so the QP keeps
         the size of the states without it (the planner keeps the trajectory consistent with it)."""
         pr, T, p, q = problem, problem.horizon, problem.p, problem.q
@@ -114,14 +114,10 @@ class StagewiseQp:
         # state's is its source's one stage earlier
         xcol_of = np.full((T + 1, p), -1, dtype=int)
         xcol_of[1:, self.free] = np.arange(T)[:, None] * (pf + q) + q + np.arange(pf)[None, :]
-        pending = dict(source)
-        while pending:
-            ready = [j for j, s in pending.items() if s >= p or s not in pending]
-            if not ready:
-                raise ValueError("the delays form a cycle")
-            for j in ready:
-                s_ = pending.pop(j)
-                xcol_of[1:, j] = acol(np.arange(T), s_ - p) if s_ >= p else xcol_of[:-1, s_]
+        for k, (j, s_) in enumerate(delays):  # sources first, as a DynamicsLayout lists them
+            if s_ in dict(delays[k:]):
+                raise ValueError("a delay of a delayed state must come after that state's own")
+            xcol_of[1:, j] = acol(np.arange(T), s_ - p) if s_ >= p else xcol_of[:-1, s_]
         self.xcol_of = xcol_of
         xcol = lambda t, i: xcol_of[t, i]  # noqa: E731  column of dx_t[i], t = 1..T
         tt = np.arange(T)

@@ -107,16 +107,12 @@ def with_delays(table: dict[str, NDArray], layout: DynamicsLayout) -> dict[str, 
     length = len(next(iter(table.values())))
     episode = table.get(EPISODE_COLUMN, np.zeros(length))
     first = np.r_[True, episode[1:] != episode[:-1]]
-    pending = [d for d in layout.delays if d[0] not in table]
-    while pending:  # a chain (a copy of a copy) in any order
-        ready = [(state, source) for state, source in pending if source in out]
-        if not ready:
-            break  # a source the table lacks: `transitions` names it
-        for state, source in ready:
-            col = np.r_[np.nan, np.asarray(out[source], dtype=float)[:-1]]
-            col[first] = np.nan
-            out[state] = col
-            pending.remove((state, source))
+    for state, source in layout.delays:  # sources first: a copy of a copy follows its source
+        if state in table or source not in out:
+            continue  # given, or a source the table lacks (`transitions` names it)
+        col = np.r_[np.nan, np.asarray(out[source], dtype=float)[:-1]]
+        col[first] = np.nan
+        out[state] = col
     return out
 
 

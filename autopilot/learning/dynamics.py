@@ -47,7 +47,8 @@ class DynamicsLayout(StateActionNames):
     # (learned state, action, +1 or -1): the physically expected sign of d(rate of state)/d(action),
     # which the model check holds the trained GPs to (e.g. a roll target rolls the vehicle right)
     effects: tuple[tuple[str, str, int], ...] = ()
-    # (state, source): x_{state,t+1} = the source (an action or a state) at t: a shift register
+    # (state, source): x_{state,t+1} = the source (an action or a state) at t: a shift register;
+    # a delay of a delayed state comes after that state's own
     delays: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
@@ -67,9 +68,12 @@ class DynamicsLayout(StateActionNames):
                 if missing
                 else f"a state is more than one of learned, kinematic, delayed or listed twice: {covered}"
             )
-        for state, source in self.delays:
+        delayed = [d for d, _ in self.delays]
+        for k, (state, source) in enumerate(self.delays):
             if source not in names or source == state:
                 raise ValueError(f"delay ({state!r}, {source!r}): the source must be another state or an action")
+            if source in delayed[k:]:  # one order for every user: a copy after the delay it copies
+                raise ValueError(f"delay ({state!r}, {source!r}): list the delay of {source!r} before it")
         for _, rate in self.kinematics:
             if rate not in self.state_names:
                 raise ValueError(f"unknown rate state {rate!r} in kinematics; states are {self.state_names}")
@@ -91,13 +95,9 @@ class DynamicsLayout(StateActionNames):
     def delayed_copies(self, name: str) -> tuple[str, ...]:
         """`name` and the delay states that carry its past values (name, its copy one step old, ...)."""
         out = [name]
-        grew = True  # a chain may be listed in any order
-        while grew:
-            grew = False
-            for state, source in self.delays:
-                if source in out and state not in out:
-                    out.append(state)
-                    grew = True
+        for state, source in self.delays:  # sources come first
+            if source in out:
+                out.append(state)
         return tuple(out)
 
     def to_dict(self) -> dict:

@@ -133,6 +133,15 @@ def test_a_delay_needs_a_known_source():
             (("x_m", "v_mps"),),
             delays=(("f_prev_n", "bogus"),),
         )
+    with pytest.raises(ValueError, match="before it"):  # a copy of a copy after its source, one order for all
+        DynamicsLayout(
+            ("x_m", "v_mps", "f_prev2_n", "f_prev_n"),
+            ("f_n",),
+            0.1,
+            (LearnedRate("v_mps", ("f_prev_n", "f_prev2_n")),),
+            (("x_m", "v_mps"),),
+            delays=(("f_prev2_n", "f_prev_n"), ("f_prev_n", "f_n")),
+        )
 
 
 def test_the_gp_switched_off_leaves_the_least_squares_plane_of_its_prior_mean():
