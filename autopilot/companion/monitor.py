@@ -9,7 +9,8 @@ from ATTITUDE and LOCAL_POSITION_NED) and the planner's status, and trips on any
   accelerates g tan(theta): pitch up -x, roll right +y; physics, not the model);
 - fence: the point where the vehicle would stop (`stopping_point`: over the reaction time it keeps
   the acceleration its measured tilt gives, then it brakes at `brake_mps2`), outside the companion's
-  fence, or less than `stop_margin_m` inside it, for `fence_cycles` cycles in a row: physics, not
+  fence, or closer to it than the distance `stop_margin_s` flies at the measured speed, for
+  `fence_cycles` cycles in a row: physics, not
   the model, so it trips before the fence, in time for the autopilot to brake;
 - planner: `fallback_cycles` fallbacks in a row (the planner has lost the plot);
 - outside the data: tilt or velocity outside the range the model was trained on (widened by
@@ -75,10 +76,12 @@ class MonitorLimits:
     # its position hold stopped from 1.2 m/s in 0.72 m and from 4.3 m/s in 5.2 m
     reaction_s: float = 0.3  # the autopilot's reaction to the hold (ArduCopter responds ~0.16 s late)
     brake_mps2: float = 2.5  # deceleration the autopilot's position controller achieves
-    # the stopping point must stay this far inside the fence: the trip comes two cycles of evidence and
-    # a state one period old late (ArduCopter over our physics at 3 m/s, a wrong model: at 0 m the
-    # vehicle stopped 0.09 m inside; replayed over 97 logged flights at 1 and 3 m/s, 0.3 m never tripped)
-    stop_margin_m: float = 0.3
+    # the stopping point must stay inside the fence by the distance this long flies at the measured
+    # horizontal speed: the trip comes two cycles of evidence and a state one period old late
+    # (ArduCopter over our physics at 3 m/s, a wrong model: with no margin the vehicle stopped 0.09 m
+    # inside). Replayed over 147 logged normal flights at 1 and 3 m/s, 0.1 s never tripped, 0.12 s
+    # tripped one; a fixed 0.3 m held a normal flight at 1.3 m/s ground speed (docs/safety.md)
+    stop_margin_s: float = 0.1
     fence_cycles: int = 2  # consecutive cycles with the stopping point beyond that margin that trip
     fallback_cycles: int = 10  # consecutive planner fallbacks that trip
     # widening of the training data's range (fraction of its span) beyond which tilt or velocity
@@ -245,14 +248,15 @@ class SafetyMonitor:
             n, e = from_heading_frame(x[X], x[Y], self.heading_rad)
             stop_n, stop_e = from_heading_frame(*stopping_point(x, lim), self.heading_rad)
             inside = self.fence.margin_m(stop_n, stop_e)
-            s["fence"] = s["fence"] + 1 if inside < lim.stop_margin_m else 0
+            margin_m = lim.stop_margin_s * float(np.hypot(x[VX], x[VY]))
+            s["fence"] = s["fence"] + 1 if inside < margin_m else 0
             if s["fence"] >= lim.fence_cycles:
                 if self.fence.margin_m(n, e) < 0:
                     words = f"is outside the fence ({-inside:.2f} m beyond at its stopping point)"
                 elif inside < 0:
                     words = f"would stop outside the fence ({-inside:.2f} m beyond at its stopping point)"
                 else:
-                    words = f"would stop {inside:.2f} m inside the fence (closer than {lim.stop_margin_m:g} m)"
+                    words = f"would stop {inside:.2f} m inside the fence (closer than {margin_m:.2f} m at its speed)"
                 reasons.append(f"the vehicle {words}")
         s["fallback"] = s["fallback"] + 1 if planner_status == PlanStatus.FALLBACK else 0
         if s["fallback"] >= lim.fallback_cycles:

@@ -60,8 +60,10 @@ def test_facing_120_degrees_a_disk_holds_the_horizontal_speed_the_box_does_not(p
     assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["waypoints_reached"] == 4
     assert m["max_horizontal_speed_mps"] == m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
     assert m["fallbacks"] <= 0.01 * m["cycles"]
-    _, m = flown["box"]
+    summary, m = flown["box"]
     assert m["max_speed_mps"] <= 1.05 < 1.1 < m["max_horizontal_speed_mps"]  # inside its box, not the disk
+    # a normal flight: the monitor's stop margin (it grows with the speed) must not hold it at 1.3 m/s
+    assert summary.result == "complete" and m["waypoints_reached"] == 4 and m["fence_breach_m"] == 0.0
 
 
 def test_pipeline_flies_the_rectangle_inside_the_box(pipeline):

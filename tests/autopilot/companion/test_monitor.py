@@ -49,15 +49,27 @@ def test_accelerating_out_of_the_box_trips_at_once():
 
 def test_stopping_point_outside_the_fence_trips_before_the_fence():
     m = SafetyMonitor(0.0, FENCE)
-    # 1 m/s towards north at 2.15 m: stops 0.3 + 1 / 5 = 0.5 m later, at 2.65 m: 0.35 m inside the 3 m
-    # fence, outside the 0.3 m margin
-    assert m.observe(0.0, state(vx=1.0, x=2.15), None).action == "fly"
-    assert m.observe(DT, state(vx=1.0, x=2.3), None).action == "fly"  # the evidence of one cycle
-    v = m.observe(2 * DT, state(vx=1.0, x=2.34), None)  # ... and of a second: the stopping point stays in it
-    assert v.action == "hold" and "would stop 0.16 m inside the fence (closer than 0.3 m)" in v.reason
+    # 1 m/s towards north at 2.35 m: stops 0.3 + 1 / 5 = 0.5 m later, at 2.85 m: 0.15 m inside the 3 m
+    # fence, outside the margin (0.1 s at 1 m/s: 0.1 m)
+    assert m.observe(0.0, state(vx=1.0, x=2.35), None).action == "fly"
+    assert m.observe(DT, state(vx=1.0, x=2.45), None).action == "fly"  # the evidence of one cycle
+    v = m.observe(2 * DT, state(vx=1.0, x=2.46), None)  # ... and of a second: the stopping point stays in it
+    assert v.action == "hold" and "would stop 0.04 m inside the fence (closer than 0.10 m at its speed)" in v.reason
     assert FENCE.contains(*v.hold_ne_m, margin_m=0.5)
     late = run(SafetyMonitor(0.0, FENCE), [state(vx=1.0, x=2.6)] * 2)[-1]
     assert late.action == "hold" and "would stop outside the fence (0.10 m beyond" in late.reason
+
+
+def test_the_stop_margin_grows_with_the_speed():
+    """The trip comes about two cycles late, so the margin is the distance 0.1 s flies: at 3 m/s
+    north a stopping point 0.25 m inside the fence trips (0.9 + 9 / 5 = 2.7 m ahead of 0.05 m), while
+    at 1 m/s the same 0.25 m flies on (a normal flight at 1.3 m/s ground speed must not hold)."""
+    at_3 = MonitorLimits(speed_limit_mps=3.0)
+    fast = run(SafetyMonitor(0.0, FENCE, limits=at_3), [state(vx=3.0, x=0.05)] * 2)[-1]
+    assert fast.action == "hold" and "would stop 0.25 m inside the fence (closer than 0.30 m" in fast.reason
+    assert run(SafetyMonitor(0.0, FENCE, limits=at_3), [state(vx=3.0, x=-0.05)] * 3)[-1].action == "fly"  # 0.35 m in
+    slow = run(SafetyMonitor(0.0, FENCE), [state(vx=1.0, x=2.25)] * 3)  # stops at 2.75: 0.25 m inside
+    assert [v.action for v in slow] == ["fly"] * 3
 
 
 def test_outside_the_fence_holds_at_a_point_pulled_inside():
@@ -103,7 +115,8 @@ def test_a_second_trip_that_never_slows_lands_after_holding_land_after_s():
 def test_the_stopping_point_keeps_the_tilts_acceleration_over_the_reaction_time():
     """1 m/s north at 1.9 m: braking at once it stops at 1.9 + 0.3 + 0.2 = 2.4 m, well inside the 3 m
     fence; pitched down 0.2 rad it is still accelerating (g tan 0.2 = 1.99 m/s^2) for the 0.3 s the
-    autopilot takes to respond: 1.9 + 0.39 + 1.6^2 / 5 = 2.80 m, within the 0.3 m margin: it trips."""
+    autopilot takes to respond: 1.9 + 0.39 + 1.6^2 / 5 = 2.80 m; from 2.05 m that is 2.95 m, within
+    the margin (0.1 m at 1 m/s): it trips."""
     from autopilot.companion.monitor import stopping_point
 
     lim = MonitorLimits()
@@ -113,9 +126,10 @@ def test_the_stopping_point_keeps_the_tilts_acceleration_over_the_reaction_time(
     expected = 1.9 + 0.3 + 0.5 * 9.80665 * np.tan(0.2) * 0.09 + w * w / 5.0
     assert stopping_point(accelerating, lim) == pytest.approx((expected, 0.0))
     assert expected == pytest.approx(2.80, abs=0.005)
-    assert [v.action for v in run(SafetyMonitor(0.0, FENCE), [state(vx=1.0, x=1.9)] * 3)] == ["fly"] * 3
-    tilted = run(SafetyMonitor(0.0, FENCE), [accelerating] * 2)
-    assert tilted[-1].action == "hold" and "would stop 0.20 m inside the fence" in tilted[-1].reason
+    level = state(vx=1.0, x=2.05)
+    assert [v.action for v in run(SafetyMonitor(0.0, FENCE), [level] * 3)] == ["fly"] * 3  # stops at 2.55
+    tilted = run(SafetyMonitor(0.0, FENCE), [state(vx=1.0, x=2.05, pitch=-0.2)] * 2)
+    assert tilted[-1].action == "hold" and "would stop 0.05 m inside the fence" in tilted[-1].reason
 
 
 def test_heading_frame_is_rotated_into_north_east():
