@@ -98,6 +98,23 @@ def samples_from_tlog(path: str | Path, dt_s: float = QUAD_DT_S) -> dict[str, np
     return make_table(times, rows, dt_s)
 
 
+def median_state_age_s(paths) -> float | None:
+    """The median age of the states a companion flew on in these logs (/state `age_s`: how old the
+    state was when its target reached the autopilot, TIMESYNC), in the air in a guided mode: the
+    latency a model trained on them has learned with. None when no log recorded it (older .mcap
+    logs, .tlog, .BIN)."""
+    ages = []
+    for path in paths:
+        if Path(path).suffix != ".mcap":
+            continue
+        for m in read_log(path, topics=[topics.STATE]):
+            d = m.data
+            age = d.get("age_s")
+            if isinstance(age, int | float) and math.isfinite(age) and d.get("in_air") and d.get("mode") in GUIDED:
+                ages.append(float(age))
+    return float(np.median(ages)) if ages else None
+
+
 def samples_from_log(path: str | Path) -> dict[str, np.ndarray]:
     path = Path(path)
     if path.suffix == ".mcap":

@@ -71,6 +71,13 @@ def main() -> int:
         "runs at real time)",
     )
     ap.add_argument("--latency", type=float, default=0.0, help="latency of the vehicle's messages, s (default 0)")
+    ap.add_argument(
+        "--max-compensated-age",
+        type=float,
+        default=0.2,
+        metavar="S",
+        help="the flights' latency compensation, at most this many seconds (`autopilot fly`'s; 0: off; default 0.2)",
+    )
     ap.add_argument("--collect", type=float, default=480.0, help="seconds of excitation flight (default 480)")
     ap.add_argument("--restarts", type=int, default=10, help="GP hyperparameter restarts (default 10)")
     ap.add_argument("--plan", type=Path, default=None, help="a QGroundControl .plan mission (default: the rectangle)")
@@ -141,6 +148,8 @@ def main() -> int:
                 }
                 if args.speed_limit != 1.0 or half_size or args.speed_shape != "box":  # earlier sweeps' keys stay valid
                     kwargs.update(speed_limit_mps=args.speed_limit, half_size_m=half_size, speed_shape=args.speed_shape)
+                if args.max_compensated_age != 0.2:
+                    kwargs.update(max_compensated_age_s=args.max_compensated_age)
                 # a folder per job's arguments: another --collect never overwrites what runs.jsonl points to
                 tag = hashlib.sha1(json.dumps(kwargs, sort_keys=True).encode()).hexdigest()[:8]
                 where = args.out / f"{v}-{wind_label(w).replace(',', '_')}-seed{s}-{tag}"

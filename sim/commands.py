@@ -28,7 +28,7 @@ M = mavlink  # the dialect
 ACCEPTED, DENIED, FAILED = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_FAILED
 FORCE_DISARM = 21196  # MAVLink's force code (arm and disarm)
 FORCE_CODES = (2989, FORCE_DISARM)  # ArduPilot's force-arm, and MAVLink's
-QUIET = {"HEARTBEAT", "SYSTEM_TIME", "TIMESYNC", "RADIO_STATUS"}  # heard, nothing to do, not counted as dropped
+QUIET = {"HEARTBEAT", "SYSTEM_TIME", "RADIO_STATUS"}  # heard, nothing to do, not counted as dropped
 # SET_ATTITUDE_TARGET type_mask bits
 BODY_RATES_IGNORED = (1, 2, 4)  # roll, pitch, yaw rate
 THROTTLE_IGNORED = 64
@@ -302,7 +302,16 @@ def file_transfer_protocol(v: SitlVehicle, ls: LinkState, msg) -> None:
     ls.send(mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)))
 
 
+def timesync(v: SitlVehicle, ls: LinkState, msg) -> None:
+    """ArduPilot's handle_timesync: a request (tc1 0) is answered with the vehicle's time in ns as
+    tc1 (the time base of time_boot_ms) and ts1 echoed, on the link it came from (under its faults);
+    an answer (tc1 set) is heard, nothing to do."""
+    if msg.tc1 == 0:
+        ls.send(ls.link.codec.mav.timesync_encode(max(1, round(v.time_s * 1e9)), msg.ts1))
+
+
 MESSAGE_HANDLERS: dict[str, Handler] = {
+    "TIMESYNC": timesync,
     "COMMAND_LONG": command_long,
     "COMMAND_INT": command_int,
     "SET_MODE": set_mode_message,

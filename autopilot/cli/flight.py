@@ -118,6 +118,15 @@ def add_parser(sub) -> list[str]:
         "1.41 times the limit along a diagonal), or disk, the horizontal speed |v| in every direction (default box)",
     )
     f.add_argument(
+        "--max-compensated-age",
+        type=float,
+        default=0.2,
+        metavar="S",
+        help="latency compensation: each cycle the state is predicted forward, with the model and the targets "
+        "already sent, by how old it is when its target reaches the autopilot (measured with TIMESYNC) beyond "
+        "the age the model's data had, by at most this many seconds; 0 switches it off (default 0.2)",
+    )
+    f.add_argument(
         "--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence; default none)"
     )
     f.add_argument(
@@ -204,6 +213,7 @@ def settings_from_args(args):
         gcs_sysids=sysids,
         speed_limit_mps=args.speed_limit,
         speed_shape=getattr(args, "speed_shape", "box"),  # `fly` has it, `collect` does not
+        max_compensated_age_s=getattr(args, "max_compensated_age", 0.2),
         excitation_field_m=getattr(args, "field", None),  # `collect` has it
     )
 

@@ -80,7 +80,13 @@ def load_layout_arg(args):
 
 
 def run(args) -> int:
-    from autopilot.companion.training import check_summary, load_training_table, settings_for, train_and_check
+    from autopilot.companion.training import (
+        check_summary,
+        load_training_table,
+        median_state_age_s,
+        settings_for,
+        train_and_check,
+    )
     from autopilot.experiments.progress import Progress
     from autopilot.learning.dataset import EPISODE_COLUMN, concat_tables
     from autopilot.learning.model_file import save_model
@@ -117,7 +123,9 @@ def run(args) -> int:
         def restart(state: str, k: int, n: int, nlml: float) -> None:
             bar.update(f"d({state})/dt restart {k}/{n}, -log likelihood per point {nlml:.3f}")
 
-        model, held = train_and_check(table, layout, settings, args.holdout, restart_progress=restart)
+        model, held = train_and_check(
+            table, layout, settings, args.holdout, restart_progress=restart, state_age_s=median_state_age_s(args.data)
+        )
     path = save_model(model, args.out)
     print(f"trained and checked in {time.perf_counter() - t0:.1f} s; wrote {path}")
     for r, gp in zip(layout.learned, model.gps):

@@ -13,6 +13,7 @@ Each is a `Controller` (the protocol below).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -207,6 +208,15 @@ NEAR_M = 1.0
 NEAR_WEIGHT = 20.0
 DISTURBANCE_TIME_CONSTANT_S = 0.25  # the offset-free filter (slower takes up the wind late near waypoints)
 DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degrees of tilt)
+SENT_KEPT = 8  # targets kept: the history (2) and the latency compensation (up to 0.2 s: 5)
+
+
+def trained_state_age_s(model) -> float:
+    """How old the states of the model's training data were when their targets arrived (recorded by
+    training, `median_state_age_s`); 0 when not recorded (data tables, older logs and models)."""
+    training = (getattr(model, "check", None) or {}).get("training") or {}
+    age_s = training.get("state_age_s")
+    return float(age_s) if isinstance(age_s, int | float) and math.isfinite(age_s) and age_s >= 0 else 0.0
 
 
 class WaypointController:
@@ -234,6 +244,7 @@ class WaypointController:
         near_weight: float = NEAR_WEIGHT,
         offset_free: bool = True,
         margins: UncertaintyMargins | None = UncertaintyMargins(),
+        max_compensated_age_s: float = 0.2,
     ) -> None:
         if at_end not in tuple(AtEnd):
             raise ValueError(f"--at-end must be land or hover, got {at_end!r}")
@@ -262,7 +273,9 @@ class WaypointController:
         history = self.problem.state_names[len(QUAD_STATES) :]
         if history and history != QUAD_TARGET_HISTORY[: len(history)]:
             raise ValueError(f"the model's states after the 8 measured ones are {QUAD_TARGET_HISTORY}, not {history}")
-        self._history: NDArray | None = None  # the targets of the last periods (QUAD_TARGET_HISTORY order)
+        self.max_compensated_age_s = max_compensated_age_s  # latency compensation (`compensated`); 0: off
+        self._trained_age_s = trained_state_age_s(self.model)
+        self._sent_actions: deque[NDArray] = deque(maxlen=SENT_KEPT)  # the targets sent, the latest first
         self.set_waypoints(waypoints)
 
     def set_waypoints(self, waypoints: list[Waypoint]) -> None:
@@ -311,28 +324,52 @@ class WaypointController:
         """Start over: the vehicle was flown by something else (a hold, a link loss)."""
         self.planner.reset()
         self.reset_estimates()
-        self._history = None  # its targets were not ours
+        self._sent_actions.clear()  # its targets were not ours
 
-    def model_state(self, x: NDArray) -> NDArray:
-        """The model's state for the measured state x [8]: x and the targets this controller sent in
-        the periods before (QUAD_TARGET_HISTORY; after a start or a hold the measured attitude stands
-        in for them: the autopilot was holding it). A state of the model's size is taken as it is."""
+    def _sent_before(self, skip: int, count: int, x: NDArray) -> list[NDArray]:
+        """The targets sent `skip` periods ago and before, `count` of them, the latest first; after a
+        start or a hold the measured attitude stands in for those not sent (the autopilot held it)."""
+        sent = list(self._sent_actions)[skip : skip + count]
+        return sent + [x[TILT]] * (count - len(sent))
+
+    def model_state(self, x: NDArray, skip: int = 0) -> NDArray:
+        """The model's state for the measured state x [8]: x and the targets sent in the periods before
+        it (QUAD_TARGET_HISTORY; `skip`: the state is that many periods older than the latest target).
+        A state of the model's size is taken as it is."""
         extra = self.problem.p - len(x)
         if extra <= 0:
             return x
-        if self._history is None:
-            self._history = np.tile(x[TILT], 2)
-        return np.concatenate([x, self._history[:extra]])
+        return np.concatenate([x, *self._sent_before(skip, 2, x)])[: self.problem.p]
 
-    def _sent(self, action: NDArray) -> None:
-        """Shift the target history by the target sent this cycle."""
-        if self._history is not None:
-            self._history = np.concatenate([action, self._history[:2]])
+    def compensated_steps(self, age_s: float) -> float:
+        """The periods to predict a state forward that is `age_s` old when its target arrives: the
+        age beyond the one the model's data had (it learned that latency), at most
+        `max_compensated_age_s`."""
+        return min(max(age_s - self._trained_age_s, 0.0), self.max_compensated_age_s) / self.problem.dt_s
+
+    def compensated(self, x: NDArray, age_s: float, d: NDArray | None = None) -> NDArray:
+        """Latency compensation (issue 28): the state x [8], `age_s` old when this cycle's target
+        reaches the autopilot, predicted forward to that moment with the model (and the offset-free
+        correction d) through the targets sent since x was measured, which the autopilot is
+        executing meanwhile (`compensated_steps` periods; a fraction is interpolated). Returns the
+        model's state at the target's arrival (its history: the latest targets)."""
+        steps = self.compensated_steps(age_s)
+        behind = math.ceil(steps - 1e-9)  # the targets sent after x's time
+        z = self.model_state(x, skip=behind)
+        if behind == 0:
+            return z
+        acting = self._sent_before(0, behind, x)[::-1]  # the oldest first
+        for j, u in enumerate(acting):
+            nxt = self.model.predict(z[None, :], u[None, :])[0] + (0.0 if d is None else d)
+            fraction = min(steps - j, 1.0)
+            z = nxt if fraction >= 1.0 else z + fraction * (nxt - z)
+        return np.concatenate([z[: len(x)], self.model_state(x)[len(x) :]])  # the history: the latest targets
 
     def set_model(self, model) -> None:
         """Fly a new (re-learned) model from the next cycle; its errors are not the old one's."""
         self.planner.set_model(model)
         self.model = model
+        self._trained_age_s = trained_state_age_s(model)
         self.reset_estimates()
 
     def reset_estimates(self) -> None:
@@ -346,7 +383,13 @@ class WaypointController:
         return events
 
     def step(self, state: QuadState, cycle: int):
-        x = self.model_state(state.values)
+        measured = state.values
+        steps = self.compensated_steps(state.age_s)
+        behind = round(steps)  # the periods between x's time and the latest target's, by the nearest
+        # the offset-free error compares like with like: x with the model's step from the last measured state
+        z0 = self.model_state(measured, skip=behind)
+        d = self.disturbance.update(z0) if self.disturbance is not None else None
+        x = self.compensated(measured, state.age_s, d) if steps > 0 else self.model_state(measured)
         if self._leg_start_s is None:
             self._leg_start_s = state.t_s
         if not self.finished and state.t_s - self._leg_start_s > self.max_leg_s:
@@ -369,7 +412,6 @@ class WaypointController:
                 self.finished = True
                 self._events.append(("mission_complete", {"waypoint_index": self.index}))
                 self.done = self.at_end == AtEnd.LAND
-        d = self.disturbance.update(x) if self.disturbance is not None else None
         state_margin = row_margin = None
         if self.margins is not None and self._sigma is not None:
             pr = self.problem
@@ -405,9 +447,10 @@ class WaypointController:
         if hasattr(self.model, "std"):
             std = self.model.std(plan.states[:-1], plan.actions, include_noise=False)
             self._sigma = np.vstack([std[1:], std[-1:]])  # next cycle's plan starts one step later
-        if self.disturbance is not None:
-            self.disturbance.predicted(self.model.predict(x[None, :], action[None, :])[0])
-        self._sent(action)
+        if self.disturbance is not None:  # x's next period flies the target then acting
+            u = action if behind == 0 else self._sent_before(behind - 1, 1, measured)[0]
+            self.disturbance.predicted(self.model.predict(z0[None, :], u[None, :])[0])
+        self._sent_actions.appendleft(np.asarray(action, dtype=float).copy())
         report = CycleReport(
             status=plan.status,
             message=message,

@@ -46,6 +46,9 @@ class QuadState:
     altitude_m: float  # above home (-D of LOCAL_POSITION_NED)
     climb_mps: float  # up positive
     yaw_rad: float  # ATTITUDE yaw
+    # how old the state is when the cycle's target reaches the autopilot (TIMESYNC, `StateAge`); the
+    # loop fills it in, the planner predicts the state forward by it
+    age_s: float = 0.0
 
     names = QUAD_STATES
 

@@ -136,7 +136,14 @@ def mpc_controller(model, settings: FlightSettings, wrap, heading_rad: float, mi
     budget_s = settings.planning_budget_s
     return wrap(
         WaypointController(
-            planner, waypoints, heading_rad, settings.altitude_m, mission.at_end, budget_s=budget_s, model=model
+            planner,
+            waypoints,
+            heading_rad,
+            settings.altitude_m,
+            mission.at_end,
+            budget_s=budget_s,
+            model=model,
+            max_compensated_age_s=settings.max_compensated_age_s,
         )
     )
 

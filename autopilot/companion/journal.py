@@ -85,6 +85,7 @@ class FlightJournal:
             "altitude_m": state.altitude_m,
             "climb_mps": state.climb_mps,
             "yaw_rad": state.yaw_rad,
+            "age_s": state.age_s,
             **status,
         }
         rec.record(topics.STATE, body, state.t_s)

@@ -94,6 +94,7 @@ class ControlLoop:
         clock = CycleClock(self.settings.period_s, 0.6 / self.settings.telemetry_rate_hz)
         link_lost = False
         self.commander.forget()
+        self.vehicle.state_age.reset()  # the ages this phase's targets meet (the last phase's ran other paths)
         while (result := self._ended(controller)) is None:
             try:
                 await asyncio.wait_for(self._new_position.wait(), timeout=self.settings.resend_s)
@@ -119,6 +120,7 @@ class ControlLoop:
                 clock.restart()
                 log.warning("link back, vehicle in %s: resuming from the current state", self.vehicle.status.mode_name)
                 self.journal.event("link_back")
+                self.vehicle.state_age.reset()
                 controller.resume()
             if (result := self._vehicle_took_over() or self._bug()) is not None:
                 break
@@ -207,6 +209,8 @@ class ControlLoop:
         wall0 = time.perf_counter()
         cycle, self.cycle = self.cycle, self.cycle + 1
         summary.cycles += 1
+        if (age_s := self.vehicle.state_age.age_s) is not None:
+            state = dataclasses.replace(state, age_s=age_s)  # the controller predicts it forward
         verdict = self.safety.judge(state, self._last_status) if self.safety is not None else None
         if verdict is not None:
             summary.safety_trips += verdict.tripped
@@ -228,6 +232,7 @@ class ControlLoop:
                 report or CycleReport(PlanStatus.FALLBACK), status=PlanStatus.FALLBACK, message=message
             )
         altitude = controller.altitude_m or self.settings.altitude_m
+        self.vehicle.state_age.probe(state.t_s)  # just before the target, on its way: its state's age
         self.commander.attitude(roll, pitch, climb_thrust(altitude - state.altitude_m, self.settings), cycle)
         compute_ms = (time.perf_counter() - wall0) * 1e3
         summary.cycle_ms.append(compute_ms)

@@ -40,6 +40,10 @@ class FlightSettings:
     gcs_sysids: tuple[int, ...] = (255,)  # ground stations allowed to change the mission (MAVProxy, QGC: 255)
     request_truth: bool = True  # ask for SIM_STATE (ground truth; simulators only, a refusal is fine)
     planning_budget_s: float = 0.03  # wall time the planner may take per cycle (of the 0.04 s period)
+    # latency compensation: the planner starts from the state predicted forward by its age when the
+    # target arrives (measured with TIMESYNC), with the model and the targets already sent, by at
+    # most this long; 0: off
+    max_compensated_age_s: float = 0.2
 
     def __post_init__(self) -> None:
         if not 0.3 <= self.altitude_m <= 100:
@@ -57,6 +61,8 @@ class FlightSettings:
             raise ValueError(f"the collection's field must be within 0..100 m (0: the pull to home), got {field_m}")
         if self.heading_deg is not None and not math.isfinite(self.heading_deg):
             raise ValueError("heading must be a finite number of degrees")
+        if not (math.isfinite(self.max_compensated_age_s) and 0 <= self.max_compensated_age_s <= 1.0):
+            raise ValueError(f"the largest compensated age must be within 0..1 s, got {self.max_compensated_age_s}")
         if not 0 < self.planning_budget_s <= self.period_s:
             raise ValueError(f"the planning budget must be within the control period, got {self.planning_budget_s} s")
 

@@ -15,7 +15,7 @@ from autopilot.learning.fitc import FitcSettings
 from autopilot.learning.model_file import save_model
 from autopilot.learning.presets import TRAINING_DEFAULTS, quadrotor_layout
 from autopilot.learning.validation import split_episodes
-from logs.training_source import samples_from_log
+from logs.training_source import median_state_age_s, samples_from_log
 
 log = logging.getLogger(__name__)
 
@@ -55,10 +55,13 @@ def train_and_check(
     progress=None,
     restart_progress=None,
     gp_off: bool = False,
+    state_age_s: float | None = None,
 ) -> tuple[DynamicsModel, dict]:
     """Train on the first 1 - `holdout` of the rows, run the model check (held-out error on the
     rest) and return the model carrying its check report, and the held-out (states, actions).
-    `gp_off`: the model checked and returned is the trained one's linear mean alone (`mean_only`)."""
+    `gp_off`: the model checked and returned is the trained one's linear mean alone (`mean_only`).
+    `state_age_s`: how old the data's states were when their targets arrived (`median_state_age_s`),
+    recorded with the check: the latency compensation predicts forward only by the age beyond it."""
     if not 0.0 <= holdout < 1.0:
         raise ValueError(f"the held-out fraction must be in [0, 1), got {holdout}")
     n_rows = len(table[EPISODE_COLUMN])
@@ -71,7 +74,12 @@ def train_and_check(
         model = mean_only(model)
     held = split_episodes(held_part, layout) if n_rows - cut >= 2 else ([], [])
     report = check_model(model, X, A, *held)
-    report["training"] = {"objective": settings.objective, "prior_mean": settings.prior_mean, "transitions": len(X)}
+    report["training"] = {
+        "objective": settings.objective,
+        "prior_mean": settings.prior_mean,
+        "transitions": len(X),
+        "state_age_s": state_age_s,
+    }
     return dataclasses.replace(model, check=report), {"states": held[0], "actions": held[1]}
 
 
@@ -93,7 +101,8 @@ def train_from_logs(
     log.info("training the quadrotor GPs on %d samples (20 %% held out for the check) ...", len(table[EPISODE_COLUMN]))
     t0 = time.perf_counter()
     settings = settings_for("quadrotor", num_restarts=restarts, seed=seed, **overrides)
-    model, _ = train_and_check(table, layout, settings, restart_progress=restart_progress)
+    age_s = median_state_age_s(logs)
+    model, _ = train_and_check(table, layout, settings, restart_progress=restart_progress, state_age_s=age_s)
     save_model(model, out)
     log.info("trained in %.1f s; model %s; %s", time.perf_counter() - t0, out, check_summary(model.check))
     return model

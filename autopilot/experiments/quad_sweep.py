@@ -59,19 +59,23 @@ def fly_condition(
     speed_limit_mps: float = 1.0,
     half_size_m: list[float] | None = None,
     speed_shape: str = "box",
+    max_compensated_age_s: float = 0.2,
 ) -> dict:
     """One sweep job: collect (seed) -> train -> fly, in `wind` (north, east) m/s with gusts of
     `gust_mps` (our SITL's --gust; ArduCopter's SIM_WIND_TURB). `loss` (0..1, both ways) and
     `latency_s` (the vehicle's messages) fault our SITL's link during the flight, which then runs at
     real time (`pipeline.run_pipeline`). `speed_limit_mps`: the speed limit (the collection flies fast
     runs above 1 m/s), `speed_shape` its shape (box or disk); `half_size_m` (N, E): a rectangle of
-    that size, its fence 1 m outside, instead of the paper's. Returns the report (REPORT_KEYS)."""
+    that size, its fence 1 m outside, instead of the paper's; `max_compensated_age_s`: the flights'
+    latency compensation (0: off). Returns the report (REPORT_KEYS)."""
     if vehicle not in VEHICLES:
         raise ValueError(f"unknown vehicle {vehicle!r}: use one of {', '.join(VEHICLES)}")
     if vehicle.startswith("arducopter") and (loss or latency_s):
         raise ValueError("link faults (loss, latency) are our SITL's: ArduCopter SITL has none to set")
     waypoints, fence = rectangle(*half_size_m) if half_size_m else mission_of(plan)
-    settings = FlightSettings(speed_limit_mps=speed_limit_mps, speed_shape=speed_shape)
+    settings = FlightSettings(
+        speed_limit_mps=speed_limit_mps, speed_shape=speed_shape, max_compensated_age_s=max_compensated_age_s
+    )
     out = Path(out_dir)
     windy = wind is not None and (wind[0] != 0 or wind[1] != 0)
     if vehicle == "sitl":
@@ -111,6 +115,7 @@ def fly_condition(
         "latency_s": latency_s,
         "speed_limit_mps": speed_limit_mps,
         "speed_shape": speed_shape,
+        "max_compensated_age_s": max_compensated_age_s,
         **row,
     }
 

@@ -10,6 +10,7 @@ It owns the vehicle's state; nothing above it reads a MAVLink field.
 - `requests`: requests ground stations address to the companion (DO_REPOSITION, mission uploads)
 - `geofence`: the autopilot's own fence, uploaded, enabled and restored
 - `params`: parameters read and set
+- `timesync`: how old a state is when its target reaches the autopilot (TIMESYNC)
 - `errors`: VehicleError, CommandRefused, CommandTimeout, TelemetryTooSlow
 """
 

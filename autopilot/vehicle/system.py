@@ -39,6 +39,7 @@ from autopilot.vehicle.requests import GroundStationRequests
 from autopilot.vehicle.status import VehicleStatus
 from autopilot.vehicle.streams import StreamKeeper
 from autopilot.vehicle.telemetry import LocalPosition, Telemetry
+from autopilot.vehicle.timesync import StateAge
 
 M = mavlink
 log = logging.getLogger(__name__)
@@ -59,6 +60,7 @@ class Vehicle:
         self.streams = StreamKeeper(self)  # the stream rates a loop needs, measured and kept
         self.requests = GroundStationRequests(self, gcs_sysids)  # requests addressed to the companion
         self.offboard = Offboard(self)
+        self.state_age = StateAge(self)  # how old a state is when its target arrives (TIMESYNC)
         self.time_s = 0.0  # vehicle time of the latest timestamped message
         self.clock_rejected = 0  # timestamps that would have jumped the clock, unconfirmed
         self._clock_jump: tuple[float, float] | None = None  # an unconfirmed jump's (first, latest) stamps
@@ -155,6 +157,8 @@ class Vehicle:
             fut = self._acks.get(msg.command)
             if fut is not None and not fut.done():
                 fut.set_result(msg.result)
+        elif kind == "TIMESYNC" and msg.get_srcComponent() == self.target_component:
+            self.state_age.handle(msg)
         t_ms = getattr(msg, "time_boot_ms", None)
         if isinstance(t_ms, int | float) and math.isfinite(t_ms):
             self._clock(t_ms / 1000.0)

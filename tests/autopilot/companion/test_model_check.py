@@ -37,7 +37,7 @@ def test_model_trained_on_arducopter_data_passes_its_check(good):
     assert c["waypoints_reached"] == c["waypoints_total"] == 4
     assert c["max_speed_mps"] <= 1.05 and c["fence_breach_m"] == 0.0
     # 4000 rows, one episode: its first two rows lack the target history
-    assert check["training"] == {"objective": "vfe", "prior_mean": "linear", "transitions": 3997}
+    assert check["training"] == {"objective": "vfe", "prior_mean": "linear", "transitions": 3997, "state_age_s": None}
 
 
 def test_check_travels_with_the_model_file(good, tmp_path):
