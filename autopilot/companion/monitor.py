@@ -7,11 +7,11 @@ from ATTITUDE and LOCAL_POSITION_NED) and the planner's status, and trips on any
   for `speed_cycles` cycles in a row, or above the box by `trend_margin_mps` while the measured
   tilt accelerates it further out by more than `trend_accel_mps2` (thrust tilted by theta
   accelerates g tan(theta): pitch up -x, roll right +y; physics, not the model);
-- fence: the point where the vehicle would stop (`stopping_point`: over the reaction time it keeps
-  the acceleration its measured tilt gives, then it brakes at `brake_mps2`), outside the companion's
-  fence, or closer to it than the distance `stop_margin_s` flies at the measured speed, for
-  `fence_cycles` cycles in a row: physics, not
-  the model, so it trips before the fence, in time for the autopilot to brake;
+- fence: the point where the vehicle would stop (`stopping_point`: over the reaction time and the
+  state's age (TIMESYNC) it keeps the acceleration its measured tilt gives, then it brakes at
+  `brake_mps2`), outside the companion's fence, or closer to it than the distance `stop_margin_s`
+  flies at the measured speed, for `fence_cycles` cycles in a row: physics, not the model, so it
+  trips before the fence, in time for the autopilot to brake;
 - planner: `fallback_cycles` fallbacks in a row (the planner has lost the plot);
 - outside the data: tilt or velocity outside the range the model was trained on (widened by
   `data_margin` of its span) for `data_cycles` cycles: the model's predictions there are guesses;
@@ -141,15 +141,21 @@ class SafetyMonitor:
         self.data_min, self.data_max = data_min, data_max
 
     def observe(
-        self, t_s: float, x: NDArray, planner_status: str | None, position_ne: tuple[float, float] | None = None
+        self,
+        t_s: float,
+        x: NDArray,
+        planner_status: str | None,
+        position_ne: tuple[float, float] | None = None,
+        age_s: float = 0.0,
     ) -> Verdict:
         """One cycle: the measured state x [8] (QUAD_STATES) at vehicle time t_s, the planner's
-        status of the previous cycle (None when nothing planned) and where the vehicle is by its
-        recent positions (north, east; default: x's)."""
+        status of the previous cycle (None when nothing planned), where the vehicle is by its
+        recent positions (north, east; default: x's) and how old x is when this cycle's command
+        reaches the autopilot (TIMESYNC, `vehicle.timesync`: the stopping point counts it)."""
         if position_ne is None:
             position_ne = from_heading_frame(x[X], x[Y], self.heading_rad)
         speed = math.hypot(x[VX], x[VY]) if np.all(np.isfinite(x[VELOCITY])) else None
-        return self._judge(t_s, self._conditions(x, planner_status), position_ne, speed)
+        return self._judge(t_s, self._conditions(x, planner_status, age_s), position_ne, speed)
 
     def observe_stale(self, t_s: float, why: str, position_ne: tuple[float, float] | None) -> Verdict:
         """A cycle without a state the gate accepted (`why`): a condition of its own; the hold is
@@ -228,7 +234,7 @@ class SafetyMonitor:
             )
         return Verdict(SafetyAction.HOLD, "waiting for the conditions to stay clear", hold_ne_m=self._hold_ne)
 
-    def _conditions(self, x: NDArray, planner_status: str | None) -> list[str]:
+    def _conditions(self, x: NDArray, planner_status: str | None, age_s: float = 0.0) -> list[str]:
         lim, s = self.limits, self._streaks
         if not np.all(np.isfinite(x)):  # the estimator refuses these; never judge a broken number fine
             return ["the state estimate is not finite"]
@@ -246,7 +252,7 @@ class SafetyMonitor:
             reasons.append(f"speed {speed:.2f} m/s above the {lim.speed_limit_mps:g} m/s {what}")
         if self.fence is not None:
             n, e = from_heading_frame(x[X], x[Y], self.heading_rad)
-            stop_n, stop_e = from_heading_frame(*stopping_point(x, lim), self.heading_rad)
+            stop_n, stop_e = from_heading_frame(*stopping_point(x, lim, age_s), self.heading_rad)
             inside = self.fence.margin_m(stop_n, stop_e)
             margin_m = lim.stop_margin_s * float(np.hypot(x[VX], x[VY]))
             s["fence"] = s["fence"] + 1 if inside < margin_m else 0
@@ -288,13 +294,14 @@ class SafetyMonitor:
         return (float(c[0]), float(c[1]))
 
 
-def stopping_point(x: NDArray, lim: MonitorLimits) -> tuple[float, float]:
+def stopping_point(x: NDArray, lim: MonitorLimits, age_s: float = 0.0) -> tuple[float, float]:
     """Where the vehicle of state x [8] stops (heading frame, m) when the autopilot takes it over:
-    for `reaction_s` it keeps the acceleration its measured tilt gives (thrust tilted by theta
-    accelerates it; physics, not the model), then it brakes at
+    for `reaction_s`, and the state's age `age_s` when the hold reaches the autopilot (it has flown
+    on since x was measured), it keeps the acceleration its measured tilt gives (thrust tilted by
+    theta accelerates it; physics, not the model), then it brakes at
     `brake_mps2` along its velocity: p + v t + a t^2 / 2 + w |w| / (2 a_brake), w = v + a t."""
     accel = tilt_acceleration_mps2(x)
-    t = lim.reaction_s
+    t = lim.reaction_s + max(age_s, 0.0)
     w = x[VELOCITY] + accel * t
     stop = x[[X, Y]] + x[VELOCITY] * t + 0.5 * accel * t * t + w * float(np.hypot(*w)) / (2.0 * lim.brake_mps2)
     return float(stop[0]), float(stop[1])

@@ -83,7 +83,7 @@ class SafetyLayer:
         """The monitor's verdict on this cycle, with its alarms; the hold point from the vehicle's
         recent accepted positions."""
         where = self.estimator.trusted_position_ne()
-        return self._alarms(self.monitor.observe(state.t_s, state.values, planner_status, where))
+        return self._alarms(self.monitor.observe(state.t_s, state.values, planner_status, where, state.age_s))
 
     def judge_stale(self, t_s: float, why: str) -> Verdict:
         """The verdict on a cycle without a trusted state (`why`), with its alarms."""

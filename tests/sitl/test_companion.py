@@ -66,6 +66,36 @@ def test_facing_120_degrees_a_disk_holds_the_horizontal_speed_the_box_does_not(p
     assert summary.result == "complete" and m["waypoints_reached"] == 4 and m["fence_breach_m"] == 0.0
 
 
+def test_latency_compensation_flies_a_late_link_like_a_prompt_one(pipeline, tmp_path):
+    """The SITL's telemetry 80 ms late (lockstep: vehicle time): the companion measures the state's
+    age with TIMESYNC (the latency plus the frame's phase), and the planner, starting from the
+    state predicted forward by the age beyond the training data's, flies the rectangle inside the
+    box without overshoot and with steadier targets than the same flight uncompensated."""
+    from autopilot.companion.missions import Fence
+    from autopilot.experiments.pipeline import RECTANGLE
+    from autopilot.vocabulary import RECTANGLE_FENCE_M
+
+    r, _ = pipeline
+    model = load_model(r["model"])
+    assert 0.0 <= model.check["training"]["state_age_s"] <= 0.011  # the collection's, recorded by training
+    flown = {}
+    for comp_s in (0.2, 0.0):
+        with sitl_process(["--latency", "0.08"], speedup=20.0, log_path=tmp_path / f"sitl_{comp_s}.log") as sitl:
+            mission = Mission(RECTANGLE, Fence.box(*RECTANGLE_FENCE_M))
+            settings = FlightSettings(max_compensated_age_s=comp_s)
+            summary, log = fly(sitl.url, settings, model, mission, tmp_path / f"comp_{comp_s}.mcap")
+        ages = [m.data["age_s"] for m in read_log(log, ["/state"]) if m.data.get("in_air")]
+        flown[comp_s] = (summary, flight_metrics(log), sorted(ages)[len(ages) // 2])
+    summary, m, age_s = flown[0.2]
+    print({k: m[k] for k in ("max_speed_mps", "max_overshoot_m", "leg_time_ratio_max", "command_ripple_rad")})
+    assert 0.079 <= age_s <= 0.11  # the link's 80 ms and the frame's phase (0-20 ms)
+    assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["waypoints_reached"] == 4
+    assert m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0 and m["max_overshoot_m"] <= 0.02
+    _, off, _ = flown[0.0]
+    print({k: off[k] for k in ("max_speed_mps", "max_overshoot_m", "leg_time_ratio_max", "command_ripple_rad")})
+    assert m["command_ripple_rad"] < 0.8 * off["command_ripple_rad"]
+
+
 def test_pipeline_flies_the_rectangle_inside_the_box(pipeline):
     r, _ = pipeline
     m = r["metrics"]

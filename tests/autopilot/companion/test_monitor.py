@@ -265,3 +265,19 @@ def test_the_limited_speed_is_the_largest_axis_for_the_box_and_the_norm_for_the_
     assert limited_speed_mps(np.array([0.3, 1.0]), np.array([0.4, 0.0]), "disk") == pytest.approx([0.5, 1.0])
     with pytest.raises(ValueError, match="box or a disk"):
         limited_speed_mps(1.0, 1.0, "circle")
+
+
+def test_the_stopping_point_counts_the_states_age():
+    """A state 0.1 s old when the hold reaches the autopilot: the vehicle has flown on 0.1 s at its
+    speed meanwhile. 1 m/s north at 2.32 m stops at 2.82 m (0.18 m inside the 3 m fence: flies)
+    with a fresh state, at 2.92 m (0.08 m inside: within the 0.1 m margin, it trips) with a 0.1 s
+    old one."""
+    from autopilot.companion.monitor import stopping_point
+
+    lim = MonitorLimits()
+    assert stopping_point(state(vx=1.0, x=2.3), lim, age_s=0.1) == pytest.approx((2.3 + 0.4 + 0.2, 0.0))
+    fresh = run(SafetyMonitor(0.0, FENCE), [state(vx=1.0, x=2.32)] * 3)
+    assert [v.action for v in fresh] == ["fly"] * 3
+    m = SafetyMonitor(0.0, FENCE)
+    late = [m.observe(k * DT, state(vx=1.0, x=2.32), None, age_s=0.1) for k in range(2)]
+    assert late[-1].action == "hold" and "would stop 0.08 m inside the fence" in late[-1].reason

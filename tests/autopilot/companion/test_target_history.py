@@ -84,3 +84,36 @@ def test_the_controller_fills_the_history_with_what_it_sent_and_forgets_it_after
     # a state of the model's own size (the model check flies the model against itself) is taken as it is
     full = np.arange(12.0) * 0.01
     np.testing.assert_array_equal(c.model_state(full), full)
+
+
+def test_latency_compensation_predicts_the_state_through_the_targets_already_sent(controller_model):
+    """The state two periods old when its target arrives is the model's prediction through the two
+    targets sent since it was measured (the older first), from x with the targets before it as its
+    history; half a period more is halfway to the next prediction. The age the training data had
+    is not compensated (the model learned it), nor a state of no age."""
+    planner = planner_for(controller_model, 0.0, None)
+    c = WaypointController(planner, [Waypoint(2.0, 3.0)], 0.0, 2.0, budget_s=None, model=controller_model)
+    x = np.zeros(8)
+    x[4], x[6] = 0.3, 0.5  # pitching forward at 0.5 m/s
+    sent = [np.array([0.01, -0.02]), np.array([0.03, -0.05]), np.array([0.02, -0.08]), np.array([0.0, -0.1])]
+    for u in sent:  # the oldest first
+        c._sent_actions.appendleft(u)
+    model = controller_model
+
+    def f(z, u):
+        return model.predict(z[None, :], u[None, :])[0]
+
+    z0 = np.concatenate([x, sent[1], sent[0]])  # x's history: the targets before the two since
+    two = f(f(z0, sent[2]), sent[3])
+    got = c.compensated(x, 0.08)
+    np.testing.assert_allclose(got[:8], two[:8], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(got[8:], np.concatenate([sent[3], sent[2]]))  # then: the latest targets
+    z0 = np.concatenate([x, sent[0], np.zeros(2)])  # three periods back: the oldest stands in for itself...
+    z0[10:] = x[0:2]  # ... and before it, the measured attitude
+    second = f(f(z0, sent[1]), sent[2])
+    expected = second + 0.5 * (f(second, sent[3]) - second)
+    np.testing.assert_allclose(c.compensated(x, 0.10)[:8], expected[:8], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(c.compensated(x, 0.0), c.model_state(x))
+    c._trained_age_s = 0.08  # the data had this latency: only what is beyond it
+    np.testing.assert_allclose(c.compensated(x, 0.08), c.model_state(x))
+    assert c.compensated_steps(0.12) == pytest.approx(1.0) and c.compensated_steps(5.0) == pytest.approx(5.0)
