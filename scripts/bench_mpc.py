@@ -173,7 +173,9 @@ def bench_quad_companion(args, model, truth, problem):
         x, traj = np.zeros(8), [np.zeros(8)]
         for k in range(args.quad_cycles):
             t0 = time.perf_counter()
-            (roll, pitch), report = controller.step(QuadState(QUAD_DT_S * k, x, 2.0, 0.0, 0.0), k)
+            seen = traj[max(0, len(traj) - 1 - round(args.state_age / QUAD_DT_S))]  # the state, that old
+            state = QuadState(QUAD_DT_S * k, seen, 2.0, 0.0, 0.0, age_s=args.state_age)
+            (roll, pitch), report = controller.step(state, k)
             cycle_s.append((time.perf_counter() - t0) * args.cpu_slowdown)
             statuses.append(report.status)
             x = truth.predict(x[None], np.array([[roll, pitch]]))[0]
@@ -248,7 +250,17 @@ def main() -> None:
         default="box",
         help="the quadrotor's speed limit: the paper's box, or the horizontal speed as a cone (default box)",
     )
+    ap.add_argument(
+        "--state-age",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="the companion's cycles are given the truth's state this old (whole periods), and this age, as "
+        "TIMESYNC would measure it: the latency compensation at work, and its cost (default 0)",
+    )
     args = ap.parse_args()
+    if not 0.0 <= args.state_age <= 1.0:
+        ap.error("--state-age takes 0..1 s")
     if not args.cpu_slowdown >= 1.0:
         ap.error("--cpu-slowdown must be >= 1")
     SLOWDOWN[0] = args.cpu_slowdown
@@ -257,6 +269,7 @@ def main() -> None:
 
     result = {"horizon": 100, "num_linearizations": 4, "runs": args.runs, "budget_fraction": args.budget}
     result["cpu_slowdown"] = args.cpu_slowdown
+    result["state_age_s"] = args.state_age
     cp_problem, quad_problem = cartpole_problem(), quadrotor_problem(speed_shape=args.speed_shape)
     quad_truth = QuadLateralModel(substeps=10)
     # the GP models' plant: the truth carrying the target history the models take as states
