@@ -97,7 +97,8 @@ def add_parser(sub) -> list[str]:
         "fly",
         help="fly a waypoint mission with the learned-GP MPC",
         description="Fly waypoints (local frame of home: north, east, down in metres) with the RL-RCO planner "
-        "on a learned model, at 25 Hz, under the --speed-limit (the paper's box |vx|, |vy| <= 1 m/s), the angle, rate "
+        "on a learned model, at 25 Hz, under the --speed-limit (the horizontal speed |v|, or with --speed-shape box "
+        "the paper's |vx|, |vy|; 1 m/s), the angle, rate "
         "and attitude-target limits the training data covered, and the fence. A waypoint is reached within "
         "10 cm. Ctrl-C lands.",
     )
@@ -113,9 +114,10 @@ def add_parser(sub) -> list[str]:
     f.add_argument(
         "--speed-shape",
         choices=("box", "disk"),
-        default="box",
-        help="the speed limit's shape: box, |vx| and |vy| each in the held heading's frame (the paper's; up to "
-        "1.41 times the limit along a diagonal), or disk, the horizontal speed |v| in every direction (default box)",
+        default="disk",
+        help="the speed limit's shape: disk, the horizontal speed |v| in every direction, or box, |vx| and |vy| "
+        "each in the held heading's frame (the paper's; up to 1.41 times the limit along a diagonal; the "
+        "experiment scripts fly it) (default disk)",
     )
     f.add_argument(
         "--max-compensated-age",
@@ -212,7 +214,7 @@ def settings_from_args(args):
         mode=args.mode,
         gcs_sysids=sysids,
         speed_limit_mps=args.speed_limit,
-        speed_shape=getattr(args, "speed_shape", "box"),  # `fly` has it, `collect` does not
+        speed_shape=getattr(args, "speed_shape", "box"),  # `fly` has it (default disk); `collect` flies the box
         max_compensated_age_s=getattr(args, "max_compensated_age", 0.2),
         excitation_field_m=getattr(args, "field", None),  # `collect` has it
     )

@@ -128,8 +128,6 @@ class FlightSession:
             "refused_messages": sum(v.telemetry.refused.values()),  # non-finite or impossible fields
             "refused_home": v.status.home_refused,
             "clock_rejected": v.clock_rejected,
-            "timesync_sent": v.state_age.sent,  # the state's age, asked every cycle
-            "timesync_answers": v.state_age.answers,
             "timesync_refused": v.state_age.refused,  # not to a request of ours, or an implausible age
             **{f"refused_{k}": n for k, n in sorted(self.estimator.refused.items())},  # the physics gate
             "state_resets": self.estimator.resets,
