@@ -16,6 +16,7 @@ the autopilot, or implausible (negative, or older than `max_age_s`) is refused a
 from __future__ import annotations
 
 import math
+import secrets
 import statistics
 from collections import OrderedDict, deque
 from typing import TYPE_CHECKING
@@ -34,7 +35,9 @@ class StateAge:
         self.window, self.min_answers, self.max_age_s, self.fresh_s = window, min_answers, max_age_s, fresh_s
         self._pending: OrderedDict[int, float] = OrderedDict()  # ts1 -> the stamp of the state (vehicle s)
         self._ages: deque[tuple[float, float]] = deque(maxlen=window)  # (vehicle time of the answer, age s)
-        self._next_id = 1
+        # ids from a random start: another client's requests on the link (a second companion, MAVSDK
+        # stamping its own clock) are answered to everyone, and must not match ours
+        self._next_id = secrets.randbits(62) + 1
         self.sent = 0
         self.answers = 0
         self.refused = 0  # answers to no request of ours, or with an implausible age

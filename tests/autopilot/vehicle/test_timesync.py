@@ -54,21 +54,26 @@ def test_timesync_answers_are_data_an_odd_or_hostile_one_never_sets_the_age():
 
             heard(mav.attitude_encode(10_000, 0, 0, 0, 0, 0, 0))
             age = vehicle.state_age
+            first = age._next_id  # our ids start at random: another client's must not match them
+
+            def answer(tc1_s, k):
+                heard(mav.timesync_encode(int(tc1_s * 1e9), first + k))
+
             for k in range(4):
                 age.probe(10.0)
-                heard(mav.timesync_encode(int(10.03e9), k + 1))  # answers to our requests 1-4: 30 ms
+                answer(10.03, k)  # answers to our first 4 requests: 30 ms
             assert age.answers == 4 and age.age_s is None  # fewer than 5 answers set nothing
-            heard(mav.timesync_encode(int(10.03e9), 99))  # to no request of ours
+            heard(mav.timesync_encode(int(10.03e9), 1))  # to no request of ours (another client's id)
             age.probe(10.0)
-            heard(mav.timesync_encode(2**62, 5))  # ours, but the vehicle's clock a century on
+            heard(mav.timesync_encode(2**62, first + 4))  # ours, but the vehicle's clock a century on
             age.probe(10.0)
-            heard(mav.timesync_encode(int(9.5e9), 6))  # ours, from before the state was measured
-            heard(mav.timesync_encode(0, 7))  # the autopilot's own request: not an answer
+            answer(9.5, 5)  # ours, from before the state was measured
+            heard(mav.timesync_encode(0, first + 6))  # the autopilot's own request: not an answer
             assert age.refused == 3 and age.age_s is None
             age.probe(10.0)
-            heard(mav.timesync_encode(int(10.5e9), 7))  # a late one among good ones: the median holds
+            answer(10.5, 6)  # a late one among good ones: the median holds
             age.probe(10.0)
-            heard(mav.timesync_encode(int(10.03e9), 8))
+            answer(10.03, 7)
             assert age.answers == 6 and age.age_s == pytest.approx(0.03)
             for t_ms in range(10_200, 12_200, 200):  # 2 s on without an answer: unknown
                 heard(mav.attitude_encode(t_ms, 0, 0, 0, 0, 0, 0))
