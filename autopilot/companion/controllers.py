@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from autopilot.companion.estimate import QuadState
 from autopilot.companion.missions import Waypoint
+from autopilot.companion.monitor import MonitorLimits, stopping_row_margins_m
 from autopilot.control.disturbance import DisturbanceEstimator, UncertaintyMargins, uncertainty_margins
 from autopilot.control.presets import speed_limit_of, waypoint_objective
 from autopilot.control.sqp import SqpPlanner
@@ -208,6 +209,7 @@ NEAR_M = 1.0
 NEAR_WEIGHT = 20.0
 DISTURBANCE_TIME_CONSTANT_S = 0.25  # the offset-free filter (slower takes up the wind late near waypoints)
 DISTURBANCE_BOUND_MPS2 = 1.25  # |d| per axis, as an acceleration (about 7 degrees of tilt)
+STOP_MARGIN_CAP_M = 2.0  # the most the fence rows are tightened (uncertainty and stopping together)
 SENT_KEPT = 8  # targets kept: the history (2) and the latency compensation (up to 0.2 s: 5)
 
 
@@ -245,6 +247,7 @@ class WaypointController:
         offset_free: bool = True,
         margins: UncertaintyMargins | None = UncertaintyMargins(),
         max_compensated_age_s: float = 0.2,
+        stop_limits: MonitorLimits | None = MonitorLimits(),
     ) -> None:
         if at_end not in tuple(AtEnd):
             raise ValueError(f"--at-end must be land or hover, got {at_end!r}")
@@ -270,6 +273,10 @@ class WaypointController:
         )
         self.margins = margins
         self._sigma = None  # the model's latent std along the last plan [T, p] (next cycle's margins)
+        # the fence rows kept as far in as the monitor's stopping rule needs at the last plan's
+        # velocities (`monitor.stopping_row_margins_m`); None: not
+        self.stop_limits = stop_limits
+        self._plan_velocity: NDArray | None = None  # [T, 2] the last plan's velocities, one stage on
         history = self.problem.state_names[len(QUAD_STATES) :]
         if history and history != QUAD_TARGET_HISTORY[: len(history)]:
             raise ValueError(f"the model's states after the 8 measured ones are {QUAD_TARGET_HISTORY}, not {history}")
@@ -377,6 +384,7 @@ class WaypointController:
         if self.disturbance is not None:
             self.disturbance.reset()
         self._sigma = None
+        self._plan_velocity = None
 
     def pop_events(self) -> list:
         events, self._events = self._events, []
@@ -417,6 +425,9 @@ class WaypointController:
             pr = self.problem
             rows = pr.G_x[:, POSITION] if len(pr.g) else None
             state_margin, row_margin = uncertainty_margins(self._sigma, VELOCITY, pr.dt_s, rows, self.margins)
+        if self.stop_limits is not None and self._plan_velocity is not None and len(self.problem.g):
+            stop = stopping_row_margins_m(self._plan_velocity, self.problem.G_x[:, POSITION], self.stop_limits)
+            row_margin = np.minimum(stop if row_margin is None else row_margin + stop, STOP_MARGIN_CAP_M)
         tx, ty = self.targets[self.index]
         if math.hypot(x[X] - tx, x[Y] - ty) < NEAR_M:
             self._near_index = self.index  # stays near until the next waypoint (no switching back and forth)
@@ -447,6 +458,8 @@ class WaypointController:
         if hasattr(self.model, "std"):
             std = self.model.std(plan.states[:-1], plan.actions, include_noise=False)
             self._sigma = np.vstack([std[1:], std[-1:]])  # next cycle's plan starts one step later
+        if plan.status != PlanStatus.FALLBACK:
+            self._plan_velocity = plan.states[1:, VELOCITY].copy()  # stage t of the next plan ~ t + 1 of this
         if self.disturbance is not None:  # x's next period flies the target then acting
             u = action if behind == 0 else self._sent_before(behind - 1, 1, measured)[0]
             self.disturbance.predicted(self.model.predict(z0[None, :], u[None, :])[0])

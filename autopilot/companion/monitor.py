@@ -307,6 +307,21 @@ def stopping_point(x: NDArray, lim: MonitorLimits, age_s: float = 0.0) -> tuple[
     return float(stop[0]), float(stop[1])
 
 
+def stopping_row_margins_m(velocity_mps: NDArray, rows: NDArray, lim: MonitorLimits) -> NDArray:
+    """For the planner: how far inside each fence row a stage at `velocity_mps` [T, 2] (heading
+    frame) must be for the monitor's fence condition to hold there, in the rows' units ([T, ng];
+    `rows` [ng, 2]: the rows' coefficients on the position): the stopping point's travel towards the
+    row, v_n (reaction_s + |v| / (2 brake_mps2)) for v_n > 0 (`stopping_point` braking along the
+    velocity, the tilt's acceleration left out), plus the margin `stop_margin_s` |v|."""
+    rows = np.asarray(rows, dtype=float)
+    norms = np.linalg.norm(rows, axis=1)  # [ng]
+    v = np.asarray(velocity_mps, dtype=float)
+    speed = np.linalg.norm(v, axis=1)  # [T]
+    towards = np.maximum(v @ (rows / norms[:, None]).T, 0.0)  # [T, ng]
+    travel = towards * (lim.reaction_s + speed / (2.0 * lim.brake_mps2))[:, None]
+    return (travel + lim.stop_margin_s * speed[:, None]) * norms[None, :]
+
+
 def tilt_acceleration_mps2(x: NDArray) -> NDArray:
     """The horizontal acceleration (heading frame) that state x's tilt gives: thrust tilted by theta
     accelerates g tan(theta), pitch up -x, roll right +y (physics, not the model; drag left out)."""

@@ -281,3 +281,24 @@ def test_the_stopping_point_counts_the_states_age():
     m = SafetyMonitor(0.0, FENCE)
     late = [m.observe(k * DT, state(vx=1.0, x=2.32), None, age_s=0.1) for k in range(2)]
     assert late[-1].action == "hold" and "would stop 0.08 m inside the fence" in late[-1].reason
+
+
+def test_the_planners_stopping_margins_are_the_monitors_stopping_point_towards_each_row():
+    """For a level vehicle the stopping point moves v (reaction_s + |v| / (2 brake)) along the velocity:
+    towards a row (unit or not) by that projected, plus the margin 0.1 s |v|; away from it, only the margin."""
+    from autopilot.companion.monitor import stopping_point, stopping_row_margins_m
+
+    lim = MonitorLimits()
+    rows = np.array([[1.0, 0.0], [0.0, -2.0], [-3.0, 4.0]])  # x <= ., -2 y <= ., a slanted row (norm 5)
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(20, 2)) * 2.0
+    got = stopping_row_margins_m(v, rows, lim)
+    for t in range(len(v)):
+        x = state(vx=v[t, 0], vy=v[t, 1])
+        travel = np.array(stopping_point(x, lim))  # from the origin
+        for i, r in enumerate(rows):
+            n = r / np.linalg.norm(r)
+            want = max(float(n @ travel), 0.0) + 0.1 * np.hypot(*v[t])
+            assert got[t, i] == pytest.approx(want * np.linalg.norm(r))
+    # 3 m/s straight at the first row: 3 (0.3 + 3 / 5) + 0.3 = 3.0 m
+    assert stopping_row_margins_m(np.array([[3.0, 0.0]]), rows[:1], lim)[0, 0] == pytest.approx(3.0)
