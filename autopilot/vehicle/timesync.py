@@ -4,13 +4,15 @@
     age.probe(state.t_s)     # just before the cycle's target: TIMESYNC (tc1 0, ts1 an id of ours)
     age.age_s                # median of the recent answers (s), None without enough of them
 
-The autopilot answers a TIMESYNC request with its own clock (ArduPilot's handle_timesync: tc1 =
-AP_HAL::micros64() * 1000, the time base of time_boot_ms) and our ts1 echoed. The request leaves
+The autopilot answers a TIMESYNC request with its own clock in ns (ArduPilot's handle_timesync: the
+time base of time_boot_ms, AP_HAL::micros64(); 4.7 takes its link's estimate of when the request
+arrived) and our ts1 echoed. The request leaves
 just before the target on the same link, so tc1 minus the stamp of the state that target answers
 is the state's age when the target arrives: the telemetry's way down, the companion's compute and
 the target's way up, with no clock of the companion in it (so it holds at wall-clock speed, at a
 speedup and in lockstep alike). Answers are data: one that is not to a request of ours, not from
-the autopilot, or implausible (negative, or older than `max_age_s`) is refused and counted.
+the autopilot, or implausible (from more than EARLY_S before the state, or older than `max_age_s`)
+is refused and counted.
 """
 
 from __future__ import annotations
@@ -25,6 +27,11 @@ if TYPE_CHECKING:
     from autopilot.vehicle.system import Vehicle
 
 MAX_PENDING = 64  # requests remembered (older ones are forgotten unanswered)
+# how far before the state's stamp an answer may be and still count (as age 0): stamps are whole ms,
+# and ArduPilot 4.7 stamps a request with its link's estimate of when the frame arrived (the bytes
+# queued before it at the port's baud rate); with signing, on the firmware, answers came up to 6.2
+# ms before the stamp of the state the request followed
+EARLY_S = 0.02
 
 
 class StateAge:
@@ -34,6 +41,7 @@ class StateAge:
         self._v = vehicle
         self.window, self.min_answers, self.max_age_s, self.fresh_s = window, min_answers, max_age_s, fresh_s
         self._pending: OrderedDict[int, float] = OrderedDict()  # ts1 -> the stamp of the state (vehicle s)
+        self._forgotten: set[int] = set()  # requests of ours still on their way at the last reset
         self._ages: deque[tuple[float, float]] = deque(maxlen=window)  # (vehicle time of the answer, age s)
         # ids from a random start: another client's requests on the link (a second companion, MAVSDK
         # stamping its own clock) are answered to everyone, and must not match ours
@@ -58,9 +66,12 @@ class StateAge:
         """A TIMESYNC from the autopilot: an answer to one of our requests, or (tc1 0) its own request."""
         if msg.tc1 == 0:
             return  # the autopilot asking: not ours to answer (ArduPilot measures its links so)
+        if msg.ts1 in self._forgotten:
+            self._forgotten.discard(msg.ts1)  # ours, asked before a reset: not this phase's age
+            return
         stamp_s = self._pending.pop(msg.ts1, None)
         age_s = msg.tc1 / 1e9 - stamp_s if stamp_s is not None else math.nan
-        if not -0.005 <= age_s <= self.max_age_s:  # (stamps are whole ms; NaN fails too)
+        if not -EARLY_S <= age_s <= self.max_age_s:  # (NaN fails too)
             self.refused += 1
             return
         self.answers += 1
@@ -75,6 +86,8 @@ class StateAge:
         return statistics.median(a for _, a in self._ages)
 
     def reset(self) -> None:
-        """Forget the answers (a phase starts over: after a link loss the path may be another)."""
+        """Forget the answers (a phase starts over: after a link loss the path may be another); the
+        answers still on their way are ours but not this phase's: dropped, not refused."""
         self._ages.clear()
+        self._forgotten = set(self._pending)
         self._pending.clear()

@@ -80,6 +80,10 @@ def test_timesync_answers_are_data_an_odd_or_hostile_one_never_sets_the_age():
             assert age.age_s is not None
             heard(mav.attitude_encode(12_200, 0, 0, 0, 0, 0, 0))
             assert age.age_s is None
+            age.probe(12.2)
+            age.reset()  # a new phase: the answer on its way is ours: neither refused nor this phase's age
+            answer(12.23, 8)
+            assert age.refused == 3 and age.answers == 6
         finally:
             await link.close()
 
