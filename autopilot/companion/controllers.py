@@ -397,7 +397,7 @@ class WaypointController:
         # the offset-free error compares like with like: x with the model's step from the last measured state
         z0 = self.model_state(measured, skip=behind)
         d = self.disturbance.update(z0) if self.disturbance is not None else None
-        x = self.compensated(measured, state.age_s, d) if steps > 0 else self.model_state(measured)
+        x = self.compensated(measured, state.age_s, d)  # (no age beyond the data's: x's model state)
         if self._leg_start_s is None:
             self._leg_start_s = state.t_s
         if not self.finished and state.t_s - self._leg_start_s > self.max_leg_s:

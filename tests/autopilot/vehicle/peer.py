@@ -1,5 +1,6 @@
 """A minimal autopilot on a real loopback socket, for tests of the facade's protocol handling: it
-sends heartbeats and answers each COMMAND_LONG after `ack_delay_s` with what `answer(msg)` says."""
+sends heartbeats and answers each COMMAND_LONG after `ack_delay_s` with what `answer(msg)` says.
+And `sitl_vehicle`: the facade connected to our SITL run in the test's own event loop."""
 
 from __future__ import annotations
 
@@ -8,6 +9,26 @@ import contextlib
 
 from autopilot.link import mavlink, open_link
 from autopilot.vehicle import Vehicle
+from sim.sitl import SitlSettings, SitlVehicle
+
+
+@contextlib.asynccontextmanager
+async def sitl_vehicle(settings: SitlSettings):
+    """(the SITL, the Vehicle connected to it) over loopback UDP (the settings' first link: udpin, the
+    companion speaks first); both closed after."""
+    sitl = SitlVehicle(settings)
+    await sitl.start()
+    runner = asyncio.create_task(sitl.run())
+    try:
+        vehicle = await Vehicle.connect(f"udpout:127.0.0.1:{sitl.links[0].link.local_address[1]}", timeout_s=5)
+        try:
+            yield sitl, vehicle
+        finally:
+            await vehicle.close()
+    finally:
+        sitl.stopped.set()
+        await runner
+        await sitl.close()
 
 
 class Autopilot:

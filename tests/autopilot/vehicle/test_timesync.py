@@ -8,7 +8,8 @@ from pymavlink.dialects.v20 import ardupilotmega
 from autopilot.link import open_link
 from autopilot.vehicle import Vehicle
 from sim.faults import LinkFaults
-from sim.sitl import SitlSettings, SitlVehicle
+from sim.sitl import SitlSettings
+from tests.autopilot.vehicle.peer import sitl_vehicle
 
 
 @pytest.mark.parametrize("latency_s", [0.0, 0.1])
@@ -19,11 +20,10 @@ def test_the_state_age_is_the_links_latency_on_the_sitl(latency_s):
 
     async def main():
         faults = (LinkFaults(latency_s=latency_s),)
-        sitl = SitlVehicle(SitlSettings(links=("udpin:127.0.0.1:0",), speedup=3.0, link_faults=faults))
-        await sitl.start()
-        runner = asyncio.create_task(sitl.run())
-        vehicle = await Vehicle.connect(f"udpout:127.0.0.1:{sitl.links[0].link.local_address[1]}", timeout_s=5)
-        try:
+        async with sitl_vehicle(SitlSettings(links=("udpin:127.0.0.1:0",), speedup=3.0, link_faults=faults)) as (
+            _,
+            vehicle,
+        ):
             await vehicle.set_message_interval("ATTITUDE", 25)
             await vehicle.telemetry.next("ATTITUDE")
             while vehicle.state_age.answers < 9:
@@ -32,11 +32,6 @@ def test_the_state_age_is_the_links_latency_on_the_sitl(latency_s):
             age = vehicle.state_age.age_s
             assert age is not None and latency_s - 0.001 <= age <= latency_s + 0.04 + 0.015  # (whole ms)
             assert vehicle.state_age.refused == 0
-        finally:
-            await vehicle.close()
-            sitl.stopped.set()
-            await runner
-            await sitl.close()
 
     asyncio.run(asyncio.wait_for(main(), 30))
 

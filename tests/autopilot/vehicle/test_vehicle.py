@@ -7,60 +7,47 @@ import pytest
 
 from autopilot.link import mavlink
 from autopilot.vehicle import CommandRefused, Vehicle, VehicleError
-from sim.sitl import SitlSettings, SitlVehicle
+from sim.sitl import SitlSettings
+from tests.autopilot.vehicle.peer import sitl_vehicle
 
 
 def test_vehicle_facade_flies_the_sitl():
     async def main():
-        sitl = SitlVehicle(
-            SitlSettings(
-                links=("udpin:127.0.0.1:0",),
-                speedup=3.0,
-                position_estimate_delay_s=1.0,
-            )
-        )
-        await sitl.start()
-        port = sitl.links[0].link.local_address[1]
-        runner = asyncio.create_task(sitl.run())
-        # udpin on the vehicle: the companion speaks first, so nudge it with a heartbeat from a raw link
-        vehicle_task = asyncio.create_task(Vehicle.connect(f"udpout:127.0.0.1:{port}", timeout_s=5))
-        vehicle = await vehicle_task
-        assert vehicle.target_system == 1
-        await vehicle.set_message_interval("ATTITUDE", 25)
-        att = await vehicle.telemetry.next("ATTITUDE")
-        assert abs(att.roll) < 0.01 and vehicle.time_s > 0
-        with pytest.raises(CommandRefused, match="FAILED"):
-            await vehicle.set_mode(77)
-        with pytest.raises(ValueError, match="unknown ArduCopter mode"):
-            await vehicle.set_mode("WARP")
-        for _ in range(30):  # GUIDED and arming wait for the position estimate after boot
-            try:
-                await vehicle.set_mode("GUIDED")
-                await vehicle.arm()
-                break
-            except CommandRefused:
-                await asyncio.sleep(0.2)
-        await vehicle.takeoff(2.0)
-        await vehicle.set_message_interval("LOCAL_POSITION_NED", 10)
-        for _ in range(200):
-            pos = await vehicle.telemetry.next("LOCAL_POSITION_NED")
-            if pos.z < -1.8:
-                break
-        assert pos.z < -1.8
-        with pytest.raises(ValueError, match="non-finite"):
-            vehicle.offboard.set_attitude(math.nan, 0, 0)
-        # a message from another system (e.g. forwarded by a router) is ignored
-        other = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
-        frame = other.heartbeat_encode(2, 3, 81, 9, 3).pack(other)
-        intruder_msg = mavlink.MAVLink(None).parse_buffer(frame)[0]
-        before = vehicle.telemetry.latest["HEARTBEAT"]
-        vehicle._dispatch(intruder_msg)
-        assert vehicle.ignored == 1 and vehicle.telemetry.latest["HEARTBEAT"] is before
-        await vehicle.land()
-        await vehicle.close()
-        sitl.stopped.set()
-        await runner
-        await sitl.close()
+        # udpin on the vehicle: the companion speaks first (Vehicle.connect sends the first heartbeat)
+        settings = SitlSettings(links=("udpin:127.0.0.1:0",), speedup=3.0, position_estimate_delay_s=1.0)
+        async with sitl_vehicle(settings) as (_, vehicle):
+            assert vehicle.target_system == 1
+            await vehicle.set_message_interval("ATTITUDE", 25)
+            att = await vehicle.telemetry.next("ATTITUDE")
+            assert abs(att.roll) < 0.01 and vehicle.time_s > 0
+            with pytest.raises(CommandRefused, match="FAILED"):
+                await vehicle.set_mode(77)
+            with pytest.raises(ValueError, match="unknown ArduCopter mode"):
+                await vehicle.set_mode("WARP")
+            for _ in range(30):  # GUIDED and arming wait for the position estimate after boot
+                try:
+                    await vehicle.set_mode("GUIDED")
+                    await vehicle.arm()
+                    break
+                except CommandRefused:
+                    await asyncio.sleep(0.2)
+            await vehicle.takeoff(2.0)
+            await vehicle.set_message_interval("LOCAL_POSITION_NED", 10)
+            for _ in range(200):
+                pos = await vehicle.telemetry.next("LOCAL_POSITION_NED")
+                if pos.z < -1.8:
+                    break
+            assert pos.z < -1.8
+            with pytest.raises(ValueError, match="non-finite"):
+                vehicle.offboard.set_attitude(math.nan, 0, 0)
+            # a message from another system (e.g. forwarded by a router) is ignored
+            other = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+            frame = other.heartbeat_encode(2, 3, 81, 9, 3).pack(other)
+            intruder_msg = mavlink.MAVLink(None).parse_buffer(frame)[0]
+            before = vehicle.telemetry.latest["HEARTBEAT"]
+            vehicle._dispatch(intruder_msg)
+            assert vehicle.ignored == 1 and vehicle.telemetry.latest["HEARTBEAT"] is before
+            await vehicle.land()
 
     asyncio.run(asyncio.wait_for(main(), 60))
 
