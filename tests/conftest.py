@@ -11,10 +11,21 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 threadpool_limits(1)  # in case numpy was imported before this file (a plugin)
 
 
-def pytest_collection_modifyitems(items):
-    """A flight on a simulator is slow: `pytest -m "not slow"` leaves out every sitl and ardupilot test."""
+# the files whose tests are spread over the workers one by one (each worker that takes one of them
+# builds the file's module fixtures for itself): independent flights, more than a worker's share
+SPREAD_FILES = {"tests/sitl/test_companion.py"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """A flight on a simulator is slow: `pytest -m "not slow"` leaves out every sitl and ardupilot test.
+    With pytest-xdist (`-n 2 --dist loadgroup`, pyproject's addopts) a file's tests run on one worker,
+    so that its module fixtures (a collection, a trained model) are built once, except SPREAD_FILES."""
     import pytest
 
+    root = config.rootpath
     for item in items:
         if item.get_closest_marker("sitl") or item.get_closest_marker("ardupilot"):
             item.add_marker(pytest.mark.slow)
+        path = item.path.relative_to(root).as_posix()
+        if path not in SPREAD_FILES:
+            item.add_marker(pytest.mark.xdist_group(path))

@@ -15,7 +15,7 @@ import pytest
 from autopilot.experiments.stick_pilot import SID_SETTINGS, fly_sticks
 from logs.dataflash import samples_from_bin, summarize_bin
 from logs.rerun_export import export_rerun
-from sim.ardupilot import arducopter_process
+from sim.ardupilot import arducopter_process, reserve_instance
 
 pytestmark = pytest.mark.ardupilot
 
@@ -28,7 +28,10 @@ def stick_log(arducopter_binary, tmp_path_factory):
     """40 s of sticks in ALT_HOLD and a short SYSID on the roll axis, at speedup 4; (pilot, .BIN)."""
     out = tmp_path_factory.mktemp("sticks") / "sticks.BIN"
     params = {"LOG_BITMASK": FAST_LOG_BITMASK}
-    with arducopter_process(instance=16, speedup=4.0, params=params, log_path=out.with_suffix(".log")) as ac:
+    with (
+        reserve_instance() as instance,
+        arducopter_process(instance=instance, speedup=4.0, params=params, log_path=out.with_suffix(".log")) as ac,
+    ):
         flight = asyncio.run(fly_sticks(ac.url, 40.0, seed=5, sysid_axes=("roll",), sid=SHORT_SID))
         logs = sorted((ac.workdir / "logs").glob("*.BIN"))
         assert logs, "ArduCopter wrote no DataFlash log"
@@ -117,7 +120,7 @@ def test_inspect_train_and_rerun_from_the_command_line(stick_log, tmp_path):
 
 
 def test_a_companion_flight_on_the_firmware_logs_its_targets_and_the_shaping_inverse_recovers_them(
-    arducopter_binary, tmp_path
+    arducopter_binary, instance, tmp_path
 ):
     """The companion's excitation flight on the firmware (over our physics, in lockstep): the .BIN's
     GUIDED part with attitude targets is used, its actions are the companion's own (GUIA), its states
@@ -130,7 +133,7 @@ def test_a_companion_flight_on_the_firmware_logs_its_targets_and_the_shaping_inv
 
     path = tmp_path / "guided.BIN"
     process = dict(physics="jsbsim", lockstep=True, speedup=20.0, params={"LOG_BITMASK": FAST_LOG_BITMASK})
-    with arducopter_process(instance=17, log_path=tmp_path / "arducopter.log", **process) as ac:
+    with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **process) as ac:
         summary, log = collect(ac.url, FlightSettings(), 20.0, tmp_path / "collect.mcap", seed=4)
         shutil.copy(sorted((ac.workdir / "logs").glob("*.BIN"))[-1], path)
     assert summary.result == "complete"

@@ -13,7 +13,7 @@ from autopilot.experiments.ardupilot import run_ardupilot_rectangle
 from autopilot.experiments.pipeline import rectangle
 from autopilot.learning.presets import quadrotor_layout
 from logs.metrics import flight_metrics
-from sim.ardupilot import arducopter_process
+from sim.ardupilot import arducopter_process, reserve_instance
 
 pytestmark = pytest.mark.ardupilot
 
@@ -25,9 +25,18 @@ WAYPOINTS, FENCE = rectangle(10.0, 15.0)
 def fast_flight(arducopter_binary, tmp_path_factory):
     """Collect 200 s of fast runs, train, fly the rectangle: (the runner's result, its directory)."""
     out = tmp_path_factory.mktemp("fast")
-    r = run_ardupilot_rectangle(
-        out, 4, 200.0, instance=19, restarts=3, physics="jsbsim", settings=SETTINGS, waypoints=WAYPOINTS, fence=FENCE
-    )
+    with reserve_instance() as instance:
+        r = run_ardupilot_rectangle(
+            out,
+            4,
+            200.0,
+            instance=instance,
+            restarts=3,
+            physics="jsbsim",
+            settings=SETTINGS,
+            waypoints=WAYPOINTS,
+            fence=FENCE,
+        )
     return r, out
 
 
@@ -43,7 +52,7 @@ def test_the_3_mps_box_over_a_20_by_30_m_rectangle_on_the_firmware(fast_flight):
     assert m["leg_time_ratio_max"] <= 1.35
 
 
-def test_the_monitor_keeps_a_wrong_model_inside_the_fence_at_3_mps(fast_flight, tmp_path):
+def test_the_monitor_keeps_a_wrong_model_inside_the_fence_at_3_mps(fast_flight, instance, tmp_path):
     """The pitch target's effect negated in the fast data (fly --force): the model speeds the vehicle
     towards the fence at up to 4 m/s over the ground. The monitor holds (the stopping point keeps the
     tilt's acceleration), the mission resumes, the second trip holds to a stop and only then lands:
@@ -53,7 +62,9 @@ def test_the_monitor_keeps_a_wrong_model_inside_the_fence_at_3_mps(fast_flight, 
     table["pitch_target_rad"] = -table["pitch_target_rad"]
     model, _ = train_and_check(table, quadrotor_layout(), settings_for("quadrotor", num_restarts=1))
     assert not model.check["passed"]
-    with arducopter_process(22, 20.0, log_path=tmp_path / "arducopter.log", physics="jsbsim", lockstep=True) as ac:
+    with arducopter_process(
+        instance, 20.0, log_path=tmp_path / "arducopter.log", physics="jsbsim", lockstep=True
+    ) as ac:
         summary, log = fly(ac.url, SETTINGS, model, Mission(WAYPOINTS, FENCE), tmp_path / "wrong.mcap", force=True)
     m = flight_metrics(log)
     print(m)  # shown when an assertion fails

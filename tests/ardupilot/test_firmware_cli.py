@@ -13,10 +13,10 @@ from tests.sitl.conftest import ROOT
 pytestmark = pytest.mark.ardupilot
 
 
-def test_autopilot_sim_with_the_firmware_serves_a_lockstep_vehicle_collect_flies(arducopter_binary, tmp_path):
+def test_autopilot_sim_with_the_firmware_serves_a_lockstep_vehicle_collect_flies(arducopter_binary, instance, tmp_path):
     """The firmware in lockstep over our physics, in 2 m/s wind from the north with gusts; `autopilot
     collect` through the CLI flies 30 s of excitation on it; SIGINT stops both children cleanly."""
-    sim = [sys.executable, "-m", "autopilot.cli", "sim", "--firmware", "arducopter", "--instance", "18"]
+    sim = [sys.executable, "-m", "autopilot.cli", "sim", "--firmware", "arducopter", "--instance", str(instance)]
     sim += ["--lockstep", "--speedup", "20", "--wind", "-2,0", "--gust", "0.5", "--announce", "json"]
     proc = subprocess.Popen(sim, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

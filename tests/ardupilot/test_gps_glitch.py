@@ -11,13 +11,12 @@ from tests.gps_glitch import assert_descended_inside_the_box_and_fence, fly_thro
 pytestmark = pytest.mark.ardupilot
 
 
-def test_a_gps_glitch_mid_mission_brakes_and_lands_inside_the_box_and_fence(arducopter_binary, tmp_path):
+def test_a_gps_glitch_mid_mission_brakes_and_lands_inside_the_box_and_fence(arducopter_binary, instance, tmp_path):
     """At the first waypoint (2, 3) the GPS jumps 3 m north for 10 s (SIM_GPS1_GLTCH_X, from a second
     link). The EKF fuses it smoothly (no position step the gate could refuse) and says so in
     EKF_STATUS_REPORT; the companion descends on attitude targets, braking on velocity, and lands.
     By SIM_STATE: the true speed stays inside the box, the vehicle inside the fence. The firmware flies
     our physics in lockstep (its GPS, EKF and glitch are the firmware's own)."""
-    instance = 16
     with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
         side = f"tcp:127.0.0.1:{5762 + 10 * instance}"  # ArduCopter's SERIAL1
         model = trained(data=JSBSIM_DATA)

@@ -56,12 +56,12 @@ def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False
     return summary, log, m
 
 
-def test_learned_mpc_flies_the_rectangle_inside_the_box_and_fence(arducopter_binary, tmp_path):
+def test_learned_mpc_flies_the_rectangle_inside_the_box_and_fence(arducopter_binary, instance, tmp_path):
     """A model trained on 200 s of ArduCopter excitation data (the default VFE, linear prior mean)
     flies the rectangle at real time: every waypoint, true speed within the box, never outside the fence."""
     model = trained()
     assert model.check["passed"], model.check["reasons"]
-    summary, log, m = fly_rectangle(model, 11, tmp_path, "fly")
+    summary, log, m = fly_rectangle(model, instance, tmp_path, "fly")
     assert summary.result == "complete"
     assert m["truth_source"] == "SIM_STATE"
     assert m["waypoints_reached"] == m["waypoints_total"] == 4
@@ -71,30 +71,30 @@ def test_learned_mpc_flies_the_rectangle_inside_the_box_and_fence(arducopter_bin
     assert m["leg_time_ratio_max"] <= 1.8
 
 
-def test_collect_train_fly_on_our_physics_in_lockstep(arducopter_binary, tmp_path):
+def test_collect_train_fly_on_our_physics_in_lockstep(arducopter_binary, instance, tmp_path):
     """The firmware over our JSBSim quadrotor, in lockstep: collect 90 s of excitation flight, train
     (the check passes: effectiveness sign, length-scales, held-out error, the planner against the
     model), fly the rectangle with that model: every waypoint, true speed within the box, never
     outside the fence, no fallback."""
-    with arducopter_process(instance=12, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
+    with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
         summary, log = collect(ac.url, FlightSettings(), 90.0, tmp_path / "collect.mcap", seed=3)
     assert summary.result == "complete"
     model = train_from_logs([log], tmp_path / "model.npz", restarts=3)
     assert model.check["passed"], model.check["reasons"]
     assert model.check["effectiveness_sign_ok_fraction"] >= 0.99
-    summary, log, m = fly_rectangle(model, 15, tmp_path, "fly", **LOCKSTEP)
+    summary, log, m = fly_rectangle(model, instance, tmp_path, "fly", **LOCKSTEP)
     assert summary.result == "complete" and m["truth_source"] == "SIM_STATE"
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
     assert m["fallbacks"] == 0 and m["leg_time_ratio_max"] <= 1.6
 
 
-def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, tmp_path):
+def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, instance, tmp_path):
     """The pitch target's effect learned with the wrong sign (fly --force): the safety monitor,
     judging measurements only, hands the vehicle to ArduCopter's position hold; SIM_STATE says it
     stayed near the box and inside the fence."""
     model = trained(flip_pitch=True, restarts=2, data=JSBSIM_DATA)
     assert not model.check["passed"]
-    summary, log, m = fly_rectangle(model, 13, tmp_path, "wrong", force=True, **LOCKSTEP)
+    summary, log, m = fly_rectangle(model, instance, tmp_path, "wrong", force=True, **LOCKSTEP)
     assert m["truth_source"] == "SIM_STATE"
     assert summary.safety_trips >= 1
     assert m["max_speed_mps"] <= 1.5
@@ -110,7 +110,7 @@ def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, tmp_
     assert texts.index(next(t for t in texts if t.startswith("the autopilot's fence"))) < texts.index("armed")
 
 
-def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_binary, tmp_path):
+def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_binary, instance, tmp_path):
     """MAVProxy between ArduCopter and the companion asks for every stream at 4 Hz (again every
     15 s); the companion asks again for what it needs and flies the rectangle."""
     from tests.sitl.conftest import free_udp_port
@@ -125,16 +125,16 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
     # on ArduPilot's own physics at real time: MAVProxy's requests come every 15 s of wall time. (In
     # lockstep over our physics the box holds since resends release at most one frame, but the stale
     # state while the rates are low trips a hold: see docs/firmware_on_our_physics.md)
-    summary, log, m = fly_rectangle(trained(), 14, tmp_path, "mavproxy", router=through_mavproxy)
+    summary, log, m = fly_rectangle(trained(), instance, tmp_path, "mavproxy", router=through_mavproxy)
     assert summary.result == "complete"
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
 
 
-def test_facing_120_degrees_the_disk_speed_limit_holds_on_the_firmware(arducopter_binary, tmp_path):
+def test_facing_120_degrees_the_disk_speed_limit_holds_on_the_firmware(arducopter_binary, instance, tmp_path):
     """The rectangle facing 120 deg with `speed_shape="disk"` over our physics in lockstep: the true
     horizontal speed (SIM_STATE) within the limit, every waypoint, inside the fence."""
     model = trained(data=JSBSIM_DATA)
-    with arducopter_process(instance=18, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
+    with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
         mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
         settings = FlightSettings(heading_deg=120.0, speed_shape="disk")
         summary, log = fly(ac.url, settings, model, mission, tmp_path / "disk.mcap")

@@ -20,7 +20,7 @@ from tests.sitl.conftest import ROOT, free_udp_port
 pytestmark = pytest.mark.ardupilot
 
 
-def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(arducopter_binary, tmp_path):
+def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(arducopter_binary, instance, tmp_path):
     """`autopilot signing setup` gives ArduCopter a new key over its TCP port (SERIAL0, channel 0: the
     trusted link, where ArduPilot also accepts unsigned frames); the companion then flies the rectangle
     with the key over SERIAL1 (UDP) through the hostile hop. The hop's 20 000 unsigned frames are refused
@@ -32,7 +32,7 @@ def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(ardu
     with HostileLink(companion_port, frames=20_000) as link:
         serial1 = ["--serial1", f"udpclient:127.0.0.1:{link.vehicle_port}"]
         process = dict(physics="jsbsim", speedup=2.0, extra_args=serial1)
-        with arducopter_process(instance=17, log_path=tmp_path / "arducopter.log", **process) as ac:
+        with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **process) as ac:
             setup = [sys.executable, "-m", "autopilot.cli", "signing", "setup", "--connect", ac.url]
             done = subprocess.run(
                 setup + ["--key-file", str(key_file)], cwd=ROOT, capture_output=True, text=True, timeout=60
