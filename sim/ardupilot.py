@@ -12,6 +12,9 @@ JSON backend, `sim/arducopter_jsbsim.parm` on top of the defaults): our airframe
 `lockstep=True` makes the physics wait for the companion's attitude targets as our SITL does. The
 companion then connects through the physics process (`url`), which forwards its link to TCP 5760 + 10 N.
 
+On ArduPilot's own physics `boot_speedup` runs the boot (until the prearm checks pass: nothing flies
+yet) faster, then `speedup` from there, as MAVProxy's sitl_autospeedup module does (`SpeedupAfterBoot`).
+
 `find_arducopter()` says where the binary is, or why there is none (tests skip with that reason).
 """
 
@@ -23,11 +26,14 @@ import os
 import socket
 import subprocess
 import tempfile
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from autopilot.link import mavlink
+from autopilot.link.codec import MavCodec
 from sim.process import stop_process
 from sim.quadrotor_fdm import WindSettings
 
@@ -37,6 +43,8 @@ FIRMWARE_SPEEDUP_FOR_JSON = 100.0  # the physics sets the pace; the firmware mus
 SHARED_BINARY = ROOT.parent / "shared" / "ardupilot" / "arducopter"
 DEFAULT_HOME = "47.397742,8.545594,488,0"  # lat, lon, alt (m), heading (deg): ArduPilot's CMAC-like default
 START_TIMEOUT_S = 30.0  # wall time for the TCP port to listen
+BOOT_SPEEDUP = 10.0  # the boot on ArduPilot's own physics (`boot_speedup`): 23 s of it in 2.3 s
+BOOT_TIMEOUT_S = 120.0  # wall time for the prearm checks to pass at the boot speedup
 STOP_TIMEOUT_S = 5.0
 
 
@@ -46,6 +54,7 @@ class ArduCopterProcess:
     proc: subprocess.Popen
     workdir: Path  # eeprom.bin, logs/, terrain/
     physics: subprocess.Popen | None = None  # sim.json_backend, with physics="jsbsim"
+    boot: SpeedupAfterBoot | None = None  # with boot_speedup: sets the flight's speedup after the boot
 
 
 def find_arducopter() -> tuple[Path | None, str]:
@@ -78,11 +87,13 @@ def arducopter_process(
     lockstep: bool = False,
     wind: WindSettings = WindSettings(),
     seed: int = 0,
+    boot_speedup: float | None = None,
 ) -> Iterator[ArduCopterProcess]:
     """ArduCopter SITL instance `instance`, parameters wiped to the defaults plus `params` (set at boot
     through an extra defaults file), its output to `log_path`. `physics`: "builtin" (ArduPilot's
     multicopter model) or "jsbsim" (ours, in `wind`, seeded by `seed`; `lockstep` only with it).
-    RuntimeError if it does not come up."""
+    `boot_speedup` (builtin physics, no signing; ignored unless above `speedup`): the boot at this
+    speedup, then `speedup` once the prearm checks pass. RuntimeError if it does not come up."""
     binary, why = find_arducopter()
     if binary is None:
         raise RuntimeError(why)
@@ -90,6 +101,9 @@ def arducopter_process(
         raise ValueError(f"physics is 'builtin' or 'jsbsim', not {physics!r}")
     if physics == "builtin" and (lockstep or wind != WindSettings()):
         raise ValueError("lockstep and our wind need physics='jsbsim' (ArduPilot's own: SIM_WIND_* parameters)")
+    if boot_speedup is not None and physics != "builtin":
+        raise ValueError("boot_speedup is for ArduPilot's own physics (ours boots at the physics' pace)")
+    boot_speedup = boot_speedup if boot_speedup is not None and boot_speedup > speedup else None
     port = 5760 + 10 * instance
     if _listening(port):
         raise RuntimeError(f"tcp port {port} is taken (another ArduCopter instance {instance}?): use another instance")
@@ -102,7 +116,7 @@ def arducopter_process(
             extra.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
             defaults.append(str(extra))
         out = stack.enter_context(open(log_path, "w") if log_path is not None else open(os.devnull, "w"))
-        url, physics_proc, model, firmware_speedup = f"tcp:127.0.0.1:{port}", None, "+", speedup
+        url, physics_proc, model, firmware_speedup = f"tcp:127.0.0.1:{port}", None, "+", boot_speedup or speedup
         if physics == "jsbsim":
             physics_proc, served = _start_json_physics(instance, speedup, lockstep, wind, seed, out)
             stack.callback(stop_process, physics_proc, STOP_TIMEOUT_S)
@@ -120,7 +134,75 @@ def arducopter_process(
             if time.monotonic() > deadline:
                 raise RuntimeError(f"ArduCopter SITL did not listen on tcp {port} within {START_TIMEOUT_S} s")
             time.sleep(0.05)  # polling a port: there is no event to wait on
-        yield ArduCopterProcess(url, proc, workdir, physics_proc)
+        boot = None
+        if boot_speedup is not None:
+            boot = SpeedupAfterBoot(port + 2, speedup, proc)  # SERIAL1: the companion keeps SERIAL0
+            stack.callback(boot.stop)
+        yield ArduCopterProcess(url, proc, workdir, physics_proc, boot)
+
+
+class SpeedupAfterBoot:
+    """Sets SIM_SPEEDUP to `speedup` once the firmware's prearm checks pass (SYS_STATUS health bit
+    MAV_SYS_STATUS_PREARM_CHECK), over its own TCP link to `port` (SERIAL1, which the firmware opens
+    once its first client is on SERIAL0), in a thread. If that is not confirmed (PARAM_VALUE) within
+    BOOT_TIMEOUT_S, it stops the firmware: nothing may fly at the boot's speed. `error` says why."""
+
+    def __init__(self, port: int, speedup: float, proc: subprocess.Popen) -> None:
+        self.port, self.speedup, self.proc = port, speedup, proc
+        self.error: str | None = None
+        self.done = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="speedup-after-boot", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+    def _run(self) -> None:
+        deadline = time.monotonic() + BOOT_TIMEOUT_S
+        try:
+            while not _listening(self.port):
+                if self._stop.is_set() or self.proc.poll() is not None:
+                    return
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"SERIAL1 (tcp {self.port}) did not listen")
+                time.sleep(0.05)  # polling a port: there is no event to wait on
+            with socket.create_connection(("127.0.0.1", self.port), timeout=5.0) as sock:
+                sock.settimeout(0.2)
+                self._set_after_prearm(sock, MavCodec(source=(254, 250)), deadline)
+            self.done.set()
+        except (OSError, TimeoutError) as e:
+            if not self._stop.is_set():
+                self.error = f"could not set SIM_SPEEDUP {self.speedup:g} after the boot: {e}; stopping the firmware"
+                self.proc.terminate()
+
+    def _set_after_prearm(self, sock: socket.socket, codec: MavCodec, deadline: float) -> None:
+        interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+        ask = codec.mav.command_long_encode(1, 1, interval, 0, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1e5, 0, 0, 0, 0, 0)
+        sock.sendall(codec.encode(ask))  # SYS_STATUS at 10 Hz of vehicle time on this link
+        real32 = mavlink.MAV_PARAM_TYPE_REAL32
+        set_speedup = codec.encode(codec.mav.param_set_encode(1, 1, b"SIM_SPEEDUP", self.speedup, real32))
+        prearm_ok = False
+        while not self._stop.is_set():
+            if time.monotonic() > deadline:
+                raise TimeoutError("no PARAM_VALUE for SIM_SPEEDUP" if prearm_ok else "the prearm checks did not pass")
+            try:
+                data = sock.recv(4096)
+            except TimeoutError:
+                continue  # (the loop's own checks: stopped, past the deadline)
+            if not data:
+                raise OSError("the firmware closed SERIAL1")
+            for msg in codec.decode(data):
+                kind = msg.get_type()
+                if kind == "SYS_STATUS" and msg.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK:
+                    if not prearm_ok:
+                        prearm_ok = True
+                        sock.sendall(set_speedup)
+                elif kind == "PARAM_VALUE" and prearm_ok and msg.param_id == "SIM_SPEEDUP":
+                    if abs(msg.param_value - self.speedup) < 1e-6:
+                        return
+                    sock.sendall(set_speedup)  # an older value: ask again
 
 
 def _start_json_physics(instance: int, speedup: float, lockstep: bool, wind: WindSettings, seed: int, out):

@@ -13,7 +13,7 @@ threadpool_limits(1)  # in case numpy was imported before this file (a plugin)
 
 # the files whose tests are spread over the workers one by one (each worker that takes one of them
 # builds the file's module fixtures for itself): independent flights, more than a worker's share
-SPREAD_FILES = {"tests/sitl/test_companion.py"}
+SPREAD_FILES = {"tests/sitl/test_companion.py", "tests/ardupilot/test_rectangle.py"}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -30,7 +30,7 @@ from autopilot.vocabulary import RECTANGLE_FENCE_M
 from logs import topics
 from logs.metrics import flight_metrics
 from logs.reader import read_log
-from sim.ardupilot import arducopter_process
+from sim.ardupilot import BOOT_SPEEDUP, arducopter_process
 from sim.quadrotor_fdm import WindSettings
 
 log = logging.getLogger(__name__)
@@ -97,7 +97,7 @@ def run_ardupilot_rectangle(
         params, process = {}, dict(physics="jsbsim", lockstep=True, wind=weather, seed=seed)
         collect_speedup = fly_speedup = 20.0  # the pace of boot and landing; the flights are lockstep
     else:
-        params, process = wind_params(wind, turbulence_mps), {}
+        params, process = wind_params(wind, turbulence_mps), dict(boot_speedup=BOOT_SPEEDUP)  # the boot faster
     t0 = time.perf_counter()
     if model is None:
         log.info("[seed %d] collecting %.0f s on ArduCopter SITL (speedup %g)", seed, collect_s, collect_speedup)

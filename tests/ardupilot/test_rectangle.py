@@ -19,7 +19,7 @@ from autopilot.learning.presets import quadrotor_layout
 from logs.inspect import format_summary, summarize
 from logs.metrics import flight_metrics
 from logs.reader import read_log
-from sim.ardupilot import arducopter_process
+from sim.ardupilot import BOOT_SPEEDUP, arducopter_process
 
 pytestmark = pytest.mark.ardupilot
 
@@ -43,6 +43,8 @@ def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False
     physics unless `process` says otherwise: `**LOCKSTEP`); `router(url) -> (companion url, stop)` puts
     something between them. Returns (summary, log, metrics)."""
     process = {"speedup": 1.0, **process}
+    if process.get("physics", "builtin") == "builtin":
+        process.setdefault("boot_speedup", BOOT_SPEEDUP)  # the boot at 10x; from the prearm checks on, real time
     with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **process) as ac:
         url, stop = (ac.url, None) if router is None else router(ac.url)
         try:
