@@ -53,8 +53,14 @@ def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False
         finally:
             if stop is not None:
                 stop()
+        if ac.boot is not None:
+            assert ac.boot.done.is_set(), ac.boot.error  # the speedup was set back after the boot
     m = flight_metrics(log)
     print(m)  # shown when an assertion fails
+    if ac.boot is not None:  # and the flight ran at it: vehicle time against wall time, armed to landed
+        states = [(r.wall_ns / 1e9, r.data["t_vehicle_s"]) for r in read_log(log, topics=["/state"])]
+        (w0, v0), (w1, v1) = states[0], states[-1]
+        assert abs((v1 - v0) / (w1 - w0) - process["speedup"]) < 0.1 * process["speedup"], (v1 - v0, w1 - w0)
     return summary, log, m
 
 
