@@ -71,11 +71,13 @@ def test_a_companion_flights_dataflash_log_agrees_with_its_mcap(tmp_path):
     assert len(vehicle["t_vehicle_s"]) == len(mcap["t_vehicle_s"]) > 400
     for name in ("roll_rad", "pitch_rad", "roll_rate_radps", "vx_mps", "vy_mps"):
         assert np.sqrt(np.mean((vehicle[name] - mcap[name]) ** 2)) < 0.02, name
-    # a target takes effect on the vehicle when it arrives: after the state it answers (here 0.02-0.03 s,
-    # the telemetry's period and the frame's end); within a control period of it, the log has it
+    # a target takes effect on the vehicle when it arrives, after the state it answers: 0.005-0.025 s in
+    # runs of this test, by the phase the lockstep's frames take (a 10 ms grid of lags missed 0.025 s by
+    # half a step under load); within a control period of it, the log has it
     for name in ("roll_target_rad", "pitch_target_rad"):
         size, errors = np.sqrt(np.mean(mcap[name] ** 2)), []
-        for lag_s in (0.0, 0.01, 0.02, 0.03, 0.04):
+        for lag_s in np.arange(0.0, 0.0401, 0.0025):
             shifted = samples_at(path, mcap["t_vehicle_s"] + lag_s)[name]
             errors.append(np.sqrt(np.mean((shifted - mcap[name][: len(shifted)]) ** 2)))
-        assert min(errors) < 0.1 * size, (name, errors, size)
+        print(name, round(float(size), 4), [round(float(e), 4) for e in errors])  # shown when an assertion fails
+        assert min(errors) < 0.1 * size, name
