@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import logging
 import os
 import socket
 import subprocess
@@ -37,6 +38,7 @@ from autopilot.link.codec import MavCodec
 from sim.process import stop_process
 from sim.quadrotor_fdm import WindSettings
 
+log = logging.getLogger(__name__)
 ROOT = Path(__file__).resolve().parents[1]
 JSBSIM_PARAMS = Path(__file__).with_name("arducopter_jsbsim.parm")
 FIRMWARE_SPEEDUP_FOR_JSON = 100.0  # the physics sets the pace; the firmware must never wait on its own
@@ -170,14 +172,16 @@ class SpeedupAfterBoot:
                 time.sleep(0.05)  # polling a port: there is no event to wait on
             with socket.create_connection(("127.0.0.1", self.port), timeout=5.0) as sock:
                 sock.settimeout(0.2)
-                self._set_after_prearm(sock, MavCodec(source=(254, 250)), deadline)
-            self.done.set()
+                if self._set_after_prearm(sock, MavCodec(source=(254, 250)), deadline):
+                    self.done.set()
         except (OSError, TimeoutError) as e:
             if not self._stop.is_set():
                 self.error = f"could not set SIM_SPEEDUP {self.speedup:g} after the boot: {e}; stopping the firmware"
+                log.error("ArduCopter SITL: %s", self.error)
                 self.proc.terminate()
 
-    def _set_after_prearm(self, sock: socket.socket, codec: MavCodec, deadline: float) -> None:
+    def _set_after_prearm(self, sock: socket.socket, codec: MavCodec, deadline: float) -> bool:
+        """True once the firmware confirms the new SIM_SPEEDUP; False when stopped before."""
         interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
         ask = codec.mav.command_long_encode(1, 1, interval, 0, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1e5, 0, 0, 0, 0, 0)
         sock.sendall(codec.encode(ask))  # SYS_STATUS at 10 Hz of vehicle time on this link
@@ -201,8 +205,9 @@ class SpeedupAfterBoot:
                         sock.sendall(set_speedup)
                 elif kind == "PARAM_VALUE" and prearm_ok and msg.param_id == "SIM_SPEEDUP":
                     if abs(msg.param_value - self.speedup) < 1e-6:
-                        return
+                        return True
                     sock.sendall(set_speedup)  # an older value: ask again
+        return False
 
 
 def _start_json_physics(instance: int, speedup: float, lockstep: bool, wind: WindSettings, seed: int, out):
