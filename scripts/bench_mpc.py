@@ -258,7 +258,16 @@ def main() -> None:
         help="the companion's cycles are given the truth's state this old (whole periods), and this age, as "
         "TIMESYNC would measure it: the latency compensation at work, and its cost (default 0)",
     )
+    ap.add_argument(
+        "--quad-horizon",
+        type=int,
+        default=100,
+        metavar="STAGES",
+        help="the quadrotor planners' horizon in steps (default 100, the paper's): what the cycle costs per stage",
+    )
     args = ap.parse_args()
+    if not 10 <= args.quad_horizon <= 400:
+        ap.error("--quad-horizon takes 10..400 steps")
     if not 0.0 <= args.state_age <= 1.0:
         ap.error("--state-age takes 0..1 s")
     if not args.cpu_slowdown >= 1.0:
@@ -270,14 +279,16 @@ def main() -> None:
     result = {"horizon": 100, "num_linearizations": 4, "runs": args.runs, "budget_fraction": args.budget}
     result["cpu_slowdown"] = args.cpu_slowdown
     result["state_age_s"] = args.state_age
-    cp_problem, quad_problem = cartpole_problem(), quadrotor_problem(speed_shape=args.speed_shape)
+    result["quad_horizon"] = args.quad_horizon
+    cp_problem = cartpole_problem()
+    quad_problem = quadrotor_problem(horizon=args.quad_horizon, speed_shape=args.speed_shape)
     quad_truth = QuadLateralModel(substeps=10)
     # the GP models' plant: the truth carrying the target history the models take as states
     history = not args.no_target_history
     result["quad_gp_target_history"] = history
     gp_truth = WithTargetHistory(quad_truth) if history else quad_truth
     gp_layout = quadrotor_layout(target_history=history)
-    gp_problem = quadrotor_problem(speed_shape=args.speed_shape, state_names=gp_layout.state_names)
+    gp_problem = quadrotor_problem(args.quad_horizon, speed_shape=args.speed_shape, state_names=gp_layout.state_names)
     if args.only == "companion":
         X, A, Xn = quad_excitation(gp_truth, args.quad_samples, args.seed)
         quad_gp = train_dynamics(gp_layout, X, A, Xn, settings_for("quadrotor", seed=args.seed))
