@@ -52,3 +52,14 @@ def test_bench_qp_variants_prints_one_json_object_with_every_variant():
     assert variants["settings: today"]["not_solved"] == 0
     assert variants["settings: today"]["first_action_change_rad_max"] == 0.0
     assert variants["structure: no rate bounds"]["rows"] < variants["settings: today"]["rows"]
+
+
+def test_bench_mpc_plans_the_quadrotor_over_a_shorter_horizon_and_refuses_a_bad_one():
+    cmd = [sys.executable, "scripts/bench_mpc.py", "--runs", "1", "--quad-cycles", "20", "--quad-samples", "600"]
+    cmd += ["--cpu", "-1", "--only", "companion", "--quad-horizon", "30"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    result = json.loads(out.stdout)
+    assert result["quad_horizon"] == 30 and result["companion_quad_cycle_ms_median"] > 0
+    bad = subprocess.run(cmd[:-1] + ["5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--quad-horizon takes 10..400 steps" in bad.stderr
