@@ -20,12 +20,18 @@ def test_bench_mpc_prints_one_json_object_with_every_system():
     assert set(result["companion_quad_status_counts"]) == {"optimal", "relaxed", "fallback"}
 
 
-def test_bench_mpc_with_a_slower_computer_scales_the_cycles_and_shrinks_the_budget():
+def companion_bench(*options: str) -> tuple[dict, list[str]]:
+    """A short `bench_mpc.py --only companion` with `options` (the last two: an option and its value):
+    (its JSON, its command line)."""
     cmd = [sys.executable, "scripts/bench_mpc.py", "--runs", "1", "--quad-cycles", "20", "--quad-samples", "600"]
-    cmd += ["--cpu", "-1", "--only", "companion", "--cpu-slowdown", "3"]
+    cmd += ["--cpu", "-1", "--only", "companion", *options]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    result = json.loads(out.stdout)
+    return json.loads(out.stdout), cmd
+
+
+def test_bench_mpc_with_a_slower_computer_scales_the_cycles_and_shrinks_the_budget():
+    result, cmd = companion_bench("--cpu-slowdown", "3")
     assert result["cpu_slowdown"] == 3.0 and "quad_cycle_ms_median" not in result
     assert result["companion_quad_cycle_ms_median"] > 0
     bad = subprocess.run(cmd[:-1] + ["0.5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
@@ -55,11 +61,7 @@ def test_bench_qp_variants_prints_one_json_object_with_every_variant():
 
 
 def test_bench_mpc_plans_the_quadrotor_over_a_shorter_horizon_and_refuses_a_bad_one():
-    cmd = [sys.executable, "scripts/bench_mpc.py", "--runs", "1", "--quad-cycles", "20", "--quad-samples", "600"]
-    cmd += ["--cpu", "-1", "--only", "companion", "--quad-horizon", "30"]
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    result = json.loads(out.stdout)
+    result, cmd = companion_bench("--quad-horizon", "30")
     assert result["quad_horizon"] == 30 and result["companion_quad_cycle_ms_median"] > 0
     bad = subprocess.run(cmd[:-1] + ["5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--quad-horizon takes 10..400 steps" in bad.stderr
