@@ -35,7 +35,7 @@ from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.presets import cartpole_layout, quadrotor_layout  # noqa: E402
 from autopilot.outcomes import AtEnd, PlanStatus
-from autopilot.vocabulary import POSITION, QUAD_DT_S, RECTANGLE_NE_M, VX, VY, X, Y  # noqa: E402  # noqa: E402
+from autopilot.vocabulary import POSITION, QUAD_DT_S, QUAD_STATES, RECTANGLE_NE_M, VX, VY, X, Y  # noqa: E402
 from sim.cartpole import CartPoleEnv  # noqa: E402
 from sim.reference_models import CartPoleModel, QuadLateralModel, WithTargetHistory  # noqa: E402
 
@@ -132,10 +132,22 @@ def waypoint_follower(tolerance_m: float = 0.1, num_states: int = 8):
     return objective_at, state
 
 
+def quad_pattern(args, model, problem):
+    """The quadrotor planners' Jacobian pattern: the model's own, or with `--dense-dynamics` every entry
+    of the measured states' rows a QP variable (the target history keeps its exact shift). That is
+    the most fill-in that condensing a block of stages into one, F_x F_x F_x, can bring."""
+    if not args.dense_dynamics:
+        return None
+    pattern = np.ones((problem.p, problem.p + problem.q), bool)
+    if getattr(model, "jacobian_pattern", None) is not None:
+        pattern[len(QUAD_STATES) :] = model.jacobian_pattern()[len(QUAD_STATES) :]
+    return pattern
+
+
 def bench_quad(args, prefix, model, truth, problem):
     plans, Xs, As, reached = [], [], [], 0
     for r in range(args.runs):
-        planner = SqpPlanner(problem, model)
+        planner = SqpPlanner(problem, model, jacobian_pattern=quad_pattern(args, model, problem))
         objective_at, state = waypoint_follower(num_states=problem.p)
         budget_s = args.budget * QUAD_DT_S / args.cpu_slowdown
         X, A, p, _ = closed_loop(
@@ -166,7 +178,7 @@ def bench_quad_companion(args, model, truth, problem):
     cycle_s, statuses, Xs, reached = [], [], [], 0
     for r in range(args.runs):
         mission = [Waypoint(n, e) for n, e in WAYPOINTS] * 10  # heading 0: x north, y east
-        planner = SqpPlanner(problem, model)
+        planner = SqpPlanner(problem, model, jacobian_pattern=quad_pattern(args, model, problem))
         controller = WaypointController(
             planner, mission, 0.0, 2.0, AtEnd.HOVER, budget_s=args.budget * QUAD_DT_S / args.cpu_slowdown, model=model
         )
@@ -265,6 +277,12 @@ def main() -> None:
         metavar="STAGES",
         help="the quadrotor planners' horizon in steps (default 100, the paper's): what the cycle costs per stage",
     )
+    ap.add_argument(
+        "--dense-dynamics",
+        action="store_true",
+        help="the quadrotor QPs with every Jacobian entry of the measured states a variable: the fill-in "
+        "bound of condensed blocks (default: the model's sparse pattern)",
+    )
     args = ap.parse_args()
     if not 10 <= args.quad_horizon <= 400:
         ap.error("--quad-horizon takes 10..400 steps")
@@ -280,6 +298,7 @@ def main() -> None:
     result["cpu_slowdown"] = args.cpu_slowdown
     result["state_age_s"] = args.state_age
     result["quad_horizon"] = args.quad_horizon
+    result["quad_dense_dynamics"] = args.dense_dynamics
     cp_problem = cartpole_problem()
     quad_problem = quadrotor_problem(horizon=args.quad_horizon, speed_shape=args.speed_shape)
     quad_truth = QuadLateralModel(substeps=10)
