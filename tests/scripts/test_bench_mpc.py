@@ -61,7 +61,8 @@ def test_bench_qp_variants_prints_one_json_object_with_every_variant():
 
 
 def test_bench_mpc_plans_the_quadrotor_over_a_shorter_horizon_and_refuses_a_bad_one():
-    result, cmd = companion_bench("--quad-horizon", "30")
+    result, cmd = companion_bench("--dense-dynamics", "--quad-horizon", "30")
+    assert result["quad_dense_dynamics"] is True
     assert result["quad_horizon"] == 30 and result["companion_quad_cycle_ms_median"] > 0
     bad = subprocess.run(cmd[:-1] + ["5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--quad-horizon takes 10..400 steps" in bad.stderr
