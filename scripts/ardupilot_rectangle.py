@@ -11,7 +11,7 @@ learning loop) on the first seed's model. Prints one JSON object on stdout (prog
 each with waypoints_reached, waypoints_total, max_speed_mps (true, SIM_STATE), fence_breach_m,
 fallback_fraction, deadline_misses, leg_time_ratio_max, cycle_ms_p99 and the model's
 effectiveness_sign_ok_fraction. Needs the ArduCopter SITL binary: $ARDUCOPTER_SITL or
-../shared/ardupilot/arducopter (see sim/ardupilot.py). About 5 minutes per seed plus 2 per episode.
+../shared/ardupilot/arducopter (see sim/ardupilot.py). About 4 minutes per seed plus 2 per episode (the boot at 10x).
 
 `--speed-limit 3 --half-size 10,15` flies a faster, larger rectangle (the fence 1 m outside it; the
 collection then flies fast runs across a field of 3.5 s times the limit around home).

@@ -9,7 +9,7 @@ docs/quadrotor.md) and `runs.jsonl` (one line per finished job: a restarted swee
 --out. Metrics are judged by the simulator's ground truth (SIM_STATE), as `logs inspect` does.
 
 Our SITL runs in lockstep (a job takes about 1.5 minutes with the 480 s collection, most of it CPU);
-ArduCopter SITL runs free at real time (about 5 minutes a job) on an instance of its own. Each job
+ArduCopter SITL runs free at real time (about 4 minutes a job, its boot at 10x) on an instance of its own. Each job
 asks for 2 cores (--cpus-per-job): on this 2-core machine two flights at once missed their
 wall-clock planning budget (1.4 % fallbacks); one at a time, none did.
 """
