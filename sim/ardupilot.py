@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import logging
+import math
 import os
 import socket
 import subprocess
@@ -46,7 +47,10 @@ SHARED_BINARY = ROOT.parent / "shared" / "ardupilot" / "arducopter"
 DEFAULT_HOME = "47.397742,8.545594,488,0"  # lat, lon, alt (m), heading (deg): ArduPilot's CMAC-like default
 START_TIMEOUT_S = 30.0  # wall time for the TCP port to listen
 BOOT_SPEEDUP = 10.0  # the boot on ArduPilot's own physics (`boot_speedup`): 23 s of it in 2.3 s
-BOOT_TIMEOUT_S = 120.0  # wall time for the prearm checks to pass at the boot speedup
+BOOT_TIMEOUT_S = 30.0  # wall time for the prearm checks to pass at the boot speedup (2.3 s measured)
+RESEND_S = 0.5  # wall time between the requests SpeedupAfterBoot sends until they are answered
+PREARM_HEALTHY = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 STOP_TIMEOUT_S = 5.0
 
 
@@ -181,32 +185,41 @@ class SpeedupAfterBoot:
                 self.proc.terminate()
 
     def _set_after_prearm(self, sock: socket.socket, codec: MavCodec, deadline: float) -> bool:
-        """True once the firmware confirms the new SIM_SPEEDUP; False when stopped before."""
+        """True once the firmware confirms the new SIM_SPEEDUP; False when stopped before. The boot is
+        over at the prearm bit, or at the latest when a HEARTBEAT says armed. Each request is sent again
+        every RESEND_S until answered: one sent while the firmware is still booting is dropped (a
+        flight once ran at the boot's 10x when the only SYS_STATUS request came too early)."""
         interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
-        ask = codec.mav.command_long_encode(1, 1, interval, 0, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1e5, 0, 0, 0, 0, 0)
-        sock.sendall(codec.encode(ask))  # SYS_STATUS at 10 Hz of vehicle time on this link
+        ask = codec.encode(
+            codec.mav.command_long_encode(1, 1, interval, 0, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1e5, 0, 0, 0, 0, 0)
+        )  # SYS_STATUS at 10 Hz of vehicle time on this link
         real32 = mavlink.MAV_PARAM_TYPE_REAL32
         set_speedup = codec.encode(codec.mav.param_set_encode(1, 1, b"SIM_SPEEDUP", self.speedup, real32))
-        prearm_ok = False
+        booted, heard_status, sent_s = False, False, -math.inf
         while not self._stop.is_set():
-            if time.monotonic() > deadline:
-                raise TimeoutError("no PARAM_VALUE for SIM_SPEEDUP" if prearm_ok else "the prearm checks did not pass")
+            now_s = time.monotonic()
+            if now_s > deadline:
+                raise TimeoutError("no PARAM_VALUE for SIM_SPEEDUP" if booted else "the prearm checks did not pass")
+            if now_s - sent_s > RESEND_S and (booted or not heard_status):
+                sock.sendall(set_speedup if booted else ask)
+                sent_s = now_s
             try:
                 data = sock.recv(4096)
             except TimeoutError:
-                continue  # (the loop's own checks: stopped, past the deadline)
+                continue  # (the loop's own checks: stopped, past the deadline, a resend)
             if not data:
                 raise OSError("the firmware closed SERIAL1")
             for msg in codec.decode(data):
                 kind = msg.get_type()
-                if kind == "SYS_STATUS" and msg.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK:
-                    if not prearm_ok:
-                        prearm_ok = True
-                        sock.sendall(set_speedup)
-                elif kind == "PARAM_VALUE" and prearm_ok and msg.param_id == "SIM_SPEEDUP":
+                heard_status = heard_status or kind == "SYS_STATUS"
+                prearm_ok = kind == "SYS_STATUS" and msg.onboard_control_sensors_health & PREARM_HEALTHY
+                autopilot = msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1
+                armed = kind == "HEARTBEAT" and autopilot and msg.base_mode & ARMED
+                if not booted and (prearm_ok or armed):
+                    booted, sent_s = True, -math.inf  # from now on: SIM_SPEEDUP, at once
+                elif kind == "PARAM_VALUE" and booted and msg.param_id == "SIM_SPEEDUP":
                     if abs(msg.param_value - self.speedup) < 1e-6:
                         return True
-                    sock.sendall(set_speedup)  # an older value: ask again
         return False
 
 
