@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 
 from autopilot.companion.training import settings_for  # noqa: E402
 from autopilot.control.presets import cartpole_objective, cartpole_problem, quadrotor_problem, waypoint_objective  # noqa: E402
+from autopilot.control.problem import PlannerSettings  # noqa: E402
 from autopilot.control.sqp import SqpPlanner  # noqa: E402
 from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
@@ -144,10 +145,15 @@ def quad_pattern(args, model, problem):
     return pattern
 
 
+def quad_settings(args):
+    """The quadrotor planners' settings: the defaults, with `--blocks-after` / `--block-steps`."""
+    return PlannerSettings(blocks_after_step=args.blocks_after, block_steps=args.block_steps)
+
+
 def bench_quad(args, prefix, model, truth, problem):
     plans, Xs, As, reached = [], [], [], 0
     for r in range(args.runs):
-        planner = SqpPlanner(problem, model, jacobian_pattern=quad_pattern(args, model, problem))
+        planner = SqpPlanner(problem, model, quad_settings(args), jacobian_pattern=quad_pattern(args, model, problem))
         objective_at, state = waypoint_follower(num_states=problem.p)
         budget_s = args.budget * QUAD_DT_S / args.cpu_slowdown
         X, A, p, _ = closed_loop(
@@ -178,7 +184,7 @@ def bench_quad_companion(args, model, truth, problem):
     cycle_s, statuses, Xs, reached = [], [], [], 0
     for r in range(args.runs):
         mission = [Waypoint(n, e) for n, e in WAYPOINTS] * 10  # heading 0: x north, y east
-        planner = SqpPlanner(problem, model, jacobian_pattern=quad_pattern(args, model, problem))
+        planner = SqpPlanner(problem, model, quad_settings(args), jacobian_pattern=quad_pattern(args, model, problem))
         controller = WaypointController(
             planner, mission, 0.0, 2.0, AtEnd.HOVER, budget_s=args.budget * QUAD_DT_S / args.cpu_slowdown, model=model
         )
@@ -283,7 +289,24 @@ def main() -> None:
         help="the quadrotor QPs with every Jacobian entry of the measured states a variable: the fill-in "
         "bound of condensed blocks (default: the model's sparse pattern)",
     )
+    ap.add_argument(
+        "--blocks-after",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="condensed blocks in the quadrotor QPs after this many single steps (PlannerSettings."
+        "blocks_after_step; at least 10; default 0: none)",
+    )
+    ap.add_argument(
+        "--block-steps",
+        type=int,
+        default=3,
+        metavar="N",
+        help="model steps per condensed block (default 3)",
+    )
     args = ap.parse_args()
+    if args.blocks_after and not (10 <= args.blocks_after <= args.quad_horizon) or not 1 <= args.block_steps <= 10:
+        ap.error("--blocks-after takes 0 or 10..the horizon, --block-steps 1..10")
     if not 10 <= args.quad_horizon <= 400:
         ap.error("--quad-horizon takes 10..400 steps")
     if not 0.0 <= args.state_age <= 1.0:
@@ -299,6 +322,8 @@ def main() -> None:
     result["state_age_s"] = args.state_age
     result["quad_horizon"] = args.quad_horizon
     result["quad_dense_dynamics"] = args.dense_dynamics
+    result["quad_blocks_after_step"] = args.blocks_after
+    result["quad_block_steps"] = args.block_steps
     cp_problem = cartpole_problem()
     quad_problem = quadrotor_problem(horizon=args.quad_horizon, speed_shape=args.speed_shape)
     quad_truth = QuadLateralModel(substeps=10)

@@ -189,14 +189,28 @@ class PlannerSettings:
     # solve the L1 form at once (helped the cart pole under a 20 ms budget; the quadrotor, whose
     # L1 form is slower, fell back more often with it: off by default)
     relax_shortcut: bool = False
+    # condensed blocks: after this many single-step QP stages, the later steps of the horizon are
+    # condensed `block_steps` at a time into one QP stage each (the action's step held over the
+    # block, its inner states eliminated: x_{t+n} ~ Phi x_t + Gamma a + r); the plan keeps every
+    # step. 0: one QP stage per model step, eq. (8) as written
+    blocks_after_step: int = 0
+    block_steps: int = 3
 
     def __post_init__(self) -> None:
         if self.num_linearizations < 1 or self.max_initial_iterations < 1:
             raise ValueError("num_linearizations and max_initial_iterations must be >= 1")
+        if self.blocks_after_step < 0 or self.block_steps < 1:
+            raise ValueError("need blocks_after_step >= 0 and block_steps >= 1")
         if not 0.0 < self.relax_fraction <= self.max_relax_fraction <= 1.0:
             raise ValueError("need 0 < relax_fraction <= max_relax_fraction <= 1")
         if min(self.qp_tol, self.qp_gap_tol, self.step_tol, self.defect_tol, self.penalty_weight) <= 0:
             raise ValueError("tolerances and penalty_weight must be positive")
+
+    def stage_steps(self, horizon: int) -> tuple[int, ...]:
+        """Model steps per QP stage over a horizon of `horizon` steps (all 1 without blocks)."""
+        single = horizon if self.blocks_after_step == 0 else min(self.blocks_after_step, horizon)
+        full, rest = divmod(horizon - single, self.block_steps)
+        return (1,) * single + (self.block_steps,) * full + ((rest,) if rest else ())
 
 
 @dataclass(frozen=True)
@@ -206,7 +220,7 @@ class Plan:
     states: NDArray  # [T + 1, p] x_0 .. x_T
     actions: NDArray  # [T, q] a_0 .. a_{T-1}
     status: PlanStatus
-    relaxed_stages: int = 0  # leading stages whose state constraints were relaxed (0 when optimal)
+    relaxed_stages: int = 0  # leading model steps whose state constraints were relaxed (0 when optimal)
     violating_stages: int = 0  # of those, stages whose planned states actually leave the bounds
     soft: bool = False  # the L1 exact-penalty QP produced this plan
     sqp_iterations: int = 0  # SQP iterations accepted this cycle

@@ -48,7 +48,15 @@ class SqpPlanner:
         self.delays = delays_of(model, problem)
         self.block = max(1, round(settings.relax_fraction * problem.horizon))
         self.max_relax = max(self.block, round(settings.max_relax_fraction * problem.horizon))
-        self.qp = StagewiseQp(problem, self.jac_mask, settings, soft_stages=self.max_relax, delays=self.delays)
+        self.stage_steps = settings.stage_steps(problem.horizon)
+        if any(n > 1 for n in self.stage_steps[: self.max_relax]):
+            raise ValueError(
+                f"blocks_after_step must be at least the relaxed stages ({self.max_relax}): "
+                "relaxation counts single steps"
+            )
+        self.qp = StagewiseQp(
+            problem, self.jac_mask, settings, self.max_relax, self.delays, stage_steps=self.stage_steps
+        )
         self._soft_qp: StagewiseQp | None = None  # the all-stages L1 form, built on first need
         span = np.concatenate([problem.state_upper - problem.state_lower, problem.action_upper - problem.action_lower])
         self._step_scale = np.where(np.isfinite(span) & (span > 0), span, 1.0)
@@ -206,7 +214,7 @@ class SqpPlanner:
             states=X,
             actions=A,
             status=status,
-            relaxed_stages=relaxed if status == PlanStatus.RELAXED else 0,
+            relaxed_stages=int(self.qp.ends[relaxed - 1]) if status == PlanStatus.RELAXED and relaxed else 0,
             violating_stages=slack_stages,
             soft=soft,
             sqp_iterations=stats["sqp"],
@@ -281,9 +289,11 @@ class SqpPlanner:
             if self.settings.relax_shortcut and time.perf_counter() + 2.0 * self._qp_solve_s > t_end:
                 break  # no time to climb block by block: the L1 form answers in one solve
             relaxed += self.block
-        T = self.problem.horizon
+        T = self.qp.T  # QP stages
         if self._soft_qp is None:
-            self._soft_qp = StagewiseQp(self.problem, self.jac_mask, self.settings, soft_stages=T, delays=self.delays)
+            self._soft_qp = StagewiseQp(
+                self.problem, self.jac_mask, self.settings, T, self.delays, stage_steps=self.stage_steps
+            )
             self._soft_qp.set_margins(*self._margins)
         if self._soft_qp.objective is not resolved:
             self._soft_qp.set_objective(resolved)

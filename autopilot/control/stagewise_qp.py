@@ -29,6 +29,16 @@ Each SQP iteration writes numbers into preallocated arrays and calls `solver.upd
 A delayed state (the model's `delays`: x_{t+1}[j] = a_t[k], a target history) is no variable and
 has no dynamics row: wherever dx_t[j] appears, da_{t-1}[k] stands (nothing at t = 1 for a copy
 of x_0's), so the QP keeps the size of the model without it.
+
+Condensed blocks (`stage_steps`, PlannerSettings.blocks_after_step): a QP stage may span n > 1
+model steps. Its action step da is held over the n steps (the actions themselves need not be
+equal), its inner states are no variables, and its dynamics row is the composition of the n
+steps' rows: dx_end = Phi dx_start + Gamma da + r with Phi = F_x,n-1 ... F_x,0, Gamma =
+sum_s F_x,n-1 ... F_x,s+1 F_a,s and r the defects carried the same way. State bounds, the cone
+and the state cost are at the block's end (weighted by n), general rows at its start, action
+bounds on every step of it. Half the stages over the same 100 steps halve the KKT system (the
+cost of a cycle, docs/companion_computer.md). Inputs and results stay per model step: the inner
+states' steps come from the same composition.
 """
 
 from __future__ import annotations
@@ -44,6 +54,17 @@ from numpy.typing import NDArray
 from autopilot.control.problem import Objective, PlannerProblem, PlannerSettings
 
 OK = {clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved}
+
+
+def composed_mask(jac_mask: NDArray, n: int) -> NDArray:
+    """Structural nonzeros [p, p + q] of (Phi, Gamma) for n model steps of pattern `jac_mask`
+    under one held action."""
+    p = jac_mask.shape[0]
+    Mx, Ma = jac_mask[:, :p].astype(int), jac_mask[:, p:].astype(int)
+    P, G = np.eye(p, dtype=int), np.zeros_like(Ma)
+    for _ in range(n):
+        P, G = (Mx @ P > 0).astype(int), (Mx @ G + Ma > 0).astype(int)
+    return np.hstack([P, G]).astype(bool)
 
 
 class CscPattern:
@@ -88,12 +109,24 @@ class StagewiseQp:
         settings: PlannerSettings,
         soft_stages: int = 0,
         delays: tuple[tuple[int, int], ...] = (),
+        stage_steps: tuple[int, ...] | None = None,
     ) -> None:
         """`delays` (state j, source s): x_{t+1}[j] = z_t[s], s an index into [states, actions] (a
         model's `DynamicsLayout.delays`, sources first). Such a state is no variable of the QP: dx_t[j] is the step
         of its source one stage earlier (an earlier action's, for a target history), so the QP keeps
-        the size of the states without it (the planner keeps the trajectory consistent with it)."""
-        pr, T, p, q = problem, problem.horizon, problem.p, problem.q
+        the size of the states without it (the planner keeps the trajectory consistent with it).
+        `stage_steps`: model steps per QP stage, summing to the horizon (None: one each)."""
+        pr, p, q = problem, problem.p, problem.q
+        H = problem.horizon
+        steps = np.ones(H, int) if stage_steps is None else np.asarray(stage_steps, dtype=int).reshape(-1)
+        if np.any(steps < 1) or steps.sum() != H:
+            raise ValueError(f"stage_steps must be positive and sum to the horizon {H}, got {steps.sum()}")
+        T = len(steps)  # QP stages
+        self.steps, self.ends = steps, np.cumsum(steps)  # ends[t]: the model step at stage t's end
+        self.starts = self.ends - steps
+        self.condensed = bool(np.any(steps > 1))
+        # stages of each length (one composition per length, vectorized over its stages)
+        self._groups = [(int(n), np.flatnonzero(steps == n)) for n in np.unique(steps) if n > 1]
         soft_stages = int(min(max(soft_stages, 0), T))
         self.problem, self.settings, self.soft_stages = problem, settings, soft_stages
         self.T, self.p, self.q = T, p, q
@@ -114,20 +147,28 @@ class StagewiseQp:
         # state's is its source's one stage earlier
         xcol_of = np.full((T + 1, p), -1, dtype=int)
         xcol_of[1:, self.free] = np.arange(T)[:, None] * (pf + q) + q + np.arange(pf)[None, :]
+        lag, act = {}, {}  # a delayed state's age in steps and the action it is a copy of
         for k, (j, s_) in enumerate(delays):  # sources first, as a DynamicsLayout lists them
             if s_ in dict(delays[k:]):
                 raise ValueError("a delay of a delayed state must come after that state's own")
-            xcol_of[1:, j] = acol(np.arange(T), s_ - p) if s_ >= p else xcol_of[:-1, s_]
+            if s_ >= p or s_ in lag:
+                lag[j], act[j] = (1, s_ - p) if s_ >= p else (lag[s_] + 1, act[s_])
+            elif self.condensed:
+                raise ValueError("condensed blocks need every delayed state to be a copy of an action")
+            if not self.condensed:
+                xcol_of[1:, j] = acol(np.arange(T), s_ - p) if s_ >= p else xcol_of[:-1, s_]
+        if self.condensed:  # x[j] at a stage's end is the action of the stage holding step end - lag
+            stage_of_step = np.repeat(np.arange(T), steps)
+            for j in lag:
+                src = self.ends - lag[j]
+                xcol_of[1:, j] = np.where(src >= 0, acol(stage_of_step[np.maximum(src, 0)], act[j]), -1)
         self.xcol_of = xcol_of
         xcol = lambda t, i: xcol_of[t, i]  # noqa: E731  column of dx_t[i], t = 1..T
         tt = np.arange(T)
         free_row = np.full(p, -1, dtype=int)
         free_row[self.free] = np.arange(pf)
-        fx_i, fx_j = np.nonzero(jac_mask[:, :p])
-        fa_i, fa_j = np.nonzero(jac_mask[:, p:])
-        keep_x, keep_a = free_row[fx_i] >= 0, free_row[fa_i] >= 0  # the delayed rows are no rows
-        self.fx_i, self.fx_j = fx_i[keep_x], fx_j[keep_x]
-        self.fa_i, self.fa_j = fa_i[keep_a], fa_j[keep_a]
+        masks = {int(n): composed_mask(jac_mask, int(n)) for n in np.unique(steps)}
+        stage_mask = np.stack([masks[int(n)] for n in steps])  # [T, p, p + q] of each stage's (Phi, Gamma)
 
         rows, cols, self._segments = [], [], []
         nrow = 0
@@ -145,12 +186,20 @@ class StagewiseQp:
         # input's column is its source's), -F_a on da_t
         r_dyn = tt[:, None] * pf + np.arange(pf)[None, :]
         add("dyn_I", r_dyn, xcol(tt[:, None] + 1, self.free[None, :]), 0)
-        t1 = np.repeat(tt[1:], len(self.fx_i))
-        i1, j1 = np.tile(self.fx_i, T - 1), np.tile(self.fx_j, T - 1)
-        live = xcol_of[t1, j1] >= 0  # a delayed input fixed by x_0 (early stages) has no column
+        t1, i1, j1 = np.nonzero(stage_mask[:, :, :p])
+        # the delayed rows are no rows; dx_0 = 0 and a delayed input fixed by x_0 have no column
+        live = (t1 >= 1) & (free_row[i1] >= 0) & (xcol_of[t1, j1] >= 0)
         self._fx_t, self._fx_ii, self._fx_jj = t1[live], i1[live], j1[live]
-        add("dyn_Fx", self._fx_t * pf + free_row[self._fx_ii], xcol_of[self._fx_t, self._fx_jj], 0)
-        add("dyn_Fa", tt[:, None] * pf + free_row[self.fa_i][None, :], acol(tt[:, None], self.fa_j[None, :]), T * pf)
+        # two delayed inputs can stand for one action (both copies of a block's): their entries add
+        fx_rc = np.stack([self._fx_t * pf + free_row[self._fx_ii], xcol_of[self._fx_t, self._fx_jj]])
+        fx_rc, self._fx_slot = np.unique(fx_rc, axis=1, return_inverse=True)
+        self._fx_slot = self._fx_slot.reshape(-1)
+        self._n_fx = fx_rc.shape[1]
+        add("dyn_Fx", fx_rc[0], fx_rc[1], 0)
+        ta, ia, ja = np.nonzero(stage_mask[:, :, p:])
+        keep = free_row[ia] >= 0
+        self._fa_t, self._fa_ii, self._fa_jj = ta[keep], ia[keep], ja[keep]
+        add("dyn_Fa", self._fa_t * pf + free_row[self._fa_ii], acol(self._fa_t, self._fa_jj), T * pf)
         self.n_eq_dyn = T * pf
 
         # general equalities H at t = 0..T-1 (dx_0 = 0: no x part at t = 0)
@@ -159,8 +208,8 @@ class StagewiseQp:
         self.n_eq = nrow
 
         # state bounds on x_1..x_T (finite ones only), then general inequalities, then actions
-        self.lb_T = np.array([pr.bounds_at(t)[0] for t in range(1, T + 1)])  # [T, p]
-        self.ub_T = np.array([pr.bounds_at(t)[1] for t in range(1, T + 1)])
+        self.lb_T = np.array([pr.bounds_at(t)[0] for t in self.ends])  # [T, p], at each stage's end
+        self.ub_T = np.array([pr.bounds_at(t)[1] for t in self.ends])
         self.ub_mask = np.isfinite(self.ub_T)
         self.lb_mask = np.isfinite(self.lb_T)
         self._lb_base, self._ub_base = self.lb_T.copy(), self.ub_T.copy()
@@ -214,7 +263,7 @@ class StagewiseQp:
             r_v = np.concatenate([3 * tt + 1, 3 * tt + 2])
             add("cone_v", r_v, np.concatenate([xcol(tt + 1, i), xcol(tt + 1, j)]), 0)
             add("cone_slack", 3 * (cone_soft - 1), nx + ns_rows + np.arange(len(cone_soft)), 3 * T)
-            self._cone_base = np.array([pr.cone_limit_at(t) for t in range(1, T + 1)])
+            self._cone_base = np.array([pr.cone_limit_at(t) for t in self.ends])
             self.cone_limit_T = self._cone_base.copy()
         nz = nx + ns
         self.nx, self.nz, self.nrow = nx, nz, nrow
@@ -281,8 +330,9 @@ class StagewiseQp:
     def set_margins(self, state_margin: NDArray | None = None, row_margin: NDArray | None = None) -> None:
         """Tighten the bounds of x_1..x_T by `state_margin` [T, p] >= 0 (on top of the problem's own
         margins; never past the middle of a bound pair) and the general rows of stages 0..T-1 by
-        `row_margin` [T, ng] >= 0. None: no extra tightening. Only right-hand sides change."""
-        T, p, ng = self.T, self.p, len(self.problem.g)
+        `row_margin` [T, ng] >= 0 (T: the horizon's model steps; a condensed stage takes its end's state
+        margin and its start's row margin). None: no extra tightening. Only right-hand sides change."""
+        T, p, ng = self.problem.horizon, self.p, len(self.problem.g)
         if state_margin is None:
             self.lb_T, self.ub_T = self._lb_base.copy(), self._ub_base.copy()
             if self.cone is not None:
@@ -291,6 +341,7 @@ class StagewiseQp:
             m = np.asarray(state_margin, dtype=float)
             if m.shape != (T, p) or not np.all(np.isfinite(m)) or np.any(m < 0):
                 raise ValueError(f"state_margin must be [{T}, {p}] finite numbers >= 0")
+            m = m[self.ends - 1]
             if self.cone is not None:  # never past half the bound
                 self.cone_limit_T = self._cone_base - np.minimum(m[:, list(self.cone)].max(axis=1), self._cone_base / 2)
             half = np.where(np.isfinite(self._ub_base - self._lb_base), (self._ub_base - self._lb_base) / 2, np.inf)
@@ -302,7 +353,7 @@ class StagewiseQp:
             r = np.asarray(row_margin, dtype=float)
             if r.shape != (T, ng) or not np.all(np.isfinite(r)) or np.any(r < 0):
                 raise ValueError(f"row_margin must be [{T}, {ng}] finite numbers >= 0")
-            self._row_margin = r
+            self._row_margin = r[self.starts]
 
     def set_objective(self, objective: Objective) -> None:
         """Write the cost Hessian for a (resolved) objective; rebuilds nothing."""
@@ -312,11 +363,14 @@ class StagewiseQp:
             raise ValueError("a delayed state (a target history) cannot carry a state weight")
         self.objective = objective
         diag = np.zeros(self.nx)
-        W = np.tile(objective.state_weights, (T, 1))
-        W[-1] = objective.terminal_weights
+        # a stage of n steps carries the cost of its n states at its end, and its action n times
+        n = self.steps[:, None].astype(float)
+        W = n * objective.state_weights
+        W[-1] = (n[-1] - 1) * objective.state_weights + objective.terminal_weights
+        self._W, self._R = W, n * objective.action_weights
         diag[self.x_cols.ravel()] = 2.0 * W[:, self.free].ravel()
         s = objective.rate_weights
-        ad = np.tile(2.0 * objective.action_weights + 2.0 * s, (T, 1))
+        ad = 2.0 * self._R + 2.0 * s
         ad[:-1] += 2.0 * s  # a_t appears in (a_t - a_{t-1}) and (a_{t+1} - a_t)
         diag[self.a_cols.ravel()] = ad.ravel()
         diag += 1e-9  # keeps the KKT system quasi-definite when a variable has no cost
@@ -325,17 +379,39 @@ class StagewiseQp:
         if self.solver is not None:
             self.solver.update(P=self.P_pat.data(self._P_vals).tolist())
 
+    def _stage_dynamics(self, X: NDArray, Fx, Fa, f) -> tuple[NDArray, NDArray, NDArray]:
+        """(Phi [T, p, p], Gamma [T, p, q], r [T, p]) of each QP stage from the model steps' rows:
+        dx_end = Phi dx_start + Gamma da + r (one step: F_x, F_a and the defect f - x_{t+1})."""
+        d = f - X[1:]
+        self._step_rows = (Fx, Fa, d)
+        if not self.condensed:
+            return Fx, Fa, d
+        s0 = self.starts
+        Phi, Gam, r = Fx[s0].copy(), Fa[s0].copy(), d[s0].copy()
+        for n, idx in self._groups:
+            P, G, R = Phi[idx], Gam[idx], r[idx]
+            for k in range(1, n):
+                F = Fx[s0[idx] + k]
+                P, G = F @ P, F @ G + Fa[s0[idx] + k]
+                R = (F @ R[:, :, None])[:, :, 0] + d[s0[idx] + k]
+            Phi[idx], Gam[idx], r[idx] = P, G, R
+        return Phi, Gam, r
+
     def _fill(self, X: NDArray, A: NDArray, a_prev: NDArray, Fx, Fa, f) -> None:
-        """Numbers of (8) around the trajectory X [T+1, p] (x_0..x_T), A [T, q]."""
+        """Numbers of (8) around the trajectory X [H+1, p] (x_0..x_H), A [H, q] (H model steps)."""
         pr, ob, T = self.problem, self.objective, self.T
+        Phi, Gam, r = self._stage_dynamics(X, Fx, Fa, f)
         v = self._A_vals
-        v[self._seg_slices["dyn_Fx"]] = -Fx[self._fx_t, self._fx_ii, self._fx_jj]
-        v[self._seg_slices["dyn_Fa"]] = -Fa[:, self.fa_i, self.fa_j].ravel()
+        v[self._seg_slices["dyn_Fx"]] = -np.bincount(
+            self._fx_slot, weights=Phi[self._fx_t, self._fx_ii, self._fx_jj], minlength=self._n_fx
+        )
+        v[self._seg_slices["dyn_Fa"]] = -Gam[self._fa_t, self._fa_ii, self._fa_jj]
         b = self._b
-        b[: self.n_eq_dyn] = (f - X[1:])[:, self.free].ravel()
-        Xs, Xr = X[1:], X[:-1]
+        b[: self.n_eq_dyn] = r[:, self.free].ravel()
+        Xs, Xr = X[self.ends], X[self.starts]  # each stage's end and start
+        Ar = A[self.starts]
         if self.h_rows is not None:
-            b[self.n_eq_dyn : self.n_eq] = -(pr.h + Xr @ pr.H_x.T + A @ pr.H_a.T).ravel()
+            b[self.n_eq_dyn : self.n_eq] = -(pr.h + Xr @ pr.H_x.T + Ar @ pr.H_a.T).ravel()
         i = self.soft_start
         ub = (self.ub_T - Xs)[self.ub_mask]
         lb = (Xs - self.lb_T)[self.lb_mask]
@@ -344,13 +420,17 @@ class StagewiseQp:
         i += len(ub) + len(lb)
         ng = len(pr.g)
         if ng:
-            rhs = -(pr.g + Xr @ pr.G_x.T + A @ pr.G_a.T)
+            rhs = -(pr.g + Xr @ pr.G_x.T + Ar @ pr.G_a.T)
             if self._row_margin is not None:
                 rhs = rhs - self._row_margin
             b[i : i + T * ng] = rhs.ravel()
             i += T * ng
-        au = (pr.action_upper - A)[:, self.au_mask].ravel()
-        al = (A - pr.action_lower)[:, self.al_mask].ravel()
+        room_up, room_down = pr.action_upper - A, A - pr.action_lower  # a held step keeps every step inside
+        if self.condensed:
+            room_up = np.minimum.reduceat(room_up, self.starts, axis=0)
+            room_down = np.minimum.reduceat(room_down, self.starts, axis=0)
+        au = room_up[:, self.au_mask].ravel()
+        al = room_down[:, self.al_mask].ravel()
         b[i : i + len(au)] = au
         b[i + len(au) : i + len(au) + len(al)] = al
         if self.cone is not None:
@@ -361,12 +441,14 @@ class StagewiseQp:
         self._relax_values()
         # gradient of the cost at the current trajectory
         c = self._c
-        W = np.tile(ob.state_weights, (T, 1))
-        W[-1] = ob.terminal_weights
-        c[self.x_cols.ravel()] = (2.0 * W * (Xs - ob.target_state))[:, self.free].ravel()
+        c[self.x_cols.ravel()] = (2.0 * self._W * (Xs - ob.target_state))[:, self.free].ravel()
         s = ob.rate_weights
-        dA = np.diff(np.vstack([a_prev, A]), axis=0)  # a_t - a_{t-1}, t = 0..T-1
-        grad_a = 2.0 * ob.action_weights * (A - ob.target_action) + 2.0 * s * dA
+        # a_t - a_{t-1} where a stage begins (inside a block the held step cancels)
+        dA = A[self.starts] - np.vstack([a_prev, A[self.ends[:-1] - 1]])
+        off_target = A - ob.target_action
+        if self.condensed:
+            off_target = np.add.reduceat(off_target, self.starts, axis=0)
+        grad_a = 2.0 * ob.action_weights * off_target + 2.0 * s * dA
         grad_a[:-1] -= 2.0 * s * dA[1:]
         c[self.a_cols.ravel()] = grad_a.ravel()
 
@@ -406,6 +488,8 @@ class StagewiseQp:
             # every state's step from its column (a delayed state's is its source's, 0 where fixed)
             cols = self.xcol_of[1:]
             dX = np.where(cols >= 0, x[np.maximum(cols, 0)], 0.0)
+            if self.condensed:
+                dX, dA = self._expand(dX, dA)
             active = x[self.nx :] > 1e-6
             active &= self.slack_stage <= self.relaxed
             slack_stages = int(np.unique(self.slack_stage[active]).size)
@@ -421,6 +505,21 @@ class StagewiseQp:
             slack_stages=slack_stages,
             last_slack_stage=last_slack_stage,
         )
+
+    def _expand(self, dX: NDArray, dA: NDArray) -> tuple[NDArray, NDArray]:
+        """Per-stage steps [T, p], [T, q] -> per model step [H, p], [H, q]: a held action step, and
+        the inner states' steps carried through their model steps' rows from the stage's start."""
+        Fx, Fa, d = self._step_rows
+        dA_steps = np.repeat(dA, self.steps, axis=0)
+        dX_steps = np.empty((self.problem.horizon, self.p))
+        dX_steps[self.ends - 1] = dX
+        for n, idx in self._groups:
+            s0 = self.starts[idx]
+            x = np.where((idx >= 1)[:, None], dX[np.maximum(idx - 1, 0)], 0.0)
+            for k in range(n - 1):
+                x = (Fx[s0 + k] @ x[:, :, None])[:, :, 0] + (Fa[s0 + k] @ dA[idx][:, :, None])[:, :, 0] + d[s0 + k]
+                dX_steps[s0 + k] = x
+        return dX_steps, dA_steps
 
     def _build(self) -> None:
         s = clarabel.DefaultSettings()

@@ -363,3 +363,106 @@ def test_a_delayed_state_cannot_be_bounded_or_weighted():
     planner = SqpPlanner(PlannerProblem(model.names, ("acc_mps2",), horizon=5), model)
     with pytest.raises(ValueError, match="cannot carry a state weight"):
         planner.plan(np.zeros(3), Objective([0.0, 0.0, 0.0], [1.0, 0.0, 1.0]))
+
+
+BLOCKS = PlannerSettings(
+    qp_tol=1e-10, qp_gap_tol=1e-10, step_tol=1e-10, defect_tol=1e-12, qp_max_iter=100,
+    blocks_after_step=5, block_steps=3,
+)  # fmt: skip
+
+
+def blocked_reference(model, x0, steps, w, w_T, r, s, v_max, a_max):
+    """The condensed problem solved independently: one action per stage held over its steps (SLSQP
+    over those), the state cost and the speed bound at each stage's end (the cost weighted by its
+    steps), the action and rate costs on every step."""
+    steps = np.asarray(steps)
+    ends = np.cumsum(steps)
+    W = steps[:, None] * w
+    W[-1] = (steps[-1] - 1) * w + w_T
+
+    def traj(u):
+        return rollout(model, x0, np.repeat(u, steps)[:, None])
+
+    def cost(u):
+        a = np.repeat(u, steps)
+        X = traj(u)[ends]
+        return (
+            np.sum(W * (X - np.array([1.0] + [0.0] * (len(x0) - 1))) ** 2)
+            + r * np.sum(a**2)
+            + s * np.sum(np.diff(np.concatenate([[0.0], a])) ** 2)
+        )
+
+    cons = [{"type": "ineq", "fun": lambda u: v_max - np.abs(traj(u)[ends][:, 1])}]
+    ref = minimize(cost, np.zeros(len(steps)), method="SLSQP", bounds=[(-a_max, a_max)] * len(steps),
+                   constraints=cons, options={"ftol": 1e-15, "maxiter": 2000})  # fmt: skip
+    assert ref.success
+    return np.repeat(ref.x, steps), cost
+
+
+class TwoStepDelayDoubleIntegrator(LinearModel):
+    """The double integrator driven by the mean of the two actions before (two delayed copies,
+    a target history of two steps: the quadrotor's layout)."""
+
+    names = ("x_m", "v_mps", "acc_1_mps2", "acc_2_mps2")
+
+    def __init__(self, dt=0.1, with_layout=True):
+        h = 0.5 * dt
+        Ad = [[1.0, dt, 0.5 * h * dt, 0.5 * h * dt], [0.0, 1.0, h, h], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]
+        super().__init__(Ad, [[0.0], [0.0], [1.0], [0.0]])
+        if with_layout:
+            joint = self.names + ("acc_mps2",)
+            delays = (("acc_1_mps2", "acc_mps2"), ("acc_2_mps2", "acc_1_mps2"))
+            self.layout = type("Layout", (), {"state_names": self.names, "delays": delays, "index": joint.index})()
+
+
+@pytest.mark.parametrize("model_cls", [LinearModel, TwoStepDelayDoubleIntegrator])
+def test_condensed_blocks_give_the_plan_of_an_independent_solution_of_the_blocked_problem(model_cls):
+    """Blocks of 3 steps after 5 single ones (PlannerSettings.blocks_after_step): the plan is the
+    blocked problem's optimum (SLSQP over one action per stage), every step of it follows the model,
+    and the speed bound holds at every stage's end. With the target history out of the QP, its two
+    copies of one block's action share one column."""
+    if model_cls is LinearModel:
+        model, p = double_integrator(), 2
+        names = ("x_m", "v_mps")
+    else:
+        model, p = TwoStepDelayDoubleIntegrator(), 4
+        names = TwoStepDelayDoubleIntegrator.names
+    T, v_max, a_max = 20, 0.3, 1.0
+    w = np.array([1.0] + [0.0] * (p - 1))
+    problem = PlannerProblem(
+        names, ("acc_mps2",), horizon=T, state_lower=[-np.inf, -v_max] + [-np.inf] * (p - 2),
+        state_upper=[np.inf, v_max] + [np.inf] * (p - 2), action_lower=[-a_max], action_upper=[a_max],
+    )  # fmt: skip
+    objective = Objective([1.0] + [0.0] * (p - 1), w, terminal_weights=5 * w, action_weights=[0.01],
+                          rate_weights=[0.05])  # fmt: skip
+    planner = SqpPlanner(problem, model, BLOCKS)
+    assert planner.stage_steps == (1,) * 5 + (3,) * 5 and planner.qp.T == 10
+    x0 = np.zeros(p)
+    x0[1] = 0.1
+    plan = planner.plan(x0, objective)
+    expected, cost = blocked_reference(model, x0, planner.stage_steps, w, 5 * w, 0.01, 0.05, v_max, a_max)
+    assert plan.status == "optimal"
+    assert np.max(np.abs(plan.actions[:, 0] - expected)) < 1e-4
+    np.testing.assert_allclose(plan.states, rollout(model, x0, plan.actions), atol=1e-6)  # inner steps too
+    ends = np.cumsum(planner.stage_steps)
+    assert np.all(np.abs(plan.states[ends, 1]) <= v_max + 1e-6)
+    assert np.any(np.isclose(np.abs(plan.states[ends, 1]), v_max, atol=1e-6))  # the bound is active
+    if model_cls is TwoStepDelayDoubleIntegrator:  # the same problem with the delays as ordinary rows
+        full = SqpPlanner(problem, TwoStepDelayDoubleIntegrator(with_layout=False), BLOCKS)
+        assert planner.qp.nx == 10 * (2 + 1) and full.qp.nx == 10 * (4 + 1)
+        np.testing.assert_allclose(full.plan(x0, objective).actions, plan.actions, atol=1e-6)
+    for _ in range(3):  # warm-started, shifted cycles: the blocks no longer line up with the old plan
+        x0 = plan.states[1]
+        plan = planner.plan(x0, objective)
+        np.testing.assert_allclose(plan.states, rollout(model, x0, plan.actions), atol=1e-6)
+        assert np.all(np.abs(plan.states[ends, 1]) <= v_max + 1e-6)
+
+
+def test_blocks_must_leave_the_relaxed_stages_single():
+    settings = PlannerSettings(blocks_after_step=5)
+    assert settings.stage_steps(12) == (1,) * 5 + (3, 3, 1)
+    problem = PlannerProblem(("x_m", "v_mps"), ("acc_mps2",), horizon=100)
+    with pytest.raises(ValueError, match="relaxed stages"):
+        SqpPlanner(problem, double_integrator(), settings)  # 10 relaxed stages at most, 5 single
+    with pytest.raises(ValueError, match="blocks_after_step"):
+        PlannerSettings(blocks_after_step=-1)
