@@ -29,7 +29,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from autopilot.companion.training import settings_for  # noqa: E402
-from autopilot.control.presets import cartpole_objective, cartpole_problem, quadrotor_problem, waypoint_objective  # noqa: E402
+from autopilot.control.presets import (  # noqa: E402
+    QUAD_PLANNER_SETTINGS,
+    cartpole_objective,
+    cartpole_problem,
+    quadrotor_problem,
+    waypoint_objective,
+)
 from autopilot.control.problem import PlannerSettings  # noqa: E402
 from autopilot.control.sqp import SqpPlanner  # noqa: E402
 from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
@@ -292,21 +298,22 @@ def main() -> None:
     ap.add_argument(
         "--blocks-after",
         type=int,
-        default=0,
+        default=QUAD_PLANNER_SETTINGS.blocks_after_step,
         metavar="STEPS",
         help="condensed blocks in the quadrotor QPs after this many single steps (PlannerSettings."
-        "blocks_after_step; at least 10; default 0: none)",
+        "blocks_after_step, at least 10; 0: none, eq. 8 as written; "
+        f"default {QUAD_PLANNER_SETTINGS.blocks_after_step}, the companion's)",
     )
     ap.add_argument(
         "--block-steps",
         type=int,
-        default=3,
+        default=QUAD_PLANNER_SETTINGS.block_steps,
         metavar="N",
-        help="model steps per condensed block (default 3)",
+        help=f"model steps per condensed block (default {QUAD_PLANNER_SETTINGS.block_steps})",
     )
     args = ap.parse_args()
-    if args.blocks_after and not (10 <= args.blocks_after <= args.quad_horizon) or not 1 <= args.block_steps <= 10:
-        ap.error("--blocks-after takes 0 or 10..the horizon, --block-steps 1..10")
+    if 0 < args.blocks_after < 10 or not 1 <= args.block_steps <= 10:
+        ap.error("--blocks-after takes 0 (no blocks) or at least 10 steps, --block-steps 1..10")
     if not 10 <= args.quad_horizon <= 400:
         ap.error("--quad-horizon takes 10..400 steps")
     if not 0.0 <= args.state_age <= 1.0:

@@ -4,7 +4,7 @@ as linear constraints. Used by `fly` and by the model check."""
 from __future__ import annotations
 
 from autopilot.companion.missions import Fence
-from autopilot.control.presets import quadrotor_problem
+from autopilot.control.presets import QUAD_PLANNER_SETTINGS, quadrotor_problem
 from autopilot.control.sqp import SqpPlanner
 from autopilot.geometry import heading_rotation
 from autopilot.vocabulary import PITCH, PITCH_RATE, PITCH_TARGET, ROLL, ROLL_RATE, ROLL_TARGET
@@ -28,7 +28,8 @@ def planner_for(
     """The SQP planner on the learned model: the speed limit (`speed_shape` "box": |vx|, |vy| in the
     heading frame, the paper's; "disk": the horizontal speed) less `speed_margin_mps`, angle, rate
     and action limits within the region the training data covered, and the fence as linear
-    constraints in the heading frame."""
+    constraints in the heading frame. The QP condenses the horizon's later steps into blocks
+    (`QUAD_PLANNER_SETTINGS`)."""
     lo, hi = model.data_min, model.data_max  # over [states, actions]
     sym = lambda i: float(min(-lo[i], hi[i]))  # noqa: E731  (largest symmetric range the data covers)
     act = model.layout.p  # actions follow the states
@@ -50,4 +51,4 @@ def planner_for(
         speed_shape=speed_shape,
         state_names=model.layout.state_names,
     )
-    return SqpPlanner(problem, model)
+    return SqpPlanner(problem, model, QUAD_PLANNER_SETTINGS)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.control.problem import Objective, PlannerProblem
+from autopilot.control.problem import Objective, PlannerProblem, PlannerSettings
 from autopilot.vocabulary import (
     CARTPOLE_ACTIONS,
     CARTPOLE_DT_S,
@@ -18,6 +18,10 @@ from autopilot.vocabulary import (
 
 INF = np.inf
 SPEED_SHAPES = ("box", "disk")  # |vx|, |vy| <= v in the heading frame (the paper's), or |v| <= v
+# the quadrotor's planner: the horizon's first second (25 steps) one QP stage per step, the other 75
+# steps condensed three to a QP stage: 50 stages for the same 100 steps, a cycle about 0.6 times
+# as long (docs/companion_computer.md, "Condensed blocks")
+QUAD_PLANNER_SETTINGS = PlannerSettings(blocks_after_step=25, block_steps=3)
 
 
 def speed_limit_of(problem: PlannerProblem) -> tuple[float, str]:

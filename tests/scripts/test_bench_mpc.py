@@ -66,3 +66,13 @@ def test_bench_mpc_plans_the_quadrotor_over_a_shorter_horizon_and_refuses_a_bad_
     assert result["quad_horizon"] == 30 and result["companion_quad_cycle_ms_median"] > 0
     bad = subprocess.run(cmd[:-1] + ["5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--quad-horizon takes 10..400 steps" in bad.stderr
+
+
+def test_bench_mpc_condenses_the_companions_qp_by_default_and_plans_without_blocks_on_request():
+    result, cmd = companion_bench("--blocks-after", "0")
+    assert result["quad_blocks_after_step"] == 0 and result["companion_quad_cycle_ms_median"] > 0
+    default, _ = companion_bench()
+    assert default["quad_blocks_after_step"] == 25 and default["quad_block_steps"] == 3
+    assert default["companion_quad_max_speed_mps"] < 1.02
+    bad = subprocess.run(cmd[:-1] + ["5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--blocks-after takes 0 (no blocks) or at least 10 steps" in bad.stderr
