@@ -144,7 +144,9 @@ def plot_flight(s: dict, out_dir: Path, speed_limit_mps: float = 1.0, waypoints=
     speed = np.hypot(s["vx"], s["vy"])
     k = min(7, len(speed))  # smooth over ~0.3 s at 25 Hz: the colour shows the trend, not sensor noise
     smooth = np.convolve(np.pad(speed, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
-    accel = np.gradient(smooth, s["t"])
+    t = np.asarray(s["t"], dtype=float)
+    distinct = np.r_[True, np.diff(t) > 0]  # two states can share a time stamp: no slope between them
+    accel = np.interp(t, t[distinct], np.gradient(smooth[distinct], t[distinct])) if distinct.sum() > 1 else 0 * t
     colour = np.where(accel > 0.1, "tab:blue", np.where(accel < -0.1, "tab:red", "tab:green"))
     fig, ax = plt.subplots(figsize=(6, 6))
     for k in range(len(s["t"]) - 1):

@@ -20,6 +20,7 @@ termination checks). The KKT system's size and the interior-point iterations are
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import re
@@ -34,7 +35,7 @@ import numpy as np  # noqa: E402
 from bench_mpc import closed_loop, quad_excitation, waypoint_follower  # noqa: E402
 
 from autopilot.companion.training import settings_for  # noqa: E402
-from autopilot.control.presets import quadrotor_problem  # noqa: E402
+from autopilot.control.presets import QUAD_PLANNER_SETTINGS, quadrotor_problem  # noqa: E402
 from autopilot.control.sqp import SqpPlanner  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
 from autopilot.learning.presets import quadrotor_layout  # noqa: E402
@@ -111,7 +112,17 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=12000, help="training samples for the GPs (as bench_mpc)")
     ap.add_argument("--resolve", type=int, default=100, help="QPs re-solved for Clarabel's inner timers")
     ap.add_argument("--cpu", type=int, default=os.cpu_count() - 1, help="core to pin to (-1: no pinning)")
+    ap.add_argument(
+        "--blocks-after",
+        type=int,
+        default=QUAD_PLANNER_SETTINGS.blocks_after_step,
+        metavar="STEPS",
+        help="condensed blocks of 3 steps after this many single ones (0: none, eq. 8 as written; "
+        f"default {QUAD_PLANNER_SETTINGS.blocks_after_step}, the companion's)",
+    )
     args = ap.parse_args()
+    if 0 < args.blocks_after < 10:
+        ap.error("--blocks-after takes 0 (no blocks) or at least 10 steps")
     if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {args.cpu})
 
@@ -119,7 +130,8 @@ def main() -> None:
     truth, problem = WithTargetHistory(QuadLateralModel(substeps=10)), quadrotor_problem(state_names=layout.state_names)
     X, A, Xn = quad_excitation(truth, args.samples, 0)
     model = train_dynamics(layout, X, A, Xn, settings_for("quadrotor", seed=0))
-    planner = SqpPlanner(problem, model)
+    planner_settings = dataclasses.replace(QUAD_PLANNER_SETTINGS, blocks_after_step=args.blocks_after)
+    planner = SqpPlanner(problem, model, planner_settings)
     objective_at, _ = waypoint_follower(num_states=problem.p)
     x = np.zeros(problem.p)
     Xw, *_ = closed_loop(planner, truth, problem, x, objective_at, args.warmup, QUAD_DT_S, 0.5 * QUAD_DT_S)
@@ -168,6 +180,8 @@ def main() -> None:
 
     out = {
         "cycles": args.cycles,
+        "blocks_after_step": args.blocks_after,
+        "qp_stages": qp.T,
         "kkt_dimension": qp.nz + qp.nrow,
         "qp_variables": qp.nz,
         "qp_rows": qp.nrow,

@@ -54,3 +54,19 @@ def test_flight_figures_are_north_up_with_the_fence_and_time_since_the_mission_s
     assert s["t0"] == 10.0 and s["fence"].shape == (4, 2)
     paths = plot_flight(s, tmp_path, 1.0, [(0.0, 2.0)])
     assert [p.name for p in paths] == ["fig4_path.png", "fig5_position_velocity.png"]
+
+
+def test_two_states_with_one_time_stamp_draw_the_path_without_a_warning(tmp_path):
+    import warnings
+
+    import numpy as np
+
+    from logs.figures import plot_flight
+
+    t = np.r_[np.arange(20) * 0.04, 0.76, np.arange(20, 40) * 0.04]  # the state at 0.76 s twice
+    v = np.minimum(t, 1.0)
+    s = {"t": t, "x": 0.5 * t**2, "y": 0 * t, "vx": v, "vy": 0 * t, "t0": 0.0}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        paths = plot_flight(s, tmp_path, 1.0)
+    assert [p.name for p in paths] == ["fig4_path.png", "fig5_position_velocity.png"]
