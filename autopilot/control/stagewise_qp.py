@@ -381,7 +381,8 @@ class StagewiseQp:
 
     def _stage_dynamics(self, X: NDArray, Fx, Fa, f) -> tuple[NDArray, NDArray, NDArray]:
         """(Phi [T, p, p], Gamma [T, p, q], r [T, p]) of each QP stage from the model steps' rows:
-        dx_end = Phi dx_start + Gamma da + r (one step: F_x, F_a and the defect f - x_{t+1})."""
+        dx_end = Phi dx_start + Gamma da + r (one step: F_x, F_a and the defect f - x_{t+1}). The
+        steps' rows are kept for `_expand`, which carries the solution through the inner steps."""
         d = f - X[1:]
         self._step_rows = (Fx, Fa, d)
         if not self.condensed:
