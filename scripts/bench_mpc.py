@@ -36,7 +36,6 @@ from autopilot.control.presets import (  # noqa: E402
     quadrotor_problem,
     waypoint_objective,
 )
-from autopilot.control.problem import PlannerSettings  # noqa: E402
 from autopilot.control.sqp import SqpPlanner  # noqa: E402
 from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
@@ -152,8 +151,8 @@ def quad_pattern(args, model, problem):
 
 
 def quad_settings(args):
-    """The quadrotor planners' settings: the defaults, with `--blocks-after` / `--block-steps`."""
-    return PlannerSettings(blocks_after_step=args.blocks_after, block_steps=args.block_steps)
+    """The quadrotor planners' settings: the companion's, with `--blocks-after` / `--block-steps`."""
+    return dataclasses.replace(QUAD_PLANNER_SETTINGS, blocks_after_step=args.blocks_after, block_steps=args.block_steps)
 
 
 def bench_quad(args, prefix, model, truth, problem):

@@ -91,8 +91,8 @@ class QpResult:
     ok: bool
     infeasible: bool
     timed_out: bool
-    dX: NDArray | None  # [T, p] steps of x_1 .. x_T
-    dA: NDArray | None  # [T, q] steps of a_0 .. a_{T-1}
+    dX: NDArray | None  # [H, p] steps of x_1 .. x_H, per model step (a condensed stage's inner ones too)
+    dA: NDArray | None  # [H, q] steps of a_0 .. a_{H-1}
     iterations: int
     status: str
     slack_stages: int = 0  # relaxed stages that actually leave their bounds (positive slack)
