@@ -88,7 +88,9 @@ def test_latency_compensation_flies_a_late_link_like_a_prompt_one(pipeline, tmp_
         flown[comp_s] = (summary, flight_metrics(log), sorted(ages)[len(ages) // 2])
     summary, m, age_s = flown[0.2]
     print({k: m[k] for k in ("max_speed_mps", "max_overshoot_m", "leg_time_ratio_max", "command_ripple_rad")})
-    assert 0.079 <= age_s <= 0.11  # the link's 80 ms and the frame's phase (0-20 ms)
+    # the link's 80 ms and the frame's phase: 0-20 ms, or 40 ms where our SITL's lockstep takes its
+    # other phase (bistable, docs/quadrotor.md); 0.12 s measured in two loaded runs
+    assert 0.079 <= age_s <= 0.13
     assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["waypoints_reached"] == 4
     assert m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0 and m["max_overshoot_m"] <= 0.02
     _, off, off_age_s = flown[0.0]
