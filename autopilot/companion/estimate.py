@@ -114,9 +114,11 @@ class Gate:
 
 class StateEstimator:
     """Keeps the latest gated attitude and local position samples (the vehicle facade has already
-    refused broken messages); `estimate()` combines them. It returns None while either is missing,
-    when they are more than `max_age_s` (vehicle time) apart, or when the newer is older than
-    `stale_s` on the vehicle's clock (`clock()`, vehicle time: samples keep being refused)."""
+    refused broken messages); `estimate()` combines the newest position with the attitude nearest
+    its time (from the last few: an attitude that arrives a moment before the position it was sent
+    with, after a gap, is no mismatch). It returns None while either is missing, when no pair is
+    within `max_age_s` (vehicle time), or when the pair is older than `stale_s` on the vehicle's
+    clock (`clock()`, vehicle time: samples keep being refused)."""
 
     def __init__(
         self,
@@ -136,6 +138,8 @@ class StateEstimator:
         self.resets = 0  # jumps taken as the vehicle's own resets
         self._reset_pending = False
         self.accepted_positions: deque = deque(maxlen=25)  # the last accepted (t_s, north_m, east_m)
+        self._attitudes: deque[Attitude] = deque(maxlen=8)  # the last accepted, oldest first
+        self._positions: deque[LocalPosition] = deque(maxlen=8)
 
     def hold_heading(self, heading_rad: float) -> None:
         """Align the frame with this heading from now on."""
@@ -144,10 +148,12 @@ class StateEstimator:
     def update_attitude(self, sample: Attitude) -> None:
         if self._gate("attitude", sample):
             self.attitude = sample
+            self._attitudes.append(sample)
 
     def update_position(self, sample: LocalPosition) -> None:
         if self._gate("position", sample):
             self.position = sample
+            self._positions.append(sample)
             self.accepted_positions.append((sample.t_s, sample.north_m, sample.east_m))
 
     def _gate(self, kind: str, sample) -> bool:
@@ -170,10 +176,18 @@ class StateEstimator:
         pending, self._reset_pending = self._reset_pending, False
         return pending
 
+    def _pair(self) -> tuple[Attitude, LocalPosition] | None:
+        """The newest position with an attitude within `max_age_s` of it, and that attitude."""
+        for pos in reversed(self._positions):
+            att = min(self._attitudes, key=lambda a: abs(a.t_s - pos.t_s), default=None)
+            if att is not None and abs(att.t_s - pos.t_s) <= self.max_age_s:
+                return att, pos
+        return None
+
     def estimate(self) -> QuadState | None:
-        att, pos = self.attitude, self.position
-        if att is None or pos is None or abs(att.t_s - pos.t_s) > self.max_age_s:
+        if (pair := self._pair()) is None:
             return None
+        att, pos = pair
         t_s = max(att.t_s, pos.t_s)
         if self.clock is not None and self.clock() - t_s > self.stale_s:
             return None

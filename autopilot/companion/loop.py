@@ -124,6 +124,7 @@ class ControlLoop:
                 controller.resume()
             if (result := self._vehicle_took_over() or self._bug()) is not None:
                 break
+            self.vehicle.streams.check(self.vehicle.time_s)  # with or without a state: a late stream is asked for
             state = self.estimator.estimate()
             if state is None:
                 if (result := self._stale(controller, summary)) is not None:
@@ -136,7 +137,6 @@ class ControlLoop:
                 summary.state_resets += 1
                 controller.resume()
                 clock.restart()
-            self.vehicle.streams.check(state.t_s)
             due, skipped = clock.due(state.t_s)
             summary.late_cycles += skipped
             if due and (result := self._cycle(controller, state, summary)) is not None:

@@ -4,9 +4,11 @@ A router or ground station can change the vehicle's stream rates under the compa
 with its default settings, asks for every stream at 4 Hz every 15 s, which would leave a 25 Hz
 loop without its state. `StreamKeeper` is the one place stream rates are measured: it keeps the
 vehicle-time stamps of each kept stream, `measure()` waits for a window of them before a flight
-(TelemetryTooSlow when they are slower than needed), and `check()`, once a control cycle, asks
-again (SET_MESSAGE_INTERVAL) for a stream that fell below `min_fraction` of its rate, at most every
-`retry_s`. Each re-request is logged.
+(TelemetryTooSlow when they are slower than needed), and `check()`, at every wake of the control
+loop, asks again (SET_MESSAGE_INTERVAL), at most every `retry_s`, for a stream whose newest frame is
+`late_periods` of its period old (a router's 4 Hz reaches a 25 Hz stream's state in 0.1 s: waiting
+to measure the rate would let the state go stale first) or that fell below `min_fraction` of its
+rate over the window. Each re-request is logged.
 """
 
 from __future__ import annotations
@@ -26,8 +28,16 @@ log = logging.getLogger(__name__)
 
 
 class StreamKeeper:
-    def __init__(self, vehicle: Vehicle, window_s: float = 1.0, min_fraction: float = 0.8, retry_s: float = 2.0):
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        window_s: float = 1.0,
+        min_fraction: float = 0.8,
+        retry_s: float = 2.0,
+        late_periods: float = 2.5,
+    ):
         self.vehicle, self.window_s, self.min_fraction, self.retry_s = vehicle, window_s, min_fraction, retry_s
+        self.late_periods = late_periods  # a frame this many periods overdue: asked for again at once
         self.rates_hz: dict[str, float] = {}
         self._stamps: dict[str, deque] = {}
         self._asked_s: dict[str, float] = {}
@@ -54,15 +64,31 @@ class StreamKeeper:
         """The kept streams below `min_fraction` of their rate now: {name: measured Hz}."""
         return {n: r for n, hz in self.rates_hz.items() if (r := self.rate_hz(n, now_s)) < self.min_fraction * hz}
 
+    def late(self, now_s: float) -> dict[str, float]:
+        """The kept streams whose newest frame is `late_periods` periods old at `now_s`: {name: age s}."""
+        return {
+            n: age
+            for n, hz in self.rates_hz.items()
+            if self._stamps[n] and (age := now_s - self._stamps[n][-1]) > self.late_periods / hz
+        }
+
     def check(self, now_s: float) -> None:
-        """Ask again for every slow stream (not more often than `retry_s` each); call once a cycle."""
-        for name, measured in self.slow(now_s).items():
+        """Ask again for every late or slow stream (not more often than `retry_s` each); call at
+        every wake of the loop, with or without a state (`now_s`: the vehicle's time)."""
+        late, slow = self.late(now_s), self.slow(now_s)
+        for name in self.rates_hz:
+            if name not in late and name not in slow:
+                continue
             if now_s - self._asked_s.get(name, -1e9) < self.retry_s:
                 continue
             self._asked_s[name] = now_s
             self.rerequests += 1
             hz = self.rates_hz[name]
-            log.warning("%s arrives at %.0f Hz (asked for %.0f): asking the vehicle again", name, measured, hz)
+            if name in late:
+                why = f"its last frame is {late[name]:.2f} s old"
+            else:
+                why = f"it arrives at {slow[name]:.0f} Hz"
+            log.warning("%s: %s (asked for %.0f Hz): asking the vehicle again", name, why, hz)
             task = asyncio.get_running_loop().create_task(self._ask(name, hz))
             self._tasks.add(task)
             task.add_done_callback(self._tasks.discard)

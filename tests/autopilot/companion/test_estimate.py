@@ -145,3 +145,28 @@ def test_the_trusted_position_is_the_median_of_the_recent_accepted_ones():
     n, e = est.trusted_position_ne()
     assert n == pytest.approx(np.median(np.arange(26, 51) * DT)) and e == 0.0
     assert not math.isnan(n)
+
+
+def test_an_attitude_ahead_of_its_position_after_a_gap_pairs_with_the_earlier_one():
+    """A router slowed both streams: after 0.21 s without frames the attitude arrives a moment
+    before the position stamped with it. In between, the estimate is the last consistent pair (no
+    cycle without a state), and with the position, the new pair; pairs further apart than
+    `max_age_s` are no state."""
+    clock = Clock()
+    est = StateEstimator(clock=clock)
+    t, n = fly_straight(est, clock, 0.0, 0.0, 1.0, 50)
+    before = est.estimate()
+    clock.t = t + 0.21
+    est.update_attitude(attitude(t + 0.21, pitch=-0.1))
+    between = est.estimate()
+    assert between is not None and between.t_s == before.t_s and between.values[1] == 0.0
+    est.update_position(position(t + 0.21, n + 0.21, vn=1.0))
+    after = est.estimate()
+    assert (
+        after.t_s == pytest.approx(t + 0.21) and after.values[1] == -0.1 and after.values[6] == pytest.approx(n + 0.21)
+    )
+    clock.t = t + 0.5
+    est.update_position(position(t + 0.5, n + 0.5, vn=1.0))  # the attitude stream stopped: 0.29 s apart
+    assert est.estimate().t_s == pytest.approx(t + 0.21)  # the last pair, not the lone position
+    clock.t = t + 0.6
+    assert est.estimate() is None  # that pair is now 0.39 s old on the vehicle's clock: stale

@@ -39,7 +39,9 @@ def test_two_concurrent_commands_of_one_id_each_get_their_own_ack():
 
 def test_a_slowed_stream_is_asked_for_again_and_a_kept_one_is_not():
     """StreamKeeper: LOCAL_POSITION_NED slowed to 4 Hz after 2 s is asked for again once (not
-    within retry_s), ATTITUDE at its rate throughout is not; another system's messages do not count."""
+    within retry_s), ATTITUDE at its rate throughout is not; another system's messages do not count.
+    It is asked for as soon as one frame is 2.5 periods late (0.1 s), not after its rate over the
+    1 s window has fallen (0.24 s): at 4 Hz the state would go stale first."""
 
     async def main():
         async with Autopilot(lambda msg: mavlink.MAV_RESULT_ACCEPTED, ack_delay_s=0.0) as autopilot:
@@ -64,12 +66,14 @@ def test_a_slowed_stream_is_asked_for_again_and_a_kept_one_is_not():
                         vehicle.streams.check(t_ms / 1000.0)
                     await asyncio.sleep(0)
                 await asyncio.sleep(0.3)  # the re-request's round trip
-                return autopilot.commands[asked_before:], vehicle.streams.rerequests
+                return autopilot.commands[asked_before:], vehicle.streams.rerequests, vehicle.streams._asked_s
             finally:
                 await vehicle.close()
 
-    again, rerequests = asyncio.run(asyncio.wait_for(main(), 20))
+    again, rerequests, asked_s = asyncio.run(asyncio.wait_for(main(), 20))
     assert rerequests == 1
+    # the last 25 Hz frame at 1.96 s, the next at 2.16: more than 0.1 s late at the check of 2.08 s
+    assert asked_s == {"LOCAL_POSITION_NED": pytest.approx(2.08)}
     assert [(int(m.param1), m.param2) for m in again] == [
         (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, pytest.approx(40_000))
     ]
