@@ -119,8 +119,10 @@ def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, inst
 
 
 def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_binary, instance, tmp_path):
-    """MAVProxy between ArduCopter and the companion asks for every stream at 4 Hz (again every
-    15 s); the companion asks again for what it needs and flies the rectangle."""
+    """MAVProxy between ArduCopter (over our physics, in lockstep) and the companion asks for every
+    stream at 4 Hz (again every 15 s); the companion asks again for what it needs and flies the
+    rectangle without a safety trip: an attitude that arrives before its position after the gap is
+    no stale state, and a stream 2.5 periods late is asked for at once."""
     from tests.sitl.conftest import free_udp_port
     from tests.sitl.test_companion import mavproxy_between
 
@@ -130,12 +132,13 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
         proxy = mavproxy_between(url, port, tmp_path)
         return f"udpin:127.0.0.1:{port}", lambda: (proxy.terminate(), proxy.wait(timeout=10))
 
-    # on ArduPilot's own physics at real time: MAVProxy's requests come every 15 s of wall time. (In
-    # lockstep over our physics the box holds since resends release at most one frame, but the stale
-    # state while the rates are low trips a hold: see docs/firmware_on_our_physics.md)
-    summary, log, m = fly_rectangle(trained(), instance, tmp_path, "mavproxy", router=through_mavproxy)
-    assert summary.result == "complete"
+    summary, log, m = fly_rectangle(
+        trained(data=JSBSIM_DATA), instance, tmp_path, "mavproxy", router=through_mavproxy, **LOCKSTEP
+    )
+    assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["safety_trips"] == []
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    texts = [r.data["text"] for r in read_log(log, topics=["/log"])]
+    assert any("asking the vehicle again" in t or "asking for the streams again" in t for t in texts)
 
 
 def test_facing_120_degrees_the_disk_speed_limit_holds_on_the_firmware(arducopter_binary, instance, tmp_path):
