@@ -114,9 +114,10 @@ class Gate:
 
 class StateEstimator:
     """Keeps the latest gated attitude and local position samples (the vehicle facade has already
-    refused broken messages); `estimate()` combines the newest position with the attitude nearest
-    its time (from the last few: an attitude that arrives a moment before the position it was sent
-    with, after a gap, is no mismatch). It returns None while either is missing, when no pair is
+    refused broken messages); `estimate()` combines the newest of each, or, when they are further
+    apart than `max_age_s`, the newest position with the attitude nearest its time (from the last
+    few: an attitude that arrives a moment before the position it was sent with, after a gap, is no
+    mismatch). It returns None while either is missing, when no pair is
     within `max_age_s` (vehicle time), or when the pair is older than `stale_s` on the vehicle's
     clock (`clock()`, vehicle time: samples keep being refused)."""
 
@@ -177,10 +178,16 @@ class StateEstimator:
         return pending
 
     def _pair(self) -> tuple[Attitude, LocalPosition] | None:
-        """The newest position with an attitude within `max_age_s` of it, and that attitude."""
+        """The newest attitude with the newest position when they are within `max_age_s`; else the
+        newest position with an attitude within `max_age_s` of it (the nearest), and that attitude."""
+        att, pos = self.attitude, self.position
+        if att is None or pos is None:
+            return None
+        if abs(att.t_s - pos.t_s) <= self.max_age_s:
+            return att, pos
         for pos in reversed(self._positions):
-            att = min(self._attitudes, key=lambda a: abs(a.t_s - pos.t_s), default=None)
-            if att is not None and abs(att.t_s - pos.t_s) <= self.max_age_s:
+            att = min(self._attitudes, key=lambda a: abs(a.t_s - pos.t_s))
+            if abs(att.t_s - pos.t_s) <= self.max_age_s:
                 return att, pos
         return None
 
