@@ -172,9 +172,10 @@ def test_waypoint_changed_mid_leg_is_taken_in_the_next_cycle(pipeline, tmp_path)
 def test_link_outage_stops_commanding_then_resumes(pipeline, tmp_path):
     r, _ = pipeline
     model = load_model(r["model"])
-    # free-running at real time: the outage (vehicle time) lasts 2 wall seconds
-    sim = ["--position-delay", "2", "--outage", "8,2"]
-    with sitl_process(sim, speedup=1.0, lockstep=False) as sitl:
+    # free-running at twice real time: the outage (4 s of vehicle time) lasts 2 wall seconds, past
+    # the companion's 1 s (wall) link timeout
+    sim = ["--position-delay", "2", "--outage", "8,4"]
+    with sitl_process(sim, speedup=2.0, lockstep=False) as sitl:
         url = sitl.url
         summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "outage.mcap")
     assert summary.result == "complete" and summary.link_losses == 1
@@ -622,7 +623,9 @@ def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(pipe
     companion_port = free_udp_port()
     with HostileLink(companion_port, frames=20_000) as link:
         hop = f"udpout:127.0.0.1:{link.vehicle_port}"
-        with sitl_process(["--link", "tcpin:127.0.0.1:0"], speedup=1.0, lockstep=False, link=hop) as sitl:
+        # free-running at twice real time: the fuzz's 20 000 frames take 5 s (wall) from arming on,
+        # the rectangle about 20 s
+        with sitl_process(["--link", "tcpin:127.0.0.1:0"], speedup=2.0, lockstep=False, link=hop) as sitl:
             trusted = client_url(sitl.served[1])  # the direct TCP link: the trusted one
             setup = [sys.executable, "-m", "autopilot.cli", "signing", "setup", "--connect", trusted]
             done = subprocess.run(
