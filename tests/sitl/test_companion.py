@@ -6,6 +6,7 @@ train -> fly the rectangle. The other tests reuse its model.
 
 import json
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -35,9 +36,22 @@ pytestmark = pytest.mark.sitl
 
 
 @pytest.fixture(scope="module")
-def pipeline(tmp_path_factory):
-    out = tmp_path_factory.mktemp("pipeline")
-    return run_pipeline(out, collect_s=90.0, restarts=3, seed=1), out
+def pipeline(tmp_path_factory, worker_id):
+    """Collect 90 s, train, fly: (the pipeline's result, its directory). This file's tests are spread
+    over the workers (tests/conftest.py): the first to need it builds it, the others wait for it
+    and read it (pytest-xdist's pattern: the run's directory, a file lock)."""
+    if worker_id == "master":  # one process (-n 0)
+        out = tmp_path_factory.mktemp("pipeline")
+        return run_pipeline(out, collect_s=90.0, restarts=3, seed=1), out
+    from filelock import FileLock
+
+    shared = tmp_path_factory.getbasetemp().parent  # this run's directory, every worker's parent
+    out, done = shared / "pipeline", shared / "pipeline.pickle"
+    with FileLock(str(shared / "pipeline.lock")):
+        if not done.is_file():
+            out.mkdir()
+            done.write_bytes(pickle.dumps(run_pipeline(out, collect_s=90.0, restarts=3, seed=1)))
+    return pickle.loads(done.read_bytes()), out
 
 
 def test_facing_120_degrees_a_disk_holds_the_horizontal_speed_the_box_does_not(pipeline, tmp_path):
