@@ -18,10 +18,10 @@ from autopilot.vocabulary import (
 
 INF = np.inf
 SPEED_SHAPES = ("box", "disk")  # |vx|, |vy| <= v in the heading frame (the paper's), or |v| <= v
-# the quadrotor's planner: the horizon's first second (25 steps) one QP stage per step, the other 75
-# steps condensed three to a QP stage: 50 stages for the same 100 steps, a cycle about 0.6 times
-# as long (docs/companion_computer.md, "Condensed blocks")
-QUAD_PLANNER_SETTINGS = PlannerSettings(blocks_after_step=25, block_steps=3)
+# the quadrotor's planner: the horizon's first 0.8 s (20 steps) one QP stage per step, the other 80
+# steps condensed four to a QP stage: 40 stages for the same 100 steps, a cycle about half as long
+# (docs/companion_computer.md, "Condensed blocks"; 25 + blocks of 3, 50 stages, until 2026-12-18)
+QUAD_PLANNER_SETTINGS = PlannerSettings(blocks_after_step=20, block_steps=4)
 
 
 def speed_limit_of(problem: PlannerProblem) -> tuple[float, str]:

@@ -72,7 +72,7 @@ def test_bench_mpc_condenses_the_companions_qp_by_default_and_plans_without_bloc
     result, cmd = companion_bench("--blocks-after", "0")
     assert result["quad_blocks_after_step"] == 0 and result["companion_quad_cycle_ms_median"] > 0
     default, _ = companion_bench()
-    assert default["quad_blocks_after_step"] == 25 and default["quad_block_steps"] == 3
+    assert default["quad_blocks_after_step"] == 20 and default["quad_block_steps"] == 4
     assert default["companion_quad_max_speed_mps"] < 1.02
     bad = subprocess.run(cmd[:-1] + ["5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--blocks-after takes 0 (no blocks) or at least 10 steps" in bad.stderr
