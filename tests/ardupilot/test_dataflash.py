@@ -15,7 +15,7 @@ import pytest
 from autopilot.experiments.stick_pilot import SID_SETTINGS, fly_sticks
 from logs.dataflash import samples_from_bin, summarize_bin
 from logs.rerun_export import export_rerun
-from sim.ardupilot import arducopter_process, reserve_instance
+from sim.ardupilot import BOOT_SPEEDUP, arducopter_process, reserve_instance
 
 pytestmark = pytest.mark.ardupilot
 
@@ -25,12 +25,14 @@ SHORT_SID = {**SID_SETTINGS, "SID_T_FADE_IN": 2.0, "SID_T_REC": 20.0, "SID_T_FAD
 
 @pytest.fixture(scope="module")
 def stick_log(arducopter_binary, tmp_path_factory):
-    """40 s of sticks in ALT_HOLD and a short SYSID on the roll axis, at speedup 4; (pilot, .BIN)."""
+    """40 s of sticks in ALT_HOLD and a short SYSID on the roll axis, at speedup 4 (the boot at 10); (pilot, .BIN)."""
     out = tmp_path_factory.mktemp("sticks") / "sticks.BIN"
     params = {"LOG_BITMASK": FAST_LOG_BITMASK}
     with (
         reserve_instance() as instance,
-        arducopter_process(instance=instance, speedup=4.0, params=params, log_path=out.with_suffix(".log")) as ac,
+        arducopter_process(
+            instance=instance, speedup=4.0, boot_speedup=BOOT_SPEEDUP, params=params, log_path=out.with_suffix(".log")
+        ) as ac,
     ):
         flight = asyncio.run(fly_sticks(ac.url, 40.0, seed=5, sysid_axes=("roll",), sid=SHORT_SID))
         logs = sorted((ac.workdir / "logs").glob("*.BIN"))
