@@ -19,8 +19,7 @@ SPREAD_FILES = {"tests/sitl/test_companion.py", "tests/ardupilot/test_rectangle.
 def pytest_collection_modifyitems(config, items):
     """A flight on a simulator is slow: `pytest -m "not slow"` leaves out every sitl and ardupilot test.
     With pytest-xdist (`-n 2 --dist loadgroup`, pyproject's addopts) a file's tests run on one worker,
-    so that its module fixtures (a collection, a trained model) are built once, except SPREAD_FILES;
-    the slow tests are handed out first."""
+    so that its module fixtures (a collection, a trained model) are built once, except SPREAD_FILES."""
     import pytest
 
     root = config.rootpath
@@ -30,7 +29,3 @@ def pytest_collection_modifyitems(config, items):
         path = item.path.relative_to(root).as_posix()
         if path not in SPREAD_FILES:
             item.add_marker(pytest.mark.xdist_group(path))
-    # the slow tests first (a stable sort: each file's order kept), so that the quick ones fill the
-    # end of the run on both workers instead of one flight running alone (xdist hands the work out
-    # in collection order)
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
