@@ -210,6 +210,29 @@ class FitcPredictor:
     # None: the zero prior mean
     linear_weights: NDArray | None = None
 
+    def __post_init__(self) -> None:
+        # what every prediction reuses, computed once (a planning cycle calls the mean for two points
+        # at a time, where building the kernel and scaling the inducing inputs was most of the cost)
+        kern = self.kernel
+        scaled = self.inducing_std / kern.lengthscales
+        object.__setattr__(self, "_lengthscales", kern.lengthscales)
+        object.__setattr__(self, "_sigma_f2", kern.sigma_f2)
+        object.__setattr__(self, "_inducing_scaled_x2", -2.0 * scaled.T)  # [d, m]
+        object.__setattr__(self, "_inducing_sqnorm", (scaled**2).sum(1))  # [m]
+
+    def _mean_kernel(self, Z: NDArray) -> NDArray:
+        """k(Z, X_u) [N, m] for standardized inputs Z [N, d]: the kernel's own formula
+        (`ArdSquaredExponential`, `scaled_sqdist`) with the inducing side precomputed."""
+        Zs = Z / self._lengthscales
+        d2 = Zs @ self._inducing_scaled_x2
+        d2 += (Zs**2).sum(1)[:, None]
+        d2 += self._inducing_sqnorm[None, :]
+        np.maximum(d2, 0.0, out=d2)
+        d2 *= -0.5
+        np.exp(d2, out=d2)
+        d2 *= self._sigma_f2
+        return d2
+
     @property
     def linear(self) -> NDArray:
         """The prior mean's weights [d] in standardized units (zeros for the zero prior mean)."""
@@ -243,17 +266,16 @@ class FitcPredictor:
     def mean(self, X: NDArray) -> NDArray:
         """Predictive mean (4) at X [N, d] -> [N]."""
         Z = (self._check(X) - self.x_mean) / self.x_std
-        return self.y_mean + self.y_std * (self.kernel(Z, self.inducing_std) @ self.mean_weights + Z @ self.linear)
+        return self.y_mean + self.y_std * (self._mean_kernel(Z) @ self.mean_weights + Z @ self.linear)
 
     def mean_and_jacobian(self, X: NDArray) -> tuple[NDArray, NDArray]:
         """Predictive mean [N] and its Jacobian with respect to the input [N, d], in one pass."""
         Z = (self._check(X) - self.x_mean) / self.x_std
-        kern = self.kernel
-        Kw = kern(Z, self.inducing_std) * self.mean_weights  # [N, m]
+        Kw = self._mean_kernel(Z) * self.mean_weights  # [N, m]
         beta = self.linear
         mean = self.y_mean + self.y_std * (Kw.sum(1) + Z @ beta)
         # d/dz sum_j w_j k(z, u_j) = -sum_j w_j k(z, u_j) (z - u_j) / l^2, plus the prior mean's beta
-        jac_z = -(Kw.sum(1)[:, None] * Z - Kw @ self.inducing_std) / kern.lengthscales**2 + beta
+        jac_z = -(Kw.sum(1)[:, None] * Z - Kw @ self.inducing_std) / self._lengthscales**2 + beta
         return mean, jac_z * (self.y_std / self.x_std)
 
     def variance(self, X: NDArray, include_noise: bool = False) -> NDArray:
