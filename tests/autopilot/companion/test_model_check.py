@@ -1,6 +1,7 @@
 """The model check on real ArduCopter data (tests/data/arducopter_excitation.npz: 200 s of the
 companion's excitation flight on ArduCopter 4.7 SITL, seed 0), and `fly` refusing what fails it."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +62,7 @@ def test_closed_loop_catches_a_planner_that_runs_away_on_its_model(good):
     """Negating the roll GP's linear prior mean turns its restoring terms into a runaway; the
     planner flown against that model must not reach the box's waypoints inside the fence."""
     gp = good.gps[0]
-    broken_gp = type(gp)(**{**gp.__dict__, "linear_weights": -gp.linear})
+    broken_gp = dataclasses.replace(gp, linear_weights=-gp.linear)
     broken = type(good)(good.layout, (broken_gp, *good.gps[1:]), good.data_min, good.data_max)
     report, reasons = closed_loop(broken, max_cycles=300)
     assert reasons, report
