@@ -211,27 +211,15 @@ class FitcPredictor:
     linear_weights: NDArray | None = None
 
     def __post_init__(self) -> None:
-        # what every prediction reuses, computed once (a planning cycle calls the mean for two points
+        # what every prediction reuses, computed once (a planning cycle asks the mean for two points
         # at a time, where building the kernel and scaling the inducing inputs was most of the cost)
         kern = self.kernel
-        scaled = self.inducing_std / kern.lengthscales
-        object.__setattr__(self, "_lengthscales", kern.lengthscales)
-        object.__setattr__(self, "_sigma_f2", kern.sigma_f2)
-        object.__setattr__(self, "_inducing_scaled_x2", -2.0 * scaled.T)  # [d, m]
-        object.__setattr__(self, "_inducing_sqnorm", (scaled**2).sum(1))  # [m]
+        object.__setattr__(self, "_kern", kern)
+        object.__setattr__(self, "_inducing_prepared", kern.prepare(self.inducing_std))
 
     def _mean_kernel(self, Z: NDArray) -> NDArray:
-        """k(Z, X_u) [N, m] for standardized inputs Z [N, d]: the kernel's own formula
-        (`ArdSquaredExponential`, `scaled_sqdist`) with the inducing side precomputed."""
-        Zs = Z / self._lengthscales
-        d2 = Zs @ self._inducing_scaled_x2
-        d2 += (Zs**2).sum(1)[:, None]
-        d2 += self._inducing_sqnorm[None, :]
-        np.maximum(d2, 0.0, out=d2)
-        d2 *= -0.5
-        np.exp(d2, out=d2)
-        d2 *= self._sigma_f2
-        return d2
+        """k(Z, X_u) [N, m] for standardized inputs Z [N, d]."""
+        return self._kern(Z, self.inducing_std, self._inducing_prepared)
 
     @property
     def linear(self) -> NDArray:
@@ -275,7 +263,7 @@ class FitcPredictor:
         beta = self.linear
         mean = self.y_mean + self.y_std * (Kw.sum(1) + Z @ beta)
         # d/dz sum_j w_j k(z, u_j) = -sum_j w_j k(z, u_j) (z - u_j) / l^2, plus the prior mean's beta
-        jac_z = -(Kw.sum(1)[:, None] * Z - Kw @ self.inducing_std) / self._lengthscales**2 + beta
+        jac_z = -(Kw.sum(1)[:, None] * Z - Kw @ self.inducing_std) / self._kern.lengthscales**2 + beta
         return mean, jac_z * (self.y_std / self.x_std)
 
     def variance(self, X: NDArray, include_noise: bool = False) -> NDArray:

@@ -29,9 +29,14 @@ class ArdSquaredExponential:
     def lengthscales(self) -> NDArray:
         return np.exp(self.log_lengthscales)
 
-    def __call__(self, A: NDArray, B: NDArray) -> NDArray:
-        """Covariance matrix k(A, B): A [n, d], B [m, d] -> [n, m]."""
-        K = scaled_sqdist(A, B, self.lengthscales)
+    def prepare(self, B: NDArray) -> tuple[NDArray, NDArray]:
+        """The side of `scaled_sqdist` that depends on B [m, d] only, to pass as `prepared` when
+        B is fixed (a GP's inducing inputs)."""
+        return prepare_sqdist(B, self.lengthscales)
+
+    def __call__(self, A: NDArray, B: NDArray, prepared: tuple[NDArray, NDArray] | None = None) -> NDArray:
+        """Covariance matrix k(A, B): A [n, d], B [m, d] -> [n, m] (`prepared`: `prepare(B)`)."""
+        K = scaled_sqdist(A, B, self.lengthscales, prepared)
         K *= -0.5
         np.exp(K, out=K)
         K *= self.sigma_f2
@@ -61,15 +66,24 @@ class ArdSquaredExponential:
         return -K[:, :, None] * diff / self.lengthscales**2
 
 
-def scaled_sqdist(A: NDArray, B: NDArray, lengthscales: NDArray) -> NDArray:
+def prepare_sqdist(B: NDArray, lengthscales: NDArray) -> tuple[NDArray, NDArray]:
+    """(-2 (B / l)^T [d, m], |B / l|^2 [m]): what `scaled_sqdist` needs of B."""
+    Bs = B / lengthscales
+    return -2.0 * Bs.T, (Bs**2).sum(1)
+
+
+def scaled_sqdist(
+    A: NDArray, B: NDArray, lengthscales: NDArray, prepared: tuple[NDArray, NDArray] | None = None
+) -> NDArray:
     """sum_i ((a_i - b_i) / l_i)^2 for all pairs of rows: [n, d], [m, d] -> [n, m], never negative.
 
     Computed as |a|^2 + |b|^2 - 2 a.b (4x faster than differences here); its rounding error,
     about 1e-16 (|a|^2 + |b|^2) on standardized inputs, is far below any data's noise.
+    `prepared`: `prepare_sqdist(B, lengthscales)`, computed once where B is fixed.
     """
     As = A / lengthscales
-    Bs = B / lengthscales
-    d2 = As @ (-2.0 * Bs.T)
+    Bt_x2, B_sqnorm = prepare_sqdist(B, lengthscales) if prepared is None else prepared
+    d2 = As @ Bt_x2
     d2 += (As**2).sum(1)[:, None]
-    d2 += (Bs**2).sum(1)[None, :]
+    d2 += B_sqnorm[None, :]
     return np.maximum(d2, 0.0, out=d2)

@@ -40,12 +40,10 @@ def pipeline(tmp_path_factory, worker_id):
     """Collect 90 s, train, fly: (the pipeline's result, its directory). This file's tests are spread
     over the workers (tests/conftest.py): the first to need it builds it, the others wait for it
     and read it (pytest-xdist's pattern: the run's directory, a file lock)."""
-    if worker_id == "master":  # one process (-n 0)
-        out = tmp_path_factory.mktemp("pipeline")
-        return run_pipeline(out, collect_s=90.0, restarts=3, seed=1), out
     from filelock import FileLock
 
-    shared = tmp_path_factory.getbasetemp().parent  # this run's directory, every worker's parent
+    # this run's directory: every worker's parent, or the run's own without workers (-n 0)
+    shared = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
     out, done = shared / "pipeline", shared / "pipeline.pickle"
     with FileLock(str(shared / "pipeline.lock")):
         if not done.is_file():
