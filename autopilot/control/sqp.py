@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,6 +28,8 @@ from autopilot.control.problem import Objective, Plan, PlannerProblem, PlannerSe
 from autopilot.control.rollout import rollout
 from autopilot.control.stagewise_qp import StagewiseQp
 from autopilot.outcomes import PlanStatus
+
+FALLBACK_RESERVE_MAX = 0.25  # of the deadline: the most a cycle keeps free for its fallback rollout
 
 
 class SqpPlanner:
@@ -74,7 +77,7 @@ class SqpPlanner:
         self._a_prev = np.clip(np.zeros(self.problem.q), self.problem.action_lower, self.problem.action_upper)
         self._iter_s = 0.0  # running estimate of one SQP iteration's time
         self._qp_solve_s = 0.0  # running estimate of one successful QP solve's time
-        self._fallback_s = 0.0  # running estimate of a fallback rollout's time (reserved in the budget)
+        self._fallback_times_s: deque[float] = deque(maxlen=8)  # the last fallback rollouts' times
         self._lin = None  # the model's linearization at (_X, _A), reused shifted by the next cycle
         self._margins = (None, None)  # this cycle's extra (state, general-row) margins
 
@@ -104,7 +107,7 @@ class SqpPlanner:
         constraints); only bounds change, the QP's pattern stays."""
         t_start = time.perf_counter()
         # the solver's time ends early enough to leave room for a fallback rollout
-        t_end = math.inf if deadline_s is None else t_start + deadline_s - self._fallback_s
+        t_end = math.inf if deadline_s is None else t_start + deadline_s - self._fallback_reserve_s(deadline_s)
         pr, st, T = self.problem, self.settings, self.problem.horizon
         x0 = np.asarray(state, dtype=float).reshape(-1)
         if x0.shape != (pr.p,):
@@ -195,7 +198,7 @@ class SqpPlanner:
             A = np.clip(A, pr.action_lower, pr.action_upper)
             t_fb = time.perf_counter()
             X = rollout(self.model, x0, A, d if disturbance is not None else None)
-            self._fallback_s = max(0.8 * self._fallback_s, time.perf_counter() - t_fb)
+            self._fallback_times_s.append(time.perf_counter() - t_fb)
             status = PlanStatus.FALLBACK
             message = message or "deadline before any SQP iteration"
         elif soft or slack_stages > 0:
@@ -232,6 +235,14 @@ class SqpPlanner:
         )
 
     # -- pieces ----------------------------------------------------------------------------
+    def _fallback_reserve_s(self, deadline_s: float) -> float:
+        """The time kept free for a fallback rollout: the median of the last few (a rollout the
+        computer preempted does not shrink the budget of the cycles after it), at most a quarter of
+        the deadline (a reserve beyond that would make every cycle a fallback)."""
+        if not self._fallback_times_s:
+            return 0.0
+        return min(float(np.median(self._fallback_times_s)), FALLBACK_RESERVE_MAX * deadline_s)
+
     def _predict(self, X: NDArray, A: NDArray, stats: dict) -> NDArray:
         t = time.perf_counter()
         f = self.model.predict(X[:-1], A)

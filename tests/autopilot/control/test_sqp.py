@@ -245,6 +245,31 @@ def test_a_long_lived_planner_keeps_its_budget_despite_clarabels_clock():
     assert statuses.count("optimal") >= 15, statuses
 
 
+def test_one_preempted_fallback_does_not_make_the_next_cycles_fall_back():
+    """The budget keeps time free for a fallback rollout, measured on earlier fallbacks. One rollout
+    the computer preempted (0.2 s here) once made that reserve larger than the budget, and every
+    cycle after it fell back: on a loaded machine, 10 fallbacks in a row and a safety hold."""
+    time_s = __import__("time")
+
+    class PreemptedOnce(LinearModel):
+        slow = True
+
+        def rollout(self, x0, A, disturbance=None):
+            if self.slow:
+                self.slow = False
+                time_s.sleep(0.2)  # the computer was busy elsewhere during this rollout
+            return rollout(LinearModel(self.Ad, self.Bd), x0, A, disturbance)
+
+    base = double_integrator()
+    model = PreemptedOnce(base.Ad, base.Bd)
+    problem = PlannerProblem(("x_m", "v_mps"), ("acc_mps2",), horizon=20, action_lower=[-1.0], action_upper=[1.0])
+    planner = SqpPlanner(problem, model)
+    objective = Objective([1.0, 0.0], [1.0, 0.0])
+    assert planner.plan(np.zeros(2), objective, deadline_s=0.0).status == "fallback"  # the preempted one
+    statuses = [planner.plan(np.zeros(2), objective, deadline_s=0.05).status for _ in range(5)]
+    assert statuses == ["optimal"] * 5, statuses  # this QP solves in about 1 ms
+
+
 def planar_double_integrator(dt=0.1):
     """States x, y, vx, vy; actions ax, ay."""
     Ad = np.eye(4)
