@@ -195,32 +195,17 @@ class DynamicsModel:
 
     def rollout(self, x0: NDArray, A: NDArray, disturbance: NDArray | None = None) -> NDArray:
         """States [T + 1, p] from x0 [p] under actions A [T, q]: the same as T calls of `predict`,
-        with the per-step numpy overhead cut (a fallback plan must be cheap); `disturbance` [p] is
-        added to every predicted next state (the planner's offset-free correction)."""
+        with the per-step numpy overhead cut (a fallback plan must be cheap: the planner keeps its
+        time free in every cycle's budget); `disturbance` [p] is added to every predicted next state
+        (the planner's offset-free correction). All GPs' means at once per step (eq. 6): each GP's
+        inputs and inducing points padded to the whole [x, a] with zero weight on the others."""
         A = np.asarray(A, dtype=float)
         x0 = np.asarray(x0, dtype=float)
         joint_inputs(self.layout, x0[None, :], A[:1])  # shape and NaN checks
         if not np.all(np.isfinite(A)):
             raise ValueError("actions contain NaN or inf")
+        rows, mean, inv_scale, U, w, lin_w, lin_b, y_mean, y_std = self._rollout_terms()
         dt, idx = self.layout.dt_s, self.layout.index
-        consts = []
-        for r, gp, c in zip(self.layout.learned, self.gps, self._cols):
-            scale = gp.x_std * gp.kernel.lengthscales
-            U = gp.inducing_std / gp.kernel.lengthscales
-            consts.append(
-                (
-                    idx(r.state),
-                    c,
-                    gp.x_mean,
-                    gp.x_std,
-                    scale,
-                    U,
-                    gp.kernel.sigma_f2 * gp.mean_weights,
-                    gp.linear,
-                    gp.y_mean,
-                    gp.y_std,
-                )
-            )
         kin_i = np.array([idx(s) for s, _ in self.layout.kinematics], dtype=int)
         kin_j = np.array([idx(r) for _, r in self.layout.kinematics], dtype=int)
         delay_i = np.array([idx(s) for s, _ in self.layout.delays], dtype=int)
@@ -229,14 +214,39 @@ class DynamicsModel:
         X[0] = x0
         for t in range(len(A)):
             z = np.concatenate([X[t], A[t]])
+            u = (z - mean) * inv_scale  # [G, p + q]: each GP's scaled inputs (0 where it has none)
+            k = np.exp(-0.5 * ((U - u[:, None, :]) ** 2).sum(2))  # [G, m]
+            rates = y_mean + y_std * ((w * k).sum(1) + lin_w @ z - lin_b)
             nxt = X[t].copy()
-            for i, c, xm, xs, scale, U, w, beta, ym, ys in consts:
-                u = (z[c] - xm) / scale
-                nxt[i] += dt * (ym + ys * (w @ np.exp(-0.5 * ((U - u) ** 2).sum(1)) + ((z[c] - xm) / xs) @ beta))
+            nxt[rows] += dt * rates
             nxt[kin_i] += dt * z[kin_j]
             nxt[delay_i] = z[delay_j]
             X[t + 1] = nxt if disturbance is None else nxt + disturbance
         return X
+
+    def _rollout_terms(self) -> tuple:
+        """Every GP's mean as arrays over the whole [x, a] (see `rollout`), built once per model."""
+        terms = self.__dict__.get("_rollout_cache")
+        if terms is not None:
+            return terms
+        G, nz = len(self.gps), self.layout.p + self.layout.q
+        m = max(len(gp.mean_weights) for gp in self.gps)
+        mean, inv_scale = np.zeros((G, nz)), np.zeros((G, nz))
+        U, w = np.zeros((G, m, nz)), np.zeros((G, m))
+        lin_w, lin_b = np.zeros((G, nz)), np.zeros(G)
+        for g, (gp, c) in enumerate(zip(self.gps, self._cols)):
+            mean[g, c] = gp.x_mean
+            inv_scale[g, c] = 1.0 / (gp.x_std * gp.kernel.lengthscales)
+            U[g, : len(gp.mean_weights)][:, c] = gp.inducing_std / gp.kernel.lengthscales
+            w[g, : len(gp.mean_weights)] = gp.kernel.sigma_f2 * gp.mean_weights
+            lin_w[g, c] = gp.linear / gp.x_std  # the linear mean on the standardized inputs
+            lin_b[g] = (gp.x_mean / gp.x_std) @ gp.linear
+        rows = np.array([self.layout.index(r.state) for r in self.layout.learned], dtype=int)
+        y_mean = np.array([gp.y_mean for gp in self.gps], dtype=float)
+        y_std = np.array([gp.y_std for gp in self.gps], dtype=float)
+        terms = (rows, mean, inv_scale, U, w, lin_w, lin_b, y_mean, y_std)
+        object.__setattr__(self, "_rollout_cache", terms)
+        return terms
 
     def jacobian_pattern(self) -> NDArray:
         """Structural nonzeros [p, p + q] of [F_x, F_a]: identity, each GP's inputs, kinematics, delays."""
