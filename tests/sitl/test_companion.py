@@ -535,19 +535,19 @@ def mavproxy_between(master_url: str, out_port: int, workdir: Path):
 
 
 def test_flight_through_mavproxy_with_default_stream_settings(pipeline, tmp_path):
-    """Free-running at twice real time, the rectangle flown twice, so that MAVProxy's 4 Hz requests
-    (every 15 s wall) land in flight: the companion notices the slow stream, asks again and
-    completes the mission."""
+    """Free-running at real time (MAVProxy asks for every stream at 4 Hz every 15 s of wall time,
+    so its requests land in the rectangle's 25 s): the companion notices the slow stream, asks
+    again and completes the mission. (At twice real time, the rectangle flown twice, the companion's
+    cycle on a loaded 2-core machine was half the vehicle's period late, and the speed overshot.)"""
     from autopilot.experiments.pipeline import RECTANGLE
 
     r, _ = pipeline
     model = load_model(r["model"])
     port = free_udp_port()
-    with sitl_process(speedup=2.0, lockstep=False) as sitl:
+    with sitl_process(speedup=1.0, lockstep=False) as sitl:
         router = mavproxy_between(sitl.url, port, tmp_path)
         try:
-            mission = list(RECTANGLE) * 2
-            summary, log = _fly(f"udpin:127.0.0.1:{port}", model, mission, tmp_path / "mavproxy.mcap")
+            summary, log = _fly(f"udpin:127.0.0.1:{port}", model, RECTANGLE, tmp_path / "mavproxy.mcap")
         finally:
             router.terminate()
             router.wait(timeout=10)
@@ -555,7 +555,7 @@ def test_flight_through_mavproxy_with_default_stream_settings(pipeline, tmp_path
     print("\n".join(texts))
     assert summary.result == "complete"
     reached = [m.data for m in read_log(log, topics=["/mission"]) if m.data["event"] == "waypoint_reached"]
-    assert len(reached) == 8
+    assert len(reached) == 4
     assert any("asking the vehicle again" in t or "asking for the streams again" in t for t in texts)
 
 
