@@ -8,7 +8,8 @@ vehicle-time stamps of each kept stream, `measure()` waits for a window of them 
 loop, asks again (SET_MESSAGE_INTERVAL), at most every `retry_s`, for a stream whose newest frame is
 `late_periods` of its period old (a router's 4 Hz reaches a 25 Hz stream's state in 0.1 s: waiting
 to measure the rate would let the state go stale first) or that fell below `min_fraction` of its
-rate over the window. Each re-request is logged.
+rate over the window. Each re-request is logged. Only frames whose stamps run on like the vehicle's
+clock count (`_observe`): a link's injected frames do not.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ if TYPE_CHECKING:
     from autopilot.vehicle.system import Vehicle
 
 log = logging.getLogger(__name__)
+STAMP_TOL_S = 1e-6  # (stamps are whole ms)
 
 
 class StreamKeeper:
@@ -54,7 +56,15 @@ class StreamKeeper:
             await self.vehicle.set_message_interval(name, hz)
 
     def _observe(self, msg) -> None:
-        self._stamps[msg.get_type()].append(msg.time_boot_ms / 1000.0)
+        """A frame counts when its stamp runs on from the last one counted and is not ahead of the
+        vehicle's clock (which refuses jumps): frames injected with stamps of their own cannot fill
+        the window, hide a dead stream behind a stamp from the future, or age a live one."""
+        t_s, stamps = msg.time_boot_ms / 1000.0, self._stamps[msg.get_type()]
+        if stamps and stamps[-1] > self.vehicle.time_s + STAMP_TOL_S:
+            stamps.clear()  # the vehicle's clock went back (a restart): count afresh
+        if (stamps and t_s <= stamps[-1]) or t_s > self.vehicle.time_s + STAMP_TOL_S:
+            return
+        stamps.append(t_s)
 
     def rate_hz(self, name: str, now_s: float) -> float:
         """Messages per second of vehicle time over the last window (0 when none)."""

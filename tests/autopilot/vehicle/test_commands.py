@@ -2,6 +2,7 @@
 COMMAND_ACK (it names only the command it answers), and a slowed stream is asked for again."""
 
 import asyncio
+import random
 
 import pytest
 
@@ -77,6 +78,50 @@ def test_a_slowed_stream_is_asked_for_again_and_a_kept_one_is_not():
     assert [(int(m.param1), m.param2) for m in again] == [
         (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, pytest.approx(40_000))
     ]
+
+
+def test_injected_frames_neither_fill_a_streams_window_nor_keep_a_dead_stream_alive():
+    """Frames of the vehicle's own system with stamps of their own (a hostile hop, unsigned): stamps
+    in the past, 10-60 s ahead at random (the vehicle's clock refuses the jumps: they do not run on
+    like a clock) or repeating the stream's last real one do not count. ATTITUDE
+    at 25 Hz among them measures 25 Hz and is not asked for again; LOCAL_POSITION_NED, dead after
+    2 s while such frames keep coming, is asked for again as late."""
+
+    async def main():
+        async with Autopilot(lambda msg: mavlink.MAV_RESULT_ACCEPTED, ack_delay_s=0.0) as autopilot:
+            vehicle = await autopilot.vehicle()
+            try:
+                await vehicle.streams.keep({"ATTITUDE": 25.0, "LOCAL_POSITION_NED": 25.0})
+                mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+                rng = random.Random(0)
+
+                def heard(msg):
+                    msg.pack(mav)
+                    vehicle._dispatch(msg)
+
+                rates = []
+                for k in range(100):  # 4 s of vehicle time
+                    t_ms = 40 * k
+                    heard(mav.attitude_encode(t_ms, 0, 0, 0, 0, 0, 0))
+                    if t_ms < 2000:
+                        heard(mav.local_position_ned_encode(t_ms, 0, 0, 0, 0, 0, 0))
+                    if k >= 25:  # from 1 s on (the vehicle's clock runs on the real ones)
+                        ahead_ms = t_ms + rng.randint(10_000, 60_000)
+                        for fake_ms in (t_ms - 500, ahead_ms, t_ms):  # past, far ahead, repeated
+                            heard(mav.attitude_encode(fake_ms, 0, 0, 0, 0, 0, 0))
+                        for fake_ms in (t_ms - 500, ahead_ms, min(t_ms, 1960)):  # the last real one repeated
+                            heard(mav.local_position_ned_encode(fake_ms, 0, 0, 0, 0, 0, 0))
+                    if t_ms >= 1000:
+                        rates.append(vehicle.streams.rate_hz("ATTITUDE", t_ms / 1000.0))
+                        vehicle.streams.check(t_ms / 1000.0)
+                    await asyncio.sleep(0)
+                return rates, dict(vehicle.streams._asked_s)
+            finally:
+                await vehicle.close()
+
+    rates, asked_s = asyncio.run(asyncio.wait_for(main(), 20))
+    assert all(24 <= r <= 26 for r in rates), rates  # 25 Hz (+-1: a frame on the window's edge)
+    assert set(asked_s) == {"LOCAL_POSITION_NED"}  # late from 2.08 s on; ATTITUDE never
 
 
 def test_a_statustext_with_escape_sequences_prints_escaped(capsys):
