@@ -25,13 +25,14 @@ def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(ardu
     trusted link, where ArduPilot also accepts unsigned frames); the companion then flies the rectangle
     with the key over SERIAL1 (UDP) through the hostile hop. The hop's 20 000 unsigned frames are refused
     as unsigned before anything reads them: no trip, no hold, no other refusal; by SIM_STATE every
-    waypoint inside the box and the fence. The firmware flies our physics, free-running at twice real
-    time (the companion's link does not pass the lockstep router)."""
+    waypoint inside the box and the fence. The firmware flies our physics, free-running at real time
+    (the companion's link does not pass the lockstep router; at twice real time on a loaded 2-core
+    machine the companion's 16 ms cycles were 32 ms of vehicle time late, and the speed overshot)."""
     model, key_file = trained(data=JSBSIM_DATA), tmp_path / "companion.key"
     companion_port = free_udp_port()
     with HostileLink(companion_port, frames=20_000) as link:
         serial1 = ["--serial1", f"udpclient:127.0.0.1:{link.vehicle_port}"]
-        process = dict(physics="jsbsim", speedup=2.0, extra_args=serial1)
+        process = dict(physics="jsbsim", speedup=1.0, extra_args=serial1)
         with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **process) as ac:
             setup = [sys.executable, "-m", "autopilot.cli", "signing", "setup", "--connect", ac.url]
             done = subprocess.run(
