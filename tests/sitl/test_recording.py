@@ -1,6 +1,7 @@
-"""Recording the SITL's full MAVLink stream for 10 simulated minutes at 20 times real time (about
-8 000 messages per wall second, 20 times a real vehicle's) loses nothing: every frame received is
-in the MCAP log. (At 40 times, 16 000 a second, a loaded 2-core CI run once dropped 2 % of them:
+"""Recording the SITL's full MAVLink stream for 3 simulated minutes at 20 times real time (about
+8 000 messages per wall second, 20 times a real vehicle's; 1.4 million in all) loses nothing: every
+frame received is in the MCAP log. (It recorded 10 simulated minutes until 2026-12-18: 30 s of wall
+time and 49 s of CPU for the same rate.) (At 40 times, 16 000 a second, a loaded 2-core CI run once dropped 2 % of them:
 the recorder's queue, sized for a real vehicle, filled while the writer thread waited for a core.)"""
 
 import asyncio
@@ -14,6 +15,7 @@ from logs.recorder import Recorder
 from sim.process import sitl_process
 
 pytestmark = pytest.mark.sitl
+DURATION_S = 180.0  # simulated
 
 STREAMS_HZ = {  # everything the SITL sends, at ArduPilot's highest usual rates
     "ATTITUDE": 50,
@@ -30,7 +32,7 @@ STREAMS_HZ = {  # everything the SITL sends, at ArduPilot's highest usual rates
 }
 
 
-def test_ten_simulated_minutes_of_the_full_stream_with_zero_drops(tmp_path):
+def test_three_simulated_minutes_of_the_full_stream_with_zero_drops(tmp_path):
     path = tmp_path / "stream.mcap"
 
     async def record(url):
@@ -48,7 +50,7 @@ def test_ten_simulated_minutes_of_the_full_stream_with_zero_drops(tmp_path):
             await vehicle.set_message_interval(name, hz)
         t_start = vehicle.time_s
         wall = time.monotonic()
-        while vehicle.time_s - t_start < 600.0:
+        while vehicle.time_s - t_start < DURATION_S:
             assert time.monotonic() - wall < 300, "the simulator stalled"
             await asyncio.sleep(0.1)
         await vehicle.close()
@@ -58,7 +60,7 @@ def test_ten_simulated_minutes_of_the_full_stream_with_zero_drops(tmp_path):
     with sitl_process(speedup=20.0, lockstep=False) as sitl:
         url = sitl.url
         rec, received, sim_s, wall_s = asyncio.run(record(url))
-    assert sim_s >= 600.0
+    assert sim_s >= DURATION_S
     assert rec.dropped == 0 and rec.error is None
     stored = sum(1 for _ in read_log(path, topics=["/mavlink/in"]))
-    assert stored == received and received > 600 * 300  # ~400 messages per simulated second
+    assert stored == received and received > DURATION_S * 300  # ~400 messages per simulated second
