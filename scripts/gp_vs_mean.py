@@ -18,6 +18,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -105,7 +106,8 @@ def run_vehicle(
         else:
             say(f"{kind}: flying the rectangle with {variant}")
             with vehicles.start(kind, f"{kind}_{variant}") as url:
-                summary, log = fly(url, flight, model, mission, out / f"{kind}_{variant}.mcap")
+                lockstep = replace(flight, lockstep=True)  # both vehicles in lockstep: they wait for each cycle
+                summary, log = fly(url, lockstep, model, mission, out / f"{kind}_{variant}.mcap")
             m = flight_metrics(log)
             entry["flight"] = {"result": str(summary.result), "truth": m["truth_source"]}
             entry["flight"].update({k: (round(m[k], 3) if isinstance(m[k], float) else m[k]) for k in FLIGHT_KEYS})

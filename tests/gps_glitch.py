@@ -73,9 +73,12 @@ class GpsGlitcher(threading.Thread):
             m.close()
 
 
-def fly_through_a_glitch(url: str, side_url: str, model, log_path, north_m: float = 3.0, duration_s: float = 10.0):
-    """The rectangle in its fence (-3, 3, -4, 4) on the vehicle at `url`; at the first waypoint the
-    GPS is offset `north_m` for `duration_s` from `side_url`. Returns (summary, log, glitcher)."""
+def fly_through_a_glitch(
+    url: str, side_url: str, model, log_path, north_m: float = 3.0, duration_s: float = 10.0, lockstep: bool = False
+):
+    """The rectangle in its fence (-3, 3, -4, 4) on the vehicle at `url` (`lockstep`: it is a simulator
+    in lockstep); at the first waypoint the GPS is offset `north_m` for `duration_s` from `side_url`.
+    Returns (summary, log, glitcher)."""
     from autopilot.companion.flight import fly
     from autopilot.companion.missions import Fence, Mission
     from autopilot.companion.settings import FlightSettings
@@ -85,7 +88,8 @@ def fly_through_a_glitch(url: str, side_url: str, model, log_path, north_m: floa
     glitch = GpsGlitcher(side_url, (RECTANGLE[0].north_m, RECTANGLE[0].east_m), north_m, duration_s)
     glitch.start()
     try:
-        summary, log = fly(url, FlightSettings(), model, Mission(RECTANGLE, Fence.box(*RECTANGLE_FENCE_M)), log_path)
+        mission = Mission(RECTANGLE, Fence.box(*RECTANGLE_FENCE_M))
+        summary, log = fly(url, FlightSettings(lockstep=lockstep), model, mission, log_path)
     finally:
         glitch.stop.set()
         glitch.join(5)

@@ -129,6 +129,14 @@ def add_parser(sub) -> list[str]:
         "the age the model's data had, by at most this many seconds; 0 switches it off (default 0.2)",
     )
     f.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the vehicle is a simulator in lockstep that waits for each attitude target (autopilot sim --lockstep, "
+        "or ArduCopter SITL over our physics in lockstep): each cycle plans to its end, without the wall-clock "
+        "budget, so a slow or busy computer changes nothing in the flight. Never for a real vehicle, which does "
+        "not wait (default off)",
+    )
+    f.add_argument(
         "--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence; default none)"
     )
     f.add_argument(
@@ -216,6 +224,7 @@ def settings_from_args(args):
         speed_limit_mps=args.speed_limit,
         speed_shape=getattr(args, "speed_shape", "box"),  # `fly` has it (default disk); `collect` flies the box
         max_compensated_age_s=getattr(args, "max_compensated_age", 0.2),
+        lockstep=getattr(args, "lockstep", False),  # `fly` has it
         excitation_field_m=getattr(args, "field", None),  # `collect` has it
     )
 

@@ -103,7 +103,7 @@ def fly(
             log.warning("warning: %s: %s; flying it anyway (--force)", model_name, reason)
     if mission.waypoints is not None:
         mission = mission.fenced()  # checked, and the default fence announced, before anything connects
-    warn_if_slow(*planning_cycle_s(model, settings, mission), settings.period_s)
+    warn_if_slow(*planning_cycle_s(model, settings, mission), settings.period_s, settings.lockstep)
     controller = partial(mpc_controller, model, settings, wrap_controller or (lambda c: c))
     session = dict(make_controller=controller, make_monitor=partial(mpc_monitor, model), mission=mission)
     backstop = AutopilotBackstop(fence=vehicle_fence, hold_speed_mps=HOLD_SPEED_MPS)
@@ -133,7 +133,7 @@ def mpc_controller(model, settings: FlightSettings, wrap, heading_rad: float, mi
         model, heading_rad, mission.fence, speed_limit_mps=settings.speed_limit_mps, speed_shape=settings.speed_shape
     )
     waypoints = list(mission.waypoints)
-    budget_s = settings.planning_budget_s
+    budget_s = None if settings.lockstep else settings.planning_budget_s  # lockstep: the vehicle waits
     return wrap(
         WaypointController(
             planner,
@@ -181,12 +181,14 @@ def slow_cycle_warning(median_s: float, p99_s: float, period_s: float) -> str | 
     )
 
 
-def warn_if_slow(median_s: float, p99_s: float, period_s: float) -> None:
+def warn_if_slow(median_s: float, p99_s: float, period_s: float, lockstep: bool = False) -> None:
+    """The warning, or the numbers; in lockstep only the numbers (the simulator waits for each cycle)."""
     message = slow_cycle_warning(median_s, p99_s, period_s)
-    if message is not None:
+    if message is not None and not lockstep:
         log.warning("%s", message)
     else:
-        log.info("planning cycle on this computer: %.1f ms median, %.1f ms p99", median_s * 1e3, p99_s * 1e3)
+        waits = "; the simulator waits for each (lockstep)" if lockstep else ""
+        log.info("planning cycle on this computer: %.1f ms median, %.1f ms p99%s", median_s * 1e3, p99_s * 1e3, waits)
 
 
 def mpc_monitor(model, controller: WaypointController, mission: Mission) -> SafetyMonitor:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -87,7 +88,7 @@ def run_ardupilot_rectangle(
     collection (or `training_logs`) plus the flight so far (Algorithm 1). `fence`: default the box
     FENCE_BOX_M around the rectangle; `turbulence_mps`: SIM_WIND_TURB on ArduPilot's physics, the
     gusts' standard deviation on ours (`physics="jsbsim"`, in lockstep). `settings`: how the companion
-    flies both flights (default FlightSettings(): the 1 m/s box)."""
+    flies both flights (default FlightSettings(): the 1 m/s box; on our physics with `lockstep`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = settings or FlightSettings()
     fence = Fence.box(*FENCE_BOX_M) if fence is None else fence
@@ -96,6 +97,7 @@ def run_ardupilot_rectangle(
         weather = WindSettings(north_mps=north, east_mps=east, gust_std_mps=turbulence_mps if wind else 0.0)
         params, process = {}, dict(physics="jsbsim", lockstep=True, wind=weather, seed=seed)
         collect_speedup = fly_speedup = 20.0  # the pace of boot and landing; the flights are lockstep
+        settings = replace(settings, lockstep=True)  # the vehicle waits: each cycle plans to its end
     else:
         params, process = wind_params(wind, turbulence_mps), dict(boot_speedup=BOOT_SPEEDUP)  # the boot faster
     t0 = time.perf_counter()

@@ -4,6 +4,7 @@ fast runs on the same firmware and physics (tests/data/README.md), flown; and th
 model wrong in sign, which the monitor must keep inside the fence. Judged by SIM_STATE. (Our SITL's
 fast mission, tests/sitl/test_fast_mission.py, collects for itself.)"""
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -71,7 +72,8 @@ def test_the_monitor_keeps_a_wrong_model_inside_the_fence_at_3_mps(arducopter_bi
     with arducopter_process(
         instance, 20.0, log_path=tmp_path / "arducopter.log", physics="jsbsim", lockstep=True
     ) as ac:
-        summary, log = fly(ac.url, SETTINGS, model, Mission(WAYPOINTS, FENCE), tmp_path / "wrong.mcap", force=True)
+        settings = replace(SETTINGS, lockstep=True)
+        summary, log = fly(ac.url, settings, model, Mission(WAYPOINTS, FENCE), tmp_path / "wrong.mcap", force=True)
     m = flight_metrics(log)
     print(m)  # shown when an assertion fails
     assert m["truth_source"] == "SIM_STATE" and summary.result == "safety"

@@ -20,7 +20,7 @@ def test_a_gps_glitch_mid_mission_brakes_and_lands_inside_the_box_and_fence(ardu
     with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
         side = f"tcp:127.0.0.1:{5762 + 10 * instance}"  # ArduCopter's SERIAL1
         model = trained(data=JSBSIM_DATA)
-        summary, log, glitch = fly_through_a_glitch(ac.url, side, model, tmp_path / "glitch.mcap")
+        summary, log, glitch = fly_through_a_glitch(ac.url, side, model, tmp_path / "glitch.mcap", lockstep=True)
     assert_descended_inside_the_box_and_fence(summary, log, glitch)
     texts = [r.data["text"] for r in read_log(log, topics=["/log"])]
     assert any("fence is restored" in t for t in texts)

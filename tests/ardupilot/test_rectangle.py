@@ -49,7 +49,8 @@ def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False
         url, stop = (ac.url, None) if router is None else router(ac.url)
         try:
             mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
-            summary, log = fly(url, FlightSettings(), model, mission, tmp_path / f"{name}.mcap", force=force)
+            settings = FlightSettings(lockstep=process.get("lockstep", False))
+            summary, log = fly(url, settings, model, mission, tmp_path / f"{name}.mcap", force=force)
         finally:
             if stop is not None:
                 stop()
@@ -147,7 +148,7 @@ def test_facing_120_degrees_the_disk_speed_limit_holds_on_the_firmware(arducopte
     model = trained(data=JSBSIM_DATA)
     with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
         mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
-        settings = FlightSettings(heading_deg=120.0, speed_shape="disk")
+        settings = FlightSettings(heading_deg=120.0, speed_shape="disk", lockstep=True)
         summary, log = fly(ac.url, settings, model, mission, tmp_path / "disk.mcap")
     m = flight_metrics(log)
     print(m)

@@ -65,7 +65,7 @@ def test_facing_120_degrees_a_disk_holds_the_horizontal_speed_the_box_does_not(p
     flown = {}
     for shape in ("box", "disk"):
         with sitl_process(speedup=20.0, lockstep=True, log_path=tmp_path / f"sitl_{shape}.log") as sitl:
-            settings = FlightSettings(heading_deg=120.0, speed_shape=shape)
+            settings = FlightSettings(heading_deg=120.0, speed_shape=shape, lockstep=True)
             summary, log = fly(sitl.url, settings, model, mission, tmp_path / f"{shape}.mcap", force=True)
         flown[shape] = (summary, flight_metrics(log))
     summary, m = flown["disk"]
@@ -94,7 +94,7 @@ def test_latency_compensation_flies_a_late_link_like_a_prompt_one(pipeline, tmp_
     for comp_s in (0.2, 0.0):
         with sitl_process(["--latency", "0.08"], speedup=20.0, log_path=tmp_path / f"sitl_{comp_s}.log") as sitl:
             mission = Mission(RECTANGLE, Fence.box(*RECTANGLE_FENCE_M))
-            settings = FlightSettings(max_compensated_age_s=comp_s)
+            settings = FlightSettings(max_compensated_age_s=comp_s, lockstep=True)
             summary, log = fly(sitl.url, settings, model, mission, tmp_path / f"comp_{comp_s}.mcap")
         ages = [m.data["age_s"] for m in read_log(log, ["/state"]) if m.data.get("in_air")]
         flown[comp_s] = (summary, flight_metrics(log), sorted(ages)[len(ages) // 2])
@@ -168,7 +168,7 @@ def test_waypoint_changed_mid_leg_is_taken_in_the_next_cycle(pipeline, tmp_path)
 
     with sitl_process() as sitl:
         url = sitl.url
-        summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "change.mcap", ready)
+        summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "change.mcap", ready, lockstep=True)
     assert summary.result == "complete"
     cycles = {m.data["cycle"]: m.data for m in read_log(log, topics=["/planner/cycle"])}
     # the first plan logged in full after the change (the log keeps every PLAN_LOG_EVERY-th) ends at the
@@ -213,7 +213,7 @@ def test_mode_change_to_alt_hold_stops_commanding(pipeline, tmp_path):
         with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as sitl:
             url = sitl.url
             assert gcs.wait_heartbeat(timeout=10) is not None  # the GCS learns where the vehicle is
-            summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "pilot.mcap", ready)
+            summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "pilot.mcap", ready, lockstep=True)
     finally:
         gcs.close()
     assert summary.result == "pilot"
@@ -423,7 +423,7 @@ def test_vehicle_mission_then_do_reposition_from_a_ground_station(pipeline, tmp_
             url = sitl.url
             assert gcs.wait_heartbeat(timeout=10) is not None
             _upload(gcs, [(3.0, 0.0)], home)
-            summary, log = _fly(url, model, None, tmp_path / "gcs.mcap", ready)
+            summary, log = _fly(url, model, None, tmp_path / "gcs.mcap", ready, lockstep=True)
             acks = []
             while (m := gcs.recv_match(type="COMMAND_ACK", blocking=False)) is not None:
                 acks.append(m)
@@ -460,7 +460,7 @@ def test_mission_uploaded_to_the_companion_replaces_the_mission(pipeline, tmp_pa
         with sitl_process(["--link", f"udpout:127.0.0.1:{port}"]) as sitl:
             url = sitl.url
             assert gcs.wait_heartbeat(timeout=10) is not None
-            summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "upload.mcap", ready)
+            summary, log = _fly(url, model, [Waypoint(3.0, 0.0)], tmp_path / "upload.mcap", ready, lockstep=True)
         upload["result"].join(timeout=10)
     finally:
         gcs.close()
@@ -502,7 +502,7 @@ def test_hostile_messages_in_flight_neither_stop_nor_hijack_the_companion(pipeli
         links = ["--link", f"udpout:127.0.0.1:{port}", "--link", f"udpout:127.0.0.1:{port2}"]
         with sitl_process(links) as sitl:
             assert gcs.wait_heartbeat(timeout=10) is not None and rogue.wait_heartbeat(timeout=10) is not None
-            summary, log = _fly(sitl.url, model, [Waypoint(3.0, 0.0)], tmp_path / "hostile.mcap", ready)
+            summary, log = _fly(sitl.url, model, [Waypoint(3.0, 0.0)], tmp_path / "hostile.mcap", ready, lockstep=True)
         thread, result = attacked["result"]
         thread.join(timeout=10)
     finally:
@@ -635,9 +635,9 @@ def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(pipe
     companion_port = free_udp_port()
     with HostileLink(companion_port, frames=20_000) as link:
         hop = f"udpout:127.0.0.1:{link.vehicle_port}"
-        # free-running at twice real time: the fuzz's 20 000 frames take 5 s (wall) from arming on,
-        # the rectangle about 20 s
-        with sitl_process(["--link", "tcpin:127.0.0.1:0"], speedup=2.0, lockstep=False, link=hop) as sitl:
+        # free-running at real time: the fuzz's 20 000 frames take 5 s from arming on, the rectangle
+        # about 25 s (at twice real time a loaded 2-core machine let the companion run late and hold)
+        with sitl_process(["--link", "tcpin:127.0.0.1:0"], speedup=1.0, lockstep=False, link=hop) as sitl:
             trusted = client_url(sitl.served[1])  # the direct TCP link: the trusted one
             setup = [sys.executable, "-m", "autopilot.cli", "signing", "setup", "--connect", trusted]
             done = subprocess.run(
@@ -679,7 +679,8 @@ def test_an_exception_in_the_companions_own_watcher_ends_the_flight_and_lands(pi
 
     monkeypatch.setattr(StateEstimator, "update_attitude", buggy)
     with sitl_process() as sitl:
-        summary, log = _fly(sitl.url, load_model(r["model"]), [Waypoint(3.0, 0.0)], tmp_path / "bug.mcap")
+        model = load_model(r["model"])
+        summary, log = _fly(sitl.url, model, [Waypoint(3.0, 0.0)], tmp_path / "bug.mcap", lockstep=True)
     assert summary.result == FlightResult.FAULT and summary.counters["watcher_errors"] >= 1
     events = [m.data for m in read_log(log, topics=["/mission"])]
     names = [e["event"] for e in events]
@@ -701,6 +702,6 @@ def test_a_gps_glitch_mid_mission_descends_and_lands_inside_the_box_and_fence(pi
     side = free_udp_port()
     with sitl_process(["--link", f"udpout:127.0.0.1:{side}"]) as sitl:
         summary, log, glitch = fly_through_a_glitch(
-            sitl.url, f"udpin:127.0.0.1:{side}", load_model(r["model"]), tmp_path / "glitch.mcap"
+            sitl.url, f"udpin:127.0.0.1:{side}", load_model(r["model"]), tmp_path / "glitch.mcap", lockstep=True
         )
     assert_descended_inside_the_box_and_fence(summary, log, glitch)

@@ -40,7 +40,12 @@ def test_monitor_holds_a_vehicle_flown_on_a_wrong_model(flipped_model, tmp_path)
     fence = Fence.box(-3, 3, -4, 4)
     with sitl_process() as sitl:
         summary, log = fly(
-            sitl.url, FlightSettings(), flipped_model, Mission(RECTANGLE, fence), tmp_path / "wrong.mcap", force=True
+            sitl.url,
+            FlightSettings(lockstep=True),
+            flipped_model,
+            Mission(RECTANGLE, fence),
+            tmp_path / "wrong.mcap",
+            force=True,
         )
     m = flight_metrics(log)
     print(m)

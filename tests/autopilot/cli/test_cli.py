@@ -84,6 +84,19 @@ def test_sim_options_parse_into_settings_and_bad_ones_are_refused():
     assert main(["sim", "--link", "ftp:1.2.3.4:5"]) == 2
 
 
+def test_fly_lockstep_plans_without_the_wall_clock_budget_and_is_off_by_default():
+    import argparse
+
+    from autopilot.cli import flight
+
+    parser = argparse.ArgumentParser()
+    flight.add_parser(parser.add_subparsers(dest="command"))
+    plain = flight.settings_from_args(parser.parse_args(["fly", "--model", "m.npz"]))
+    lockstep = flight.settings_from_args(parser.parse_args(["fly", "--model", "m.npz", "--lockstep"]))
+    assert not plain.lockstep and lockstep.lockstep
+    assert not flight.settings_from_args(parser.parse_args(["collect"])).lockstep
+
+
 def test_negative_comma_values_are_values_not_options():
     from autopilot.argv import join_negative_values
     from autopilot.cli import COMMA_OPTIONS
