@@ -216,6 +216,8 @@ class FitcPredictor:
         kern = self.kernel
         object.__setattr__(self, "_kern", kern)
         object.__setattr__(self, "_inducing_prepared", kern.prepare(self.inducing_std))
+        # the variance's two projections side by side: one product per call for both (5)
+        object.__setattr__(self, "_variance_proj", np.hstack([self.Lu_inv.T, self.LB_inv_Lu_inv.T]))
 
     def _mean_kernel(self, Z: NDArray) -> NDArray:
         """k(Z, X_u) [N, m] for standardized inputs Z [N, d]."""
@@ -272,11 +274,11 @@ class FitcPredictor:
         Latent: diag(K_**) - Q_** + K_*u Sigma K_u*; plus sigma_n^2 for a noisy observation.
         """
         Z = (self._check(X) - self.x_mean) / self.x_std
-        kern = self.kernel
-        Ks = kern(Z, self.inducing_std)  # [N, m]
-        P = Ks @ self.Lu_inv.T  # Q_** = |L_u^-1 k|^2
-        S = Ks @ self.LB_inv_Lu_inv.T  # K_*u Sigma K_u* = |L_B^-1 L_u^-1 k|^2
-        var = np.maximum(kern.sigma_f2 - np.einsum("ij,ij->i", P, P) + np.einsum("ij,ij->i", S, S), 0.0)
+        m = self.Lu_inv.shape[0]
+        PS = self._mean_kernel(Z) @ self._variance_proj  # [N, 2m]: L_u^-1 k, then L_B^-1 L_u^-1 k
+        sq = PS * PS
+        # Q_** = |L_u^-1 k|^2, K_*u Sigma K_u* = |L_B^-1 L_u^-1 k|^2
+        var = np.maximum(self._kern.sigma_f2 - sq[:, :m].sum(1) + sq[:, m:].sum(1), 0.0)
         if include_noise:
             var = var + np.exp(2.0 * self.theta[-1])
         return var * self.y_std**2
