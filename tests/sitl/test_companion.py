@@ -89,7 +89,9 @@ def test_latency_compensation_flies_a_late_link_like_a_prompt_one(pipeline, tmp_
 
     r, _ = pipeline
     model = load_model(r["model"])
-    assert 0.0 <= model.check["training"]["state_age_s"] <= 0.011  # the collection's, recorded by training
+    # the collection's, recorded by training: within a period (lockstep; 0 or 10 ms on a quiet machine,
+    # 20 ms once in a loaded clean-clone run), well short of the 80 ms flown here
+    assert 0.0 <= model.check["training"]["state_age_s"] < 0.04
     flown = {}
     for comp_s in (0.2, 0.0):
         with sitl_process(["--latency", "0.08"], speedup=20.0, log_path=tmp_path / f"sitl_{comp_s}.log") as sitl:
