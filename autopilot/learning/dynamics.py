@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -204,12 +205,9 @@ class DynamicsModel:
         joint_inputs(self.layout, x0[None, :], A[:1])  # shape and NaN checks
         if not np.all(np.isfinite(A)):
             raise ValueError("actions contain NaN or inf")
-        rows, mean, inv_scale, U, w, lin_w, lin_b, y_mean, y_std = self._rollout_terms()
-        dt, idx = self.layout.dt_s, self.layout.index
-        kin_i = np.array([idx(s) for s, _ in self.layout.kinematics], dtype=int)
-        kin_j = np.array([idx(r) for _, r in self.layout.kinematics], dtype=int)
-        delay_i = np.array([idx(s) for s, _ in self.layout.delays], dtype=int)
-        delay_j = np.array([idx(r) for _, r in self.layout.delays], dtype=int)
+        rows, mean, inv_scale, U, w, lin_w, lin_b, y_mean, y_std = self._rollout_terms
+        kin_i, kin_j, delay_i, delay_j = self._rollout_indices
+        dt = self.layout.dt_s
         X = np.empty((len(A) + 1, self.layout.p))
         X[0] = x0
         for t in range(len(A)):
@@ -224,11 +222,16 @@ class DynamicsModel:
             X[t + 1] = nxt if disturbance is None else nxt + disturbance
         return X
 
+    @cached_property
+    def _rollout_indices(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """(kinematics' targets, their sources, delays' targets, their sources) as state indices."""
+        idx = self.layout.index
+        kin, delays = self.layout.kinematics, self.layout.delays
+        return tuple(np.array([idx(pair[k]) for pair in pairs], dtype=int) for pairs in (kin, delays) for k in (0, 1))
+
+    @cached_property
     def _rollout_terms(self) -> tuple:
         """Every GP's mean as arrays over the whole [x, a] (see `rollout`), built once per model."""
-        terms = self.__dict__.get("_rollout_cache")
-        if terms is not None:
-            return terms
         G, nz = len(self.gps), self.layout.p + self.layout.q
         m = max(len(gp.mean_weights) for gp in self.gps)
         mean, inv_scale = np.zeros((G, nz)), np.zeros((G, nz))
@@ -244,9 +247,7 @@ class DynamicsModel:
         rows = np.array([self.layout.index(r.state) for r in self.layout.learned], dtype=int)
         y_mean = np.array([gp.y_mean for gp in self.gps], dtype=float)
         y_std = np.array([gp.y_std for gp in self.gps], dtype=float)
-        terms = (rows, mean, inv_scale, U, w, lin_w, lin_b, y_mean, y_std)
-        object.__setattr__(self, "_rollout_cache", terms)
-        return terms
+        return rows, mean, inv_scale, U, w, lin_w, lin_b, y_mean, y_std
 
     def jacobian_pattern(self) -> NDArray:
         """Structural nonzeros [p, p + q] of [F_x, F_a]: identity, each GP's inputs, kinematics, delays."""
