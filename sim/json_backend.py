@@ -18,6 +18,13 @@ The pace:
   companion has sent attitude targets, physics time runs in frames of the control period, each
   released by the next SET_ATTITUDE_TARGET (or after `timeout_s` of wall time): the firmware and
   the physics wait for the companion, as our SITL does (`sim.clock`).
+- deterministic lockstep: a companion that answers frame markers (`autopilot.link.lockstep`, `fly
+  --lockstep`) steps the whole session, from the firmware's first frame on. Physics runs one frame
+  of the control period, the router sends the companion everything the firmware said up to there
+  and a marker, and the next frame runs only when the companion has answered it (or after
+  FRAME_TIMEOUT_S of wall time, counted). Boot, arming, takeoff, mission and landing then happen at
+  the same physics times whatever the machine's load: the same seed flies the same flight. A
+  companion that does not answer the first marker within FIRST_ANSWER_S gets the rules above.
 
     python -m sim.json_backend --instance 3 --wind-north 2 --lockstep --serve tcpin:127.0.0.1:5800
 """
@@ -38,6 +45,7 @@ import numpy as np
 
 from autopilot.link import mavlink
 from autopilot.link.codec import MavCodec
+from autopilot.link.lockstep import MARKER_COMPONENT, is_answer, marker
 from autopilot.link.modes import GUIDED_MODES
 from autopilot.vocabulary import QUAD_DT_S
 from sim.clock import released_end_s
@@ -52,6 +60,8 @@ RECV_TIMEOUT_S = 0.5
 # least ("PreArm: Gyro 0 rate 400Hz < loop ratex1.8"), and each frame is one gyro sample
 PHYSICS_RATE_HZ = 800.0
 STAMP_TOL_S = 0.005  # a stamp mapped to physics time may be this far ahead (ms rounding, the offset's error)
+FIRST_ANSWER_S = 1.0  # wall time a new session's first frame waits for the companion's answer to its marker
+FRAME_TIMEOUT_S = 2.0  # wall time a deterministic frame waits for its answer before it runs anyway (counted)
 
 
 def physics_port(instance: int) -> int:
@@ -91,6 +101,39 @@ class Gate:
     limit_s: float | None = None
     targets: int = 0
     cond: threading.Condition = field(default_factory=threading.Condition)
+    # deterministic frames (a companion that answers markers)
+    frames: bool = False  # this session's companion answers the markers: every frame waits for its answer
+    first: bool = False  # a session has begun: its first frame waits FIRST_ANSWER_S for an answer
+    held_s: float | None = None  # physics holds here until the marker of this time is answered
+    on_hold: object = None  # callable(): wakes the router to send the marker
+    answered: int = 0  # frames answered this session
+    unanswered: int = 0  # frames run after FRAME_TIMEOUT_S without an answer (the flight is no longer deterministic)
+
+    def begin_session(self) -> None:
+        """A companion connected: the first frame holds for its answer."""
+        with self.cond:
+            self.frames, self.first, self.held_s, self.limit_s = False, self.enabled, None, None
+            self.answered = self.unanswered = 0
+            self.cond.notify_all()
+
+    def end_session(self) -> None:
+        with self.cond:
+            self.frames = self.first = False
+            self.held_s, self.limit_s = None, None
+            self.cond.notify_all()
+
+    def holds(self) -> bool:
+        return self.engaged or self.frames or self.first
+
+    def answer(self, physics_s: float) -> None:
+        """The companion answered the marker of `physics_s`: the next frame runs."""
+        with self.cond:
+            if self.held_s is None or abs(physics_s - self.held_s) > 1e-9:
+                return  # not the marker physics holds at
+            self.frames, self.first = True, False
+            self.limit_s, self.held_s = self.held_s + self.frame_s, None
+            self.answered += 1
+            self.cond.notify_all()
 
     def vehicle_state(self, armed: bool, guided: bool) -> None:
         with self.cond:
@@ -108,6 +151,8 @@ class Gate:
         attitude targets releases its frame like them). It releases time as in our SITL
         (`sim.clock.released_end_s`): a resend cannot run physics ahead of what the companion saw."""
         with self.cond:
+            if self.frames:
+                return  # deterministic frames: the answers to the markers release time
             if attitude:
                 self.targets += 1
             elif self.targets == 0:
@@ -120,6 +165,9 @@ class Gate:
     def wait(self, physics_s: float) -> None:
         """Block while lockstep holds physics time at `physics_s` (at most `timeout_s` of wall time)."""
         with self.cond:
+            if self.frames or self.first:
+                self._wait_for_answer(physics_s)
+                return
             if not self.engaged:
                 return
             if self.limit_s is None:
@@ -131,6 +179,24 @@ class Gate:
                     self.limit_s = physics_s + self.frame_s  # the companion is silent: run a frame anyway
                     return
                 self.cond.wait(left)
+
+    def _wait_for_answer(self, physics_s: float) -> None:
+        """Deterministic frames: at a frame's end, hold until the companion answers its marker."""
+        if self.limit_s is not None and physics_s < self.limit_s - 1e-9:
+            return  # within the frame released
+        self.held_s = physics_s
+        if self.on_hold is not None:
+            self.on_hold()
+        deadline = time.monotonic() + (FRAME_TIMEOUT_S if self.frames else FIRST_ANSWER_S)
+        while self.held_s is not None and (self.frames or self.first):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                if self.frames:
+                    self.unanswered += 1
+                    self.limit_s = physics_s + self.frame_s  # the companion is silent: run a frame anyway
+                self.first, self.held_s = False, None  # no answer to the first marker: the target rules
+                return
+            self.cond.wait(left)
 
 
 class JsonPhysics:
@@ -168,7 +234,7 @@ class JsonPhysics:
             if self.last_count is not None and count < self.last_count:
                 wall0, sim0 = time.monotonic(), self.fdm.time_s  # the firmware restarted: keep our time
             self.last_count = count
-            if self.gate.engaged:
+            if self.gate.holds():
                 self.gate.wait(self.fdm.time_s)
                 wall0, sim0 = time.monotonic(), self.fdm.time_s
             elif self.speedup > 0:
@@ -213,8 +279,9 @@ class FirmwareClock:
 
 class LockstepRouter:
     """The companion's link to the firmware through this process: bytes both ways unchanged, read
-    on the way for the gate (SET_ATTITUDE_TARGET and its stamp from the companion, HEARTBEAT and the
-    firmware's clock from the vehicle)."""
+    on the way for the gate (SET_ATTITUDE_TARGET and its stamp, the answers to the frame markers
+    from the companion; HEARTBEAT and the firmware's clock from the vehicle), and the frame markers
+    added (deterministic lockstep: after everything the firmware said up to the frame's end)."""
 
     def __init__(self, listen_port: int, firmware_port: int, gate: Gate, physics: JsonPhysics) -> None:
         self.gate, self.physics, self.firmware_port = gate, physics, firmware_port
@@ -224,6 +291,10 @@ class LockstepRouter:
         self.server.listen(1)
         self.port = self.server.getsockname()[1]
         self.stop = threading.Event()
+        self._wake_r, self._wake_w = socket.socketpair()  # the physics thread's "held": send the marker
+        self._wake_r.setblocking(False)
+        gate.on_hold = lambda: self._wake_w.send(b"h")
+        self._markers = MavCodec(source=(1, MARKER_COMPONENT))
 
     def run(self) -> None:
         while not self.stop.is_set():
@@ -234,15 +305,66 @@ class LockstepRouter:
             firmware = socket.create_connection(("127.0.0.1", self.firmware_port))
             for s in (client, firmware):
                 s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._pump(client, firmware)
-            client.close()
-            firmware.close()
+            self.gate.begin_session()
+            try:
+                self._pump(client, firmware)
+            finally:
+                self.gate.end_session()
+                print(
+                    f"json_backend: session ended: {self.gate.answered} frames answered, "
+                    f"{self.gate.unanswered} run without an answer, {self.physics.duplicates} servo packets resent",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                client.close()
+                firmware.close()
 
     def _pump(self, client: socket.socket, firmware: socket.socket) -> None:
         up, down = MavCodec(), MavCodec()  # read only, without a key: a signed frame is read unchecked
         clock = FirmwareClock()
+        marked_s: float | None = None  # the latest marker's physics time
+
+        held_back: list[bytes] = []  # deterministic frames: what the firmware says waits for the frame's end
+
+        def downlink(data: bytes) -> None:
+            if self.gate.frames or self.gate.first:
+                held_back.append(data)  # the companion must not act while physics runs
+            else:
+                client.sendall(b"".join(held_back) + data)
+                held_back.clear()
+            for msg in down.decode(data):
+                if msg.get_srcComponent() != 1:
+                    continue
+                if msg.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED"):
+                    clock.heard(msg.time_boot_ms, self.physics.fdm.time_s)
+                if msg.get_type() == "HEARTBEAT":
+                    armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                    self.gate.vehicle_state(armed, msg.custom_mode in GUIDED_MODES)
+
         while not self.stop.is_set():
-            readable, _, _ = select.select([client, firmware], [], [], 0.2)
+            readable, _, _ = select.select([client, firmware, self._wake_r], [], [], 0.2)
+            if self._wake_r in readable:
+                while True:
+                    try:
+                        self._wake_r.recv(4096)
+                    except BlockingIOError:
+                        break
+                held_s = self.gate.held_s
+                if held_s is not None and held_s != marked_s:
+                    # the firmware is waiting for its next physics frame: all it said up to here is in
+                    # its socket; pass it on, then the marker
+                    firmware.setblocking(False)
+                    try:
+                        while data := firmware.recv(65536):
+                            downlink(data)
+                    except BlockingIOError:
+                        pass
+                    finally:
+                        firmware.setblocking(True)
+                    client.sendall(b"".join(held_back) + self._markers.encode(marker(self._markers, held_s)))
+                    held_back.clear()
+                    marked_s = held_s
+                continue  # the sockets again (what the firmware said is passed on already)
             for sock in readable:
                 data = sock.recv(65536)
                 if not data:
@@ -254,16 +376,10 @@ class LockstepRouter:
                         if kind in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
                             answers_s = clock.physics_s(msg.time_boot_ms)  # the state it answers
                             self.gate.target(self.physics.fdm.time_s, kind == "SET_ATTITUDE_TARGET", answers_s)
+                        elif marked_s is not None and is_answer(msg, marked_s):
+                            self.gate.answer(marked_s)
                 else:
-                    client.sendall(data)
-                    for msg in down.decode(data):
-                        if msg.get_srcComponent() != 1:
-                            continue
-                        if msg.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED"):
-                            clock.heard(msg.time_boot_ms, self.physics.fdm.time_s)
-                        if msg.get_type() == "HEARTBEAT":
-                            armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-                            self.gate.vehicle_state(armed, msg.custom_mode in GUIDED_MODES)
+                    downlink(data)
 
 
 def main(argv: list[str] | None = None) -> int:

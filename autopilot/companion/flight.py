@@ -9,7 +9,6 @@ the flight without landing (the pilot has the vehicle).
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import math
 import time
@@ -29,6 +28,7 @@ from autopilot.companion.session import run_flight
 from autopilot.companion.settings import FlightSettings, FlightSummary
 from autopilot.control.presets import speed_limit_of
 from autopilot.learning.dynamics import DynamicsModel
+from autopilot.link import lockstep
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +59,7 @@ def collect(
     session = dict(make_controller=pilot)
     if settings.field_m > 0:
         session.update(backstop=AutopilotBackstop(fence=True), field_fence=field_fence(settings.field_m))
-    return asyncio.run(run_flight(connect, settings, log_path, rerun, key, **session))
+    return lockstep.run(run_flight(connect, settings, log_path, rerun, key, **session), settings.lockstep)
 
 
 FIELD_FENCE_MARGIN_M = 3.0  # beyond the field's corners: the runs brake into their end points (tests: < 2 m)
@@ -108,7 +108,7 @@ def fly(
     session = dict(make_controller=controller, make_monitor=partial(mpc_monitor, model), mission=mission)
     backstop = AutopilotBackstop(fence=vehicle_fence, hold_speed_mps=HOLD_SPEED_MPS)
     session.update(backstop=backstop, episodes=episodes, training_logs=training_logs)
-    return asyncio.run(run_flight(connect, settings, log_path, rerun, key, **session))
+    return lockstep.run(run_flight(connect, settings, log_path, rerun, key, **session), settings.lockstep)
 
 
 def excitation_pilot(duration_s, settings: FlightSettings, seed: int, progress, heading_rad: float, mission):

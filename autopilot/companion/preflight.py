@@ -6,22 +6,23 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import time
 
 from autopilot.companion.estimate import StateEstimator
 from autopilot.companion.settings import FlightSettings
+from autopilot.link.lockstep import loop_time_s
 from autopilot.vehicle import CommandRefused, TelemetryTooSlow, Vehicle, VehicleError
 
 log = logging.getLogger(__name__)
 
 
 async def wait_until(condition, timeout_s: float, what: str, stop: asyncio.Event | None = None) -> None:
-    """Wait (wall time) until `condition()` holds; VehicleError on timeout or when `stop` is set."""
-    deadline = time.monotonic() + timeout_s
+    """Wait until `condition()` holds (the loop's clock: vehicle time in a lockstep loop); VehicleError
+    on timeout or when `stop` is set."""
+    deadline = loop_time_s() + timeout_s
     while not condition():
         if stop is not None and stop.is_set():
             raise VehicleError(f"stopped while {what}")
-        if time.monotonic() > deadline:
+        if loop_time_s() > deadline:
             raise VehicleError(f"timed out after {timeout_s:.0f} s {what}")
         await asyncio.sleep(0.05)
 
@@ -70,13 +71,13 @@ async def check_telemetry_rates(vehicle: Vehicle, settings: FlightSettings, atte
 
 
 async def set_mode_with_retries(vehicle: Vehicle, mode: str, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
+    deadline = loop_time_s() + timeout_s
     while True:
         try:
             await vehicle.set_mode(mode)
             return
         except CommandRefused:
-            if time.monotonic() > deadline:
+            if loop_time_s() > deadline:
                 raise
             await asyncio.sleep(1.0)
 
@@ -84,7 +85,7 @@ async def set_mode_with_retries(vehicle: Vehicle, mode: str, timeout_s: float) -
 async def arm_with_retries(vehicle: Vehicle, timeout_s: float, stop: asyncio.Event) -> None:
     """Arm; while the vehicle refuses (e.g. 'PreArm: Need Position Estimate'), retry with backoff.
     Home is locked at arming (the mission is relative to it)."""
-    deadline, delay = time.monotonic() + timeout_s, 0.5
+    deadline, delay = loop_time_s() + timeout_s, 0.5
     while True:
         try:
             await vehicle.arm()
@@ -93,7 +94,7 @@ async def arm_with_retries(vehicle: Vehicle, timeout_s: float, stop: asyncio.Eve
             return
         except CommandRefused as e:
             said = vehicle.status.last_statustext
-            if time.monotonic() + delay > deadline:
+            if loop_time_s() + delay > deadline:
                 raise VehicleError(f"arming refused for {timeout_s:.0f} s: {e}; the vehicle said: {said!r}") from None
             log.info("arming refused (%s); retrying in %.1f s", said or e, delay)
             if stop.is_set():

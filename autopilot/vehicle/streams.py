@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import time
 from collections import deque
 from typing import TYPE_CHECKING
 
+from autopilot.link.lockstep import loop_time_s
 from autopilot.vehicle.errors import TelemetryTooSlow, VehicleError
 
 if TYPE_CHECKING:
@@ -111,15 +111,15 @@ class StreamKeeper:
 
     async def measure(self, need_hz: float, window_s: float = 1.0, timeout_s: float = 10.0) -> dict[str, float]:
         """Every kept stream's rate over a fresh `window_s` of vehicle time; TelemetryTooSlow when one
-        is below 0.9 `need_hz`, VehicleError when they do not arrive within `timeout_s` (wall)."""
+        is below 0.9 `need_hz`, VehicleError when they do not arrive within `timeout_s` (the loop's clock)."""
         start = {name: len(s) and s[-1] for name, s in self._stamps.items()}
-        deadline = time.monotonic() + timeout_s
+        deadline = loop_time_s() + timeout_s
 
         def window(name: str) -> list[float]:
             return [t for t in self._stamps[name] if t > start[name]]
 
         while not all(len(w) > 1 and w[-1] - w[0] >= window_s for w in map(window, self._stamps)):
-            if time.monotonic() > deadline:
+            if loop_time_s() > deadline:
                 raise VehicleError(f"timed out after {timeout_s:.0f} s measuring the telemetry rates ({self.rates_hz})")
             await asyncio.sleep(0.05)
         rates = {name: (len(w) - 1) / (w[-1] - w[0]) for name, w in ((n, window(n)) for n in self._stamps)}

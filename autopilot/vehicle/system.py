@@ -32,6 +32,8 @@ import time
 
 from autopilot.link import Link, mavlink, open_link
 from autopilot.link.codec import SIGNING_EPOCH_S
+from autopilot.link.lockstep import loop_time_s as _now_s
+from autopilot.link.lockstep import take_marker
 from autopilot.link.modes import COPTER_MODES
 from autopilot.vehicle.errors import CommandRefused, CommandTimeout, VehicleError
 from autopilot.vehicle.offboard import Offboard
@@ -65,7 +67,7 @@ class Vehicle:
         self.clock_rejected = 0  # timestamps that would have jumped the clock, unconfirmed
         self._clock_jump: tuple[float, float] | None = None  # an unconfirmed jump's (first, latest) stamps
         self.ignored = 0  # messages from other systems
-        self.last_message_wall_s = time.monotonic()  # any message from the autopilot
+        self.last_message_s = _now_s()  # loop time of any message from the autopilot
         self.taps: list = []  # callables(direction "in" | "out", msg): the raw wire, e.g. the flight recorder
         self.tap_errors = 0  # exceptions raised by taps (caught; see _tap)
         self._acks: dict[int, asyncio.Future] = {}
@@ -84,22 +86,25 @@ class Vehicle:
         """Open the link, wait for an autopilot's heartbeat (component 1), start the companion heartbeat.
         `gcs_sysids`: the ground stations whose requests to the companion are heard."""
         link = await open_link(url, source=source, key=key)
-        deadline = time.monotonic() + timeout_s
+        deadline, beat_s = _now_s() + timeout_s, -math.inf
         while True:
-            left = deadline - time.monotonic()
+            left = deadline - _now_s()
             if left <= 0:
                 await link.close()
                 raise VehicleError(f"no autopilot heartbeat on {url} within {timeout_s} s")
-            # speak first (a udpin autopilot learns its peers from what they send), once a second
-            link.send(
-                link.codec.mav.heartbeat_encode(
-                    M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
+            if _now_s() - beat_s >= 1.0:  # speak first (a udpin autopilot learns its peers from it), once a second
+                beat_s = _now_s()
+                link.send(
+                    link.codec.mav.heartbeat_encode(
+                        M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
+                    )
                 )
-            )
             try:
-                msg = await link.recv(timeout=min(left, 1.0))
+                msg = await link.recv(timeout=min(left, 1.0 - (_now_s() - beat_s)))
             except TimeoutError:
                 continue
+            if take_marker(link, msg):
+                continue  # a lockstep simulator's frame: answered once this time's work is done
             if (
                 msg.get_type() == "HEARTBEAT"
                 and msg.get_srcComponent() == 1
@@ -140,11 +145,14 @@ class Vehicle:
 
     @property
     def message_age_s(self) -> float:
-        """Wall seconds since any message from the autopilot (the link-loss signal)."""
-        return time.monotonic() - self.last_message_wall_s
+        """Seconds since any message from the autopilot (the link-loss signal; the loop's clock: the
+        wall clock, or vehicle time in a lockstep loop)."""
+        return _now_s() - self.last_message_s
 
     def _dispatch(self, msg) -> None:
         self._tap("in", msg)
+        if take_marker(self.link, msg):
+            return  # a lockstep simulator's frame: answered once this time's work is done
         if msg.get_srcSystem() != self.target_system:
             if self.requests.addressed_to_us(msg):
                 self.requests.handle(msg)  # a ground station's request to the companion
@@ -152,7 +160,7 @@ class Vehicle:
                 self.ignored += 1
             return
         kind = msg.get_type()
-        self.last_message_wall_s = time.monotonic()
+        self.last_message_s = _now_s()
         if kind == "COMMAND_ACK":
             fut = self._acks.get(msg.command)
             if fut is not None and not fut.done():
@@ -223,13 +231,13 @@ class Vehicle:
     async def judged(self, done, settle_s: float, command: int, *params: float, refused_settle_s: float = 0.2) -> None:
         """A command whose effect the vehicle's state shows (`done()`): when its answers were lost
         (or it was refused: an earlier copy may have been executed), the state decides: if `done()`
-        within `settle_s` (wall; `refused_settle_s` after a refusal), it was done, else the error stands."""
+        within `settle_s` (`refused_settle_s` after a refusal), it was done, else the error stands."""
         try:
             await self.command(command, *params)
         except (CommandTimeout, CommandRefused) as e:
-            deadline = time.monotonic() + (settle_s if isinstance(e, CommandTimeout) else refused_settle_s)
+            deadline = _now_s() + (settle_s if isinstance(e, CommandTimeout) else refused_settle_s)
             while not done():
-                if time.monotonic() > deadline:
+                if _now_s() > deadline:
                     raise
                 await asyncio.sleep(0.02)
             log.info("%s; the vehicle's state shows it done (an answer lost on the link)", e)
