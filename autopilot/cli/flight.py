@@ -69,6 +69,17 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _lockstep_option(parser, what: str) -> None:
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the vehicle is a simulator in lockstep that waits for the companion (autopilot sim --lockstep, or "
+        f"ArduCopter SITL over our physics in lockstep): {what}Over a simulator that sends frame markers (the "
+        "firmware over our physics) the companion steps it frame by frame from its first one, and every wait "
+        "of the companion runs in vehicle time. Never for a real vehicle, which does not wait (default off)",
+    )
+
+
 def add_parser(sub) -> list[str]:
     c = sub.add_parser(
         "collect",
@@ -83,6 +94,7 @@ def add_parser(sub) -> list[str]:
         "--duration", type=float, default=480.0, help="seconds of vehicle time (default 480: ~12 000 samples)"
     )
     c.add_argument("--seed", type=int, default=0, help="seed of the random attitude targets (default 0)")
+    _lockstep_option(c, "")
     c.add_argument(
         "--field",
         type=float,
@@ -128,13 +140,10 @@ def add_parser(sub) -> list[str]:
         "already sent, by how old it is when its target reaches the autopilot (measured with TIMESYNC) beyond "
         "the age the model's data had, by at most this many seconds; 0 switches it off (default 0.2)",
     )
-    f.add_argument(
-        "--lockstep",
-        action="store_true",
-        help="the vehicle is a simulator in lockstep that waits for each attitude target (autopilot sim --lockstep, "
-        "or ArduCopter SITL over our physics in lockstep): each cycle plans to its end, without the wall-clock "
-        "budget, so a slow or busy computer changes nothing in the flight. Never for a real vehicle, which does "
-        "not wait (default off)",
+    _lockstep_option(
+        f,
+        "each cycle plans to its end, without the wall-clock budget, so a slow or busy computer changes "
+        "nothing in the flight. ",
     )
     f.add_argument(
         "--plan", type=Path, default=None, help="a QGroundControl .plan file (waypoints and fence; default none)"
@@ -224,7 +233,7 @@ def settings_from_args(args):
         speed_limit_mps=args.speed_limit,
         speed_shape=getattr(args, "speed_shape", "box"),  # `fly` has it (default disk); `collect` flies the box
         max_compensated_age_s=getattr(args, "max_compensated_age", 0.2),
-        lockstep=getattr(args, "lockstep", False),  # `fly` has it
+        lockstep=getattr(args, "lockstep", False),
         excitation_field_m=getattr(args, "field", None),  # `collect` has it
     )
 

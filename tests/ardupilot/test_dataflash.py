@@ -136,7 +136,7 @@ def test_a_companion_flight_on_the_firmware_logs_its_targets_and_the_shaping_inv
     path = tmp_path / "guided.BIN"
     process = dict(physics="jsbsim", lockstep=True, speedup=20.0, params={"LOG_BITMASK": FAST_LOG_BITMASK})
     with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **process) as ac:
-        summary, log = collect(ac.url, FlightSettings(), 20.0, tmp_path / "collect.mcap", seed=4)
+        summary, log = collect(ac.url, FlightSettings(lockstep=True), 20.0, tmp_path / "collect.mcap", seed=4)
         shutil.copy(sorted((ac.workdir / "logs").glob("*.BIN"))[-1], path)
     assert summary.result == "complete"
     parts = summarize_bin(path)["episodes"]

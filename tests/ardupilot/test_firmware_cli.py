@@ -22,7 +22,7 @@ def test_autopilot_sim_with_the_firmware_serves_a_lockstep_vehicle_collect_flies
     try:
         url = json.loads(proc.stdout.readline())["serving"][0]
         log = tmp_path / "collect.mcap"
-        cmd = [sys.executable, "-m", "autopilot.cli", "collect", "--connect", url, "--duration", "30"]
+        cmd = [sys.executable, "-m", "autopilot.cli", "collect", "--connect", url, "--duration", "30", "--lockstep"]
         out = subprocess.run(cmd + ["--log", str(log)], cwd=ROOT, capture_output=True, text=True, timeout=240)
         assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     finally:

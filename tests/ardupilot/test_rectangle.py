@@ -86,7 +86,7 @@ def test_collect_train_fly_on_our_physics_in_lockstep(arducopter_binary, instanc
     model), fly the rectangle with that model: every waypoint, true speed within the box, never
     outside the fence, no fallback."""
     with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
-        summary, log = collect(ac.url, FlightSettings(), 90.0, tmp_path / "collect.mcap", seed=3)
+        summary, log = collect(ac.url, FlightSettings(lockstep=True), 90.0, tmp_path / "collect.mcap", seed=3)
     assert summary.result == "complete"
     model = train_from_logs([log], tmp_path / "model.npz", restarts=3)
     assert model.check["passed"], model.check["reasons"]
