@@ -74,20 +74,18 @@ def motor_commands(pwm) -> np.ndarray:
     return np.clip((np.asarray(pwm[:4], dtype=float) - PWM_MIN) / (PWM_MAX - PWM_MIN), 0.0, 1.0)
 
 
+_SENSOR_LINE = (
+    '{"timestamp":%.6f,"imu":{"gyro":[%.7f,%.7f,%.7f],"accel_body":[%.7f,%.7f,%.7f]},'
+    '"position":[%.7f,%.7f,%.7f],"attitude":[%.7f,%.7f,%.7f],"velocity":[%.7f,%.7f,%.7f]}\n'
+)  # no space before a "[": ArduPilot's sscanf wants none
+
+
 def sensor_line(truth) -> bytes:
-    """The JSON line ArduPilot's JSON backend parses, from the physics' truth."""
-
-    def vec(v) -> list[float]:
-        return [round(float(x), 7) for x in v]
-
-    msg = {
-        "timestamp": round(truth.time_s, 6),
-        "imu": {"gyro": vec(truth.body_rates_radps), "accel_body": vec(truth.specific_force_body_mps2)},
-        "position": vec(truth.position_ned_m),
-        "attitude": vec(truth.euler_rad),
-        "velocity": vec(truth.velocity_ned_mps),
-    }
-    return (json.dumps(msg, separators=(",", ":")) + "\n").encode()  # no space before a "[": its sscanf wants none
+    """The JSON line ArduPilot's JSON backend parses, from the physics' truth (a format string: 800 of
+    them a second, json.dumps was a third of this process's time)."""
+    vectors = (truth.body_rates_radps, truth.specific_force_body_mps2, truth.position_ned_m, truth.euler_rad)
+    values = np.concatenate((*vectors, truth.velocity_ned_mps)).tolist()
+    return (_SENSOR_LINE % (float(truth.time_s), *values)).encode()
 
 
 @dataclass
@@ -332,6 +330,8 @@ class LockstepRouter:
             else:
                 client.sendall(b"".join(held_back) + data)
                 held_back.clear()
+            if self.gate.frames:
+                return  # the markers pace this session: the vehicle's HEARTBEAT and clock are not needed
             for msg in down.decode(data):
                 if msg.get_srcComponent() != 1:
                     continue
