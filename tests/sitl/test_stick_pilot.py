@@ -20,9 +20,9 @@ pytestmark = [pytest.mark.slow, pytest.mark.sitl]
 @pytest.fixture(scope="module")
 def sitl_stick_log(tmp_path_factory):
     out = tmp_path_factory.mktemp("sticks") / "sitl_sticks.BIN"
-    # free-running (sticks do not release lockstep frames) at 5x: at 10x a loaded machine's few ms of
-    # wall-clock delay on the link put the stick in force a 40 ms sample late in the log
-    with sitl_process(["--dataflash", str(out)], speedup=5.0, lockstep=False) as sitl:
+    # free-running (sticks do not release lockstep frames) at 3x: at 10x, and once at 5x in a full suite, a
+    # loaded machine's few ms of wall-clock delay on the link put the stick in force a 40 ms sample late in the log
+    with sitl_process(["--dataflash", str(out)], speedup=3.0, lockstep=False) as sitl:
         flight = asyncio.run(fly_sticks(sitl.url, 60.0, seed=3))
     assert flight.landed and flight.duration_s >= 59.0
     return flight, out
