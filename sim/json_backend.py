@@ -71,7 +71,8 @@ def physics_port(instance: int) -> int:
 
 def motor_commands(pwm) -> np.ndarray:
     """ArduCopter's first four outputs (PWM, us) as motor commands in [0, 1]."""
-    return np.clip((np.asarray(pwm[:4], dtype=float) - PWM_MIN) / (PWM_MAX - PWM_MIN), 0.0, 1.0)
+    span = PWM_MAX - PWM_MIN
+    return np.array([min(max((float(p) - PWM_MIN) / span, 0.0), 1.0) for p in pwm[:4]])  # (np.clip: 4x slower)
 
 
 _SENSOR_LINE = (

@@ -47,6 +47,8 @@ YAW_COUPLE_ARM_M = 0.1  # the yaw couple's forces act 0.1 m ahead of and behind 
 FT = 0.3048
 # ArduCopter X: motors 1 and 2 spin CCW (reaction torque yaws the body right, +z down), 3 and 4 CW
 MOTOR_YAW_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
+# the external forces set every step: the four rotors, then the two sides of the yaw couple
+ROTOR_FORCES = ("rotor1", "rotor2", "rotor3", "rotor4", "yaw_front", "yaw_aft")
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,10 @@ class QuadrotorFdm:
         fdm["ic/h-agl-ft"] = 0.1 / FT
         fdm["ic/psi-true-deg"] = 0.0
         self.fdm = fdm
+        nodes = fdm.get_property_manager()  # writes through a node: 0.16 us, through its name 1.5 us
+        self._rotor_nodes = [nodes.get_node(f"external_reactions/{name}/magnitude") for name in ROTOR_FORCES]
+        self._drag_nodes = [nodes.get_node(f"external_reactions/drag_{axis}/magnitude") for axis in "xyz"]
+        self._wind_nodes = [nodes.get_node(f"atmosphere/wind-{axis}-fps", True) for axis in ("north", "east", "down")]
         self._thrust = np.zeros(4)
         self._apply_rotor_forces()  # forces must be set before run_ic, or the first step runs without them
         self._apply_drag()
@@ -159,15 +165,11 @@ class QuadrotorFdm:
         self.time_s += steps * self.dt_s
 
     def _apply_rotor_forces(self) -> None:
-        fdm, t = self.fdm, self._thrust * N_TO_LBF
-        fdm["external_reactions/rotor1/magnitude"] = t[0]
-        fdm["external_reactions/rotor2/magnitude"] = t[1]
-        fdm["external_reactions/rotor3/magnitude"] = t[2]
-        fdm["external_reactions/rotor4/magnitude"] = t[3]
-        yaw_nm = self.params.yaw_torque_per_thrust_m * float(MOTOR_YAW_SIGN @ self._thrust)
+        thrust_n = self._thrust.tolist()
+        yaw_nm = self.params.yaw_torque_per_thrust_m * sum(s * t for s, t in zip(MOTOR_YAW_SIGN, thrust_n))
         couple_lbf = yaw_nm / (2 * YAW_COUPLE_ARM_M) * N_TO_LBF  # two equal, opposite side forces
-        fdm["external_reactions/yaw_front/magnitude"] = couple_lbf
-        fdm["external_reactions/yaw_aft/magnitude"] = couple_lbf
+        for node, value in zip(self._rotor_nodes, [t * N_TO_LBF for t in thrust_n] + [couple_lbf, couple_lbf]):
+            node.set_double_value(value)
 
     def _apply_drag(self) -> None:
         p, fdm = self.params, self.fdm
@@ -178,9 +180,8 @@ class QuadrotorFdm:
             -np.asarray(p.drag_linear_n_per_mps) * v_air
             - np.asarray(p.drag_quadratic_n_per_mps2) * np.abs(v_air) * v_air
         ) * N_TO_LBF
-        fdm["external_reactions/drag_x/magnitude"] = drag[0]
-        fdm["external_reactions/drag_y/magnitude"] = drag[1]
-        fdm["external_reactions/drag_z/magnitude"] = drag[2]
+        for node, value in zip(self._drag_nodes, drag.tolist()):
+            node.set_double_value(value)
 
     def _update_wind(self, dt_s: float) -> None:
         w = self.wind
@@ -190,9 +191,8 @@ class QuadrotorFdm:
         elif not (w.north_mps or w.east_mps or w.down_mps):
             return  # calm air: nothing to write
         wind = np.array([w.north_mps, w.east_mps, w.down_mps]) + self._gust
-        self.fdm["atmosphere/wind-north-fps"] = wind[0] / FT
-        self.fdm["atmosphere/wind-east-fps"] = wind[1] / FT
-        self.fdm["atmosphere/wind-down-fps"] = wind[2] / FT
+        for node, value in zip(self._wind_nodes, (wind / FT).tolist()):
+            node.set_double_value(value)
 
     def truth(self) -> VehicleTruth:
         fdm = self.fdm
