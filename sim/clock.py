@@ -1,4 +1,5 @@
-"""The clock: vehicle time runs free at the speedup, or in lockstep with the companion's attitude targets.
+"""The clock: vehicle time runs free at the speedup, or in lockstep with the companion's attitude targets,
+or (a companion that answers frame markers, `autopilot.link.lockstep`) in frames from the first client on.
 
 Free-running, the simulation catches up with the wall clock (times the speedup) in whole flight-controller
 periods, reading the links between them; when it cannot keep up it rebases instead of spiralling.
@@ -24,6 +25,7 @@ from autopilot.vocabulary import QUAD_DT_S
 MAX_BURST = 100  # periods run in one wake-up before the clock rebases
 POLL_EVERY = 10  # periods between reads of the links within a burst
 LOCKSTEP_POLL_S = 0.0002  # wall time between reads of the links while a frame waits for its target
+FIRST_ANSWER_S = 0.5  # wall time the first frame marker waits for an answer before the target rules apply
 STALE_TARGET_S = 1.0  # a target stamped further back (vehicle time) than this is not answering this vehicle
 
 
@@ -38,6 +40,12 @@ class Simulation(Protocol):
         """Handle the messages that arrived."""
 
     def lockstep_engaged(self) -> bool: ...
+
+    def has_client(self) -> bool:
+        """Whether any link has a peer (a client that may answer markers)."""
+
+    def send_marker(self, time_s: float) -> None:
+        """The frame marker for vehicle time `time_s`, on every link."""
 
 
 @dataclass
@@ -62,6 +70,18 @@ class Lockstep:
         self.released = True
         self.target_time_s = time_s
 
+    # deterministic frames (`autopilot.link.lockstep`): a companion that answers frame markers steps
+    # the vehicle from its first frame, whatever the mode
+    frames: bool = False  # a client answers the markers: every frame waits for its answer
+    tried: bool = False  # the first marker was sent (answered or not, it decides `frames`)
+    marker_s: float | None = None  # the marker waiting for its answer
+    answered: bool = False
+    unanswered: int = 0  # frames run after `timeout_s` without an answer
+
+    def answer(self, physics_s: float) -> None:
+        if self.marker_s is not None and abs(physics_s - self.marker_s) < 1e-9:
+            self.answered = True
+
 
 @dataclass
 class Clock:
@@ -74,6 +94,14 @@ class Clock:
         wall0_s, sim0_s = time.perf_counter(), sim.time_s
         while not stopped.is_set():
             sim.poll()
+            ls = self.lockstep
+            if ls.enabled and not ls.tried and sim.time_s == 0.0 and not sim.has_client():
+                await asyncio.sleep(LOCKSTEP_POLL_S)  # lockstep: time starts with the first client
+                continue
+            if ls.enabled and (ls.frames or not ls.tried):
+                await self._marked_frame(sim, stopped)
+                wall0_s, sim0_s = time.perf_counter(), sim.time_s
+                continue
             if sim.lockstep_engaged():
                 await self._lockstep_frame(sim, stopped)
                 wall0_s, sim0_s = time.perf_counter(), sim.time_s  # free-running resumes from here
@@ -92,6 +120,28 @@ class Clock:
             if periods % POLL_EVERY == 0:
                 sim.poll()
         return periods < MAX_BURST
+
+    async def _marked_frame(self, sim: Simulation, stopped: asyncio.Event) -> None:
+        """Deterministic frames: the marker of now, the wait for its answer (reading the links, at the
+        same vehicle time, meanwhile), then one frame. No answer to the first marker within
+        FIRST_ANSWER_S: the client does not step with markers (the target rules from there)."""
+        ls = self.lockstep
+        ls.marker_s, ls.answered = sim.time_s, False
+        sim.send_marker(sim.time_s)
+        deadline_s = time.perf_counter() + (ls.timeout_s if ls.tried else FIRST_ANSWER_S)
+        while not ls.answered and time.perf_counter() < deadline_s and not stopped.is_set():
+            await asyncio.sleep(LOCKSTEP_POLL_S)
+            sim.poll()
+        first, ls.tried, ls.marker_s = not ls.tried, True, None
+        if first:
+            ls.frames = ls.answered
+            if not ls.frames:
+                return  # not a client that steps with markers
+        elif not ls.answered:
+            ls.unanswered += 1  # the client is silent: the frame runs anyway
+        end_s = sim.time_s + ls.frame_s
+        while sim.time_s + sim.period_s / 2 < end_s:
+            sim.step()
 
     async def _lockstep_frame(self, sim: Simulation, stopped: asyncio.Event) -> None:
         """One frame, once the next attitude target arrives (or the wall-clock bound passes)."""

@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autopilot.link import Link, open_link
+from autopilot.link.codec import MavCodec
+from autopilot.link.lockstep import MARKER_COMPONENT, is_answer, marker
 from autopilot.link.modes import GUIDED_MODES
 from autopilot.vocabulary import QUAD_DT_S
 from sim.clock import Clock, Lockstep
@@ -117,6 +119,7 @@ class SitlVehicle:
         self.mission_link: LinkState | None = None  # the link of the last mission message
         self.lockstep = Lockstep(settings.lockstep, settings.lockstep_frame_s, settings.lockstep_timeout_s)
         self.clock = Clock(settings.speedup, settings.frame_s, self.lockstep)
+        self._markers = MavCodec((SYSID, MARKER_COMPONENT), settings.signing_key)  # the frame markers' own sender
         self.stopped = asyncio.Event()
         self._rng = np.random.default_rng(settings.seed + 1)  # faults and sensor noise
         self._next_heartbeat_s = 0.0
@@ -142,6 +145,13 @@ class SitlVehicle:
             await ls.link.close()
         if self.dataflash is not None:
             self.dataflash.close()
+
+    def has_client(self) -> bool:
+        return any(ls.link.peers for ls in self.links)
+
+    def send_marker(self, time_s: float) -> None:
+        for ls in self.links:
+            ls.link.send_bytes(self._markers.encode(marker(self._markers, time_s)))  # past the link's faults
 
     def lockstep_engaged(self) -> bool:
         """Lockstep holds time while a guided mode is active and attitude targets are streaming."""
@@ -169,6 +179,9 @@ class SitlVehicle:
         """Route or handle every message that arrived and survived the faults."""
         for ls in self.links:
             for msg in ls.receive():
+                if self.lockstep.marker_s is not None and is_answer(msg, self.lockstep.marker_s):
+                    self.lockstep.answer(self.lockstep.marker_s)
+                    continue
                 if route(msg, ls, self.links):
                     continue
                 try:

@@ -1,23 +1,26 @@
 """A deterministic lockstep link: the simulator releases vehicle time in frames, and the companion's
 asyncio clock is the simulator's.
 
-A lockstep simulator (`sim.json_backend`'s router) holds its physics at the end of each frame, sends
-everything the vehicle said up to there, then a frame marker: TIMESYNC from component
-`MARKER_COMPONENT` with tc1 0 and ts1 the frame's end in physics ns. The companion, run in a
-`LockstepLoop`, takes that time as its clock and answers the marker (TIMESYNC, ts1 the marker's,
-tc1 the same but never 0) once it has nothing left to do at that time: every task woken by the frame's telemetry has
-run, and every timer due by then has fired. Only then does the simulator run the next frame, so
-what the companion sends, and the vehicle time at which the vehicle reads it, depend on the
-telemetry alone, never on the wall clock: the same seed flies the same flight.
+A lockstep simulator (`sim.json_backend`'s router for the firmware over our physics, our SITL's
+clock) holds its physics at the end of each frame, sends everything the vehicle said up to there,
+then a frame marker: TIMESYNC from component `MARKER_COMPONENT` with tc1 0 and ts1 the frame's end
+in physics ns. The companion, run in a `LockstepLoop`, takes that time as its clock and answers the
+marker (TIMESYNC, ts1 the marker's, tc1 the same but never 0: a generic TIMESYNC responder's
+answer carries its own clock) once it has nothing left to do at that time: every task woken by the
+frame's telemetry has run, and every timer due by then has fired. A frame's messages are handled
+together once its marker is in (`Vehicle` holds them until then, `stepping()`), so how the bytes
+were cut into reads cannot change which task sees what, or at which time. Only then does the simulator run
+the next frame, so what the companion sends, and the vehicle time at which the vehicle reads it,
+depend on the telemetry alone, never on the wall clock.
 
     with asyncio.Runner(loop_factory=LockstepLoop) as runner:
         runner.run(main())
 
 Every wait of the companion (`asyncio.sleep`, `wait_for`, `loop.time()` deadlines) then runs in
-vehicle time. Before the first marker, and on a link without markers (our SITL, a real vehicle),
-the loop's clock is the wall clock, so a LockstepLoop is harmless where nothing sends markers. When
-markers stop for STALL_S of wall time (the simulator is gone), the clock runs on with the wall
-clock, so the companion's own timeouts still fire.
+vehicle time. Before the first marker, and on a link without markers (a real vehicle), the loop's
+clock is the wall clock, so a LockstepLoop is harmless where nothing sends markers. When markers
+stop for STALL_S of wall time (the simulator is gone), the clock runs on with the wall clock, so
+the companion's own timeouts still fire.
 """
 
 from __future__ import annotations
@@ -42,9 +45,16 @@ def marker(codec, physics_s: float):
     return codec.mav.timesync_encode(0, round(physics_s * 1e9))
 
 
+def answer(codec, ts1: int):
+    """The answer to the marker whose ts1 is `ts1`: tc1 = ts1 (never 0: that is a request). A
+    generic TIMESYNC responder (MAVSDK answers every request with its own clock) is no answer."""
+    return codec.mav.timesync_encode(max(ts1, 1), ts1)
+
+
 def is_answer(msg, physics_s: float) -> bool:
-    """Whether `msg` is the companion's answer to the marker of `physics_s`."""
-    return msg.get_type() == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 == round(physics_s * 1e9)
+    """Whether `msg` is a companion's answer to the marker of `physics_s`."""
+    ts1 = round(physics_s * 1e9)
+    return msg.get_type() == "TIMESYNC" and msg.ts1 == ts1 and msg.tc1 == max(ts1, 1)
 
 
 class _IdleSelector(selectors.BaseSelector):
@@ -108,10 +118,23 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         self._answer = answer
         self.frames += 1
 
+    def stalled(self) -> bool:
+        return time.monotonic() - self._marker_wall_s > STALL_S
+
     def _idle(self) -> None:
         answer, self._answer = self._answer, None
         if answer is not None:
             answer()
+
+
+def stepping() -> bool:
+    """Whether this runs in a LockstepLoop that a simulator steps with markers (and they have not
+    stopped): a frame's messages then wait for its marker, and are handled together at its time."""
+    try:
+        loop = asyncio.get_running_loop()
+    except RuntimeError:
+        return False
+    return isinstance(loop, LockstepLoop) and loop.frames > 0 and not loop.stalled()
 
 
 def take_marker(link, msg) -> bool:
@@ -123,7 +146,7 @@ def take_marker(link, msg) -> bool:
     if not isinstance(loop, LockstepLoop):
         return True  # a marker on a loop that does not step with it: nothing to answer (the simulator times out)
     ts1 = msg.ts1
-    loop.frame(ts1 / 1e9, lambda: link.send(link.codec.mav.timesync_encode(max(ts1, 1), ts1)))  # tc1 0: a request
+    loop.frame(ts1 / 1e9, lambda: link.send(answer(link.codec, ts1)))
     return True
 
 

@@ -32,8 +32,8 @@ import time
 
 from autopilot.link import Link, mavlink, open_link
 from autopilot.link.codec import SIGNING_EPOCH_S
+from autopilot.link.lockstep import is_marker, stepping, take_marker
 from autopilot.link.lockstep import loop_time_s as _now_s
-from autopilot.link.lockstep import take_marker
 from autopilot.link.modes import COPTER_MODES
 from autopilot.vehicle.errors import CommandRefused, CommandTimeout, VehicleError
 from autopilot.vehicle.offboard import Offboard
@@ -117,8 +117,19 @@ class Vehicle:
         return vehicle
 
     async def _receive(self) -> None:
+        frame: list = []  # stepped by a lockstep simulator: a frame's messages wait for its marker
         async for msg in self.link:
-            self._dispatch(msg)
+            if is_marker(msg):
+                self._dispatch(msg)  # the frame's time first, then its messages, all at once
+                batch, frame = frame, []
+                for m in batch:
+                    self._dispatch(m)
+            elif stepping():
+                frame.append(msg)
+            else:
+                for m in (*frame, msg):
+                    self._dispatch(m)
+                frame = []
 
     def send(self, msg) -> None:
         """Send one message to the vehicle (and show it to the taps)."""

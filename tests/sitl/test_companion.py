@@ -52,6 +52,45 @@ def pipeline(tmp_path_factory, worker_id):
     return pickle.loads(done.read_bytes()), out
 
 
+def sim_state_track(log) -> list[tuple]:
+    """Every SIM_STATE (the simulator's truth) of a log: vehicle time, position, velocity."""
+    keys = ("lat_int", "lon_int", "alt", "vn", "ve", "vd", "roll", "pitch", "yaw")
+    return [
+        (r.vehicle_ns, *(r.data["fields"][k] for k in keys))
+        for r in read_log(log, topics=["/mavlink/in"])
+        if r.data["type"] == "SIM_STATE"
+    ]
+
+
+def test_the_same_seed_flies_the_same_flight_in_lockstep(pipeline, tmp_path):
+    """In 2 m/s wind with 0.5 m/s gusts, lockstep from the first frame (`fly --lockstep`: the
+    companion answers the frame markers, its clock is vehicle time): the rectangle flown twice on the
+    same seed is the same flight, to the bit, from connection to landing: every SIM_STATE, every
+    command. Nothing of the wall clock (this machine's load, the scheduler) gets in."""
+    from autopilot.companion.missions import Fence
+    from autopilot.experiments.pipeline import RECTANGLE
+    from autopilot.vocabulary import RECTANGLE_FENCE_M
+
+    r, _ = pipeline
+    model, mission = load_model(r["model"]), Mission(RECTANGLE, Fence.box(*RECTANGLE_FENCE_M))
+    flights = []
+    for k in range(2):
+        with sitl_process(["--wind", "2,0", "--gust", "0.5", "--seed", "4"], speedup=20.0, lockstep=True) as sitl:
+            summary, log = fly(sitl.url, FlightSettings(lockstep=True), model, mission, tmp_path / f"same{k}.mcap")
+        assert summary.result == "complete"
+        commands = [
+            (m.vehicle_ns, m.data["fields"].get("q"), m.data["fields"].get("thrust"))
+            for m in read_log(log, topics=["/mavlink/out"])
+            if m.data["type"] == "SET_ATTITUDE_TARGET"
+        ]
+        flights.append((sim_state_track(log), commands, flight_metrics(log)))
+    (truth_a, commands_a, m), (truth_b, commands_b, _) = flights
+    assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    assert len(truth_a) > 500 and len(commands_a) > 300
+    assert truth_a == truth_b
+    assert commands_a == commands_b
+
+
 def test_facing_120_degrees_a_disk_holds_the_horizontal_speed_the_box_does_not(pipeline, tmp_path):
     """The rectangle flown facing 120 deg (the rectangle's edges diagonal in the vehicle's axes): with
     the paper's per-axis box the true horizontal speed passes the limit; with `speed_shape="disk"`

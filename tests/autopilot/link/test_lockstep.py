@@ -158,4 +158,5 @@ def test_a_marker_is_only_the_simulators_request():
     assert not lockstep.is_marker(wire((1, MARKER_COMPONENT), lambda m: m.timesync_encode(5, 40_000_000)))  # answer
     assert not lockstep.is_marker(wire((1, MARKER_COMPONENT), lambda m: m.heartbeat_encode(2, 3, 0, 0, 4)))
     assert is_answer(wire((1, 191), lambda m: m.timesync_encode(40_000_000, 40_000_000)), 0.04)
+    assert not is_answer(wire((1, 191), lambda m: m.timesync_encode(123_456_789, 40_000_000)), 0.04)  # MAVSDK-like
     assert mavlink.MAV_COMP_ID_USER75 == MARKER_COMPONENT
