@@ -115,3 +115,43 @@ def test_released_end_treats_a_stamp_that_is_not_this_vehicles_time_as_unstamped
     assert released_end_s(5.0, 2.0, 0.04, 0.005) == pytest.approx(5.04)  # seconds old: another boot
     assert released_end_s(5.0, 5.5, 0.04, 0.005) == pytest.approx(5.04)  # in the future
     assert released_end_s(5.0, 4.9, 0.04, 0.005) == pytest.approx(4.98)  # answered long ago: nothing new
+
+
+class MarkedSim(FakeSim):
+    """A fake simulation whose client answers each frame marker (or never: `answers=False`)."""
+
+    def __init__(self, lockstep, answers=True):
+        super().__init__()
+        self.lockstep, self.answers, self.markers = lockstep, answers, []
+
+    def has_client(self):
+        return True
+
+    def send_marker(self, time_s):
+        self.markers.append(time_s)
+
+    def poll(self):
+        super().poll()
+        if self.answers and self.lockstep.marker_s is not None:
+            self.lockstep.answer(self.lockstep.marker_s)
+
+
+def test_a_client_that_answers_the_markers_steps_every_frame_from_time_zero():
+    lockstep = Lockstep(enabled=True, frame_s=0.04, timeout_s=5.0)
+    sim, clock = MarkedSim(lockstep), Clock(1.0, 0.01, lockstep)
+    for _ in range(3):
+        asyncio.run(clock._marked_frame(sim, asyncio.Event()))
+    assert lockstep.frames and lockstep.unanswered == 0
+    assert sim.markers == pytest.approx([0.0, 0.04, 0.08]) and sim.time_s == pytest.approx(0.12)
+
+
+def test_a_client_that_does_not_answer_the_first_marker_gets_the_target_rules(monkeypatch):
+    import sim.clock
+
+    monkeypatch.setattr(sim.clock, "FIRST_ANSWER_S", 0.05)
+    lockstep = Lockstep(enabled=True, frame_s=0.04)
+    fake = MarkedSim(lockstep, answers=False)
+    asyncio.run(Clock(1.0, 0.01, lockstep)._marked_frame(fake, asyncio.Event()))
+    assert lockstep.tried and not lockstep.frames and fake.steps == 0  # no frame ran: the old rules from here
+    lockstep.answer(0.0)  # a late answer to a marker no longer waiting: nothing
+    assert not lockstep.answered
