@@ -50,7 +50,7 @@ class Simulation(Protocol):
 
 @dataclass
 class Lockstep:
-    """The lockstep state: attitude targets release frames of vehicle time."""
+    """The lockstep state: attitude targets release frames of vehicle time, or the answers to frame markers."""
 
     enabled: bool = False
     frame_s: float = QUAD_DT_S  # vehicle time per frame (the companion's control period)
@@ -58,6 +58,13 @@ class Lockstep:
     targets: int = 0  # attitude targets accepted since the last mode change
     released: bool = False  # the next frame may run
     target_time_s: float | None = None  # the vehicle time the latest target answers (None: unstamped)
+    # deterministic frames (`autopilot.link.lockstep`): a companion that answers frame markers steps
+    # the vehicle from its first frame, whatever the mode
+    frames: bool = False  # a client answers the markers: every frame waits for its answer
+    tried: bool = False  # the first marker was sent (answered or not, it decides `frames`)
+    marker_s: float | None = None  # the marker waiting for its answer
+    answered: bool = False
+    unanswered: int = 0  # frames run after `timeout_s` without an answer
 
     def engaged(self, guided_and_armed: bool) -> bool:
         return self.enabled and guided_and_armed and self.targets > 0
@@ -69,14 +76,6 @@ class Lockstep:
         self.targets += 1
         self.released = True
         self.target_time_s = time_s
-
-    # deterministic frames (`autopilot.link.lockstep`): a companion that answers frame markers steps
-    # the vehicle from its first frame, whatever the mode
-    frames: bool = False  # a client answers the markers: every frame waits for its answer
-    tried: bool = False  # the first marker was sent (answered or not, it decides `frames`)
-    marker_s: float | None = None  # the marker waiting for its answer
-    answered: bool = False
-    unanswered: int = 0  # frames run after `timeout_s` without an answer
 
     def answer(self, physics_s: float) -> None:
         if self.marker_s is not None and abs(physics_s - self.marker_s) < 1e-9:
