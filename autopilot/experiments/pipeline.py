@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from autopilot.companion.flight import collect, fly
@@ -93,6 +94,9 @@ def run_pipeline(
     1 m/s box; a faster speed limit also makes the collection fly fast runs)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = settings or FlightSettings()
+    # the SITL below is in lockstep: the companion steps it frame by frame from its first connection
+    # (`fly --lockstep`), so the same seed gives the same collection and flight, whatever the machine's load
+    stepped = replace(settings, lockstep=True)
     t0 = time.perf_counter()
     with sitl_process(sim_args, log_path=out_dir / "sitl.log") as sitl:
         url = sitl.url
@@ -102,7 +106,7 @@ def run_pipeline(
         with progress_bar(collect_s, "collecting", unit="s", enabled=progress, bar_format=VEHICLE_TIME_BAR) as bar:
             progress_s = collection_progress(bar, collect_s)
             collect_summary, collect_log = collect(
-                url, settings, collect_s, out_dir / "collect.mcap", seed, "none", progress_s
+                url, stepped, collect_s, out_dir / "collect.mcap", seed, "none", progress_s
             )
         if collect_summary.result != FlightResult.COMPLETE:
             raise RuntimeError(f"the collection flight ended early: {collect_summary.result}")
@@ -118,7 +122,7 @@ def run_pipeline(
         # judged by what the vehicle does; the model check's verdict is in the model file and the log
         mission = Mission(waypoints, fence)
         if not link_faults:
-            summary, fly_log = fly(url, settings, model, mission, out_dir / "fly.mcap", force=True)
+            summary, fly_log = fly(url, stepped, model, mission, out_dir / "fly.mcap", force=True)
     if link_faults:
         flight_args = [*sim_args, *link_faults]
         with sitl_process(flight_args, speedup=1.0, lockstep=False, log_path=out_dir / "sitl_fly.log") as sitl:
