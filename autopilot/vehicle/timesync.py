@@ -30,8 +30,9 @@ MAX_PENDING = 64  # requests remembered (older ones are forgotten unanswered)
 # how far before the state's stamp an answer may be and still count (as age 0): stamps are whole ms,
 # and ArduPilot 4.7 stamps a request with its link's estimate of when the frame arrived (the bytes
 # queued before it at the port's baud rate); with signing, on the firmware, answers came up to 6.2
-# ms before the stamp of the state the request followed
-EARLY_S = 0.02
+# ms before the stamp of the state the request followed, and once 23.7 ms (2026-12-18: the signed
+# fuzz over SERIAL1, 548 answers)
+EARLY_S = 0.05
 
 
 class StateAge:
