@@ -40,10 +40,11 @@ class FlightSettings:
     gcs_sysids: tuple[int, ...] = (255,)  # ground stations allowed to change the mission (MAVProxy, QGC: 255)
     request_truth: bool = True  # ask for SIM_STATE (ground truth; simulators only, a refusal is fine)
     planning_budget_s: float = 0.03  # wall time the planner may take per cycle (of the 0.04 s period)
-    # the vehicle is a simulator in lockstep, which waits for each attitude target (`autopilot sim
+    # the vehicle is a simulator in lockstep, which waits for the companion (`autopilot sim
     # --lockstep`, the firmware over `sim.json_backend --lockstep`): each cycle plans to its end, with
-    # no wall-clock budget, so a slow or busy computer changes nothing in the flight. Never on a
-    # real vehicle: it does not wait
+    # no wall-clock budget, and the flight runs in a LockstepLoop (`autopilot.link.lockstep`: it
+    # answers the simulator's frame markers, its clock is vehicle time), so a slow or busy computer
+    # changes nothing in the flight. Never on a real vehicle: it does not wait
     lockstep: bool = False
     # latency compensation: the planner starts from the state predicted forward by its age when the
     # target arrives (measured with TIMESYNC), with the model and the targets already sent, by at
