@@ -86,21 +86,25 @@ class Vehicle:
         """Open the link, wait for an autopilot's heartbeat (component 1), start the companion heartbeat.
         `gcs_sysids`: the ground stations whose requests to the companion are heard."""
         link = await open_link(url, source=source, key=key)
-        deadline, beat_s = _now_s() + timeout_s, -math.inf
+        # wall time, even in a lockstep loop: the firmware's boot waits on its own threads while it
+        # steps physics, so 10 s of vehicle time can pass in one of wall time before its first HEARTBEAT
+        deadline, beat_s = time.monotonic() + timeout_s, -math.inf
         while True:
-            left = deadline - _now_s()
+            left = deadline - time.monotonic()
             if left <= 0:
                 await link.close()
                 raise VehicleError(f"no autopilot heartbeat on {url} within {timeout_s} s")
-            if _now_s() - beat_s >= 1.0:  # speak first (a udpin autopilot learns its peers from it), once a second
-                beat_s = _now_s()
+            if (
+                time.monotonic() - beat_s >= 1.0
+            ):  # speak first (a udpin autopilot learns its peers from it), once a second
+                beat_s = time.monotonic()
                 link.send(
                     link.codec.mav.heartbeat_encode(
                         M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
                     )
                 )
             try:
-                msg = await link.recv(timeout=min(left, 1.0 - (_now_s() - beat_s)))
+                msg = await link.recv(timeout=min(left, 1.0 - (time.monotonic() - beat_s)))
             except TimeoutError:
                 continue
             if take_marker(link, msg):
