@@ -22,8 +22,9 @@ The pace:
   --lockstep`) steps the whole session, from the firmware's first frame on. Physics runs one frame
   of the control period, the router sends the companion everything the firmware said up to there
   and a marker, and the next frame runs only when the companion has answered it (or after
-  FRAME_TIMEOUT_S of wall time, counted). Boot, arming, takeoff, mission and landing then happen at
-  the same physics times whatever the machine's load: the same seed flies the same flight. A
+  FRAME_TIMEOUT_S of wall time, counted). What the companion does then depends on the firmware's
+  telemetry only, never on the wall clock; the firmware's own boot still varies by a few ms from run
+  to run (its threads), so two flights differ by centimetres (docs/firmware_on_our_physics.md). A
   companion that does not answer the first marker within FIRST_ANSWER_S gets the rules above.
 
     python -m sim.json_backend --instance 3 --wind-north 2 --lockstep --serve tcpin:127.0.0.1:5800
@@ -39,6 +40,7 @@ import struct
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -104,7 +106,7 @@ class Gate:
     frames: bool = False  # this session's companion answers the markers: every frame waits for its answer
     first: bool = False  # a session has begun: its first frame waits FIRST_ANSWER_S for an answer
     held_s: float | None = None  # physics holds here until the marker of this time is answered
-    on_hold: object = None  # callable(): wakes the router to send the marker
+    on_hold: Callable[[], None] | None = None  # wakes the router to send the marker
     answered: int = 0  # frames answered this session
     unanswered: int = 0  # frames run after FRAME_TIMEOUT_S without an answer (the flight is no longer deterministic)
 
