@@ -14,6 +14,7 @@ point (home); body FRD.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 from dataclasses import dataclass, field
@@ -47,6 +48,7 @@ YAW_COUPLE_ARM_M = 0.1  # the yaw couple's forces act 0.1 m ahead of and behind 
 FT = 0.3048
 # ArduCopter X: motors 1 and 2 spin CCW (reaction torque yaws the body right, +z down), 3 and 4 CW
 MOTOR_YAW_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
+YAW_SIGNS = tuple(MOTOR_YAW_SIGN.tolist())
 # the external forces set every step: the four rotors, then the two sides of the yaw couple
 ROTOR_FORCES = ("rotor1", "rotor2", "rotor3", "rotor4", "yaw_front", "yaw_aft")
 
@@ -112,7 +114,7 @@ class QuadrotorFdm:
     def __init__(self, params: QuadrotorParams = QuadrotorParams(), wind: WindSettings = WindSettings(), seed: int = 0):
         self.params, self.wind = params, wind
         self._rng = np.random.default_rng(seed)
-        self._gust = np.zeros(3)
+        self._gust = [0.0, 0.0, 0.0]  # m/s, NED
         require_jsbsim()
         jsbsim.FGJSBBase().debug_lvl = 0
         fdm = jsbsim.FGFDMExec(str(JSBSIM_ROOT))
@@ -133,7 +135,8 @@ class QuadrotorFdm:
         self._rotor_nodes = [nodes.get_node(f"external_reactions/{name}/magnitude") for name in ROTOR_FORCES]
         self._drag_nodes = [nodes.get_node(f"external_reactions/drag_{axis}/magnitude") for axis in "xyz"]
         self._wind_nodes = [nodes.get_node(f"atmosphere/wind-{axis}-fps", True) for axis in ("north", "east", "down")]
-        self._thrust = np.zeros(4)
+        self._air_nodes = [nodes.get_node(f"velocities/{axis}-aero-fps") for axis in "uvw"]
+        self._thrust = [0.0] * 4  # N per rotor, after the motor lag
         self._apply_rotor_forces()  # forces must be set before run_ic, or the first step runs without them
         self._apply_drag()
         if not fdm.run_ic():
@@ -146,53 +149,50 @@ class QuadrotorFdm:
         self._h0 = fdm["position/h-sl-meters"]
         self.time_s = 0.0
 
-    def step(self, motor_commands: NDArray, steps: int = 1) -> None:
+    def step(self, motor_commands, steps: int = 1) -> None:
         """Advance `steps` JSBSim steps holding motor commands in [0, 1] (clipped; NaN counts as 0).
 
         The motor lag and rotor forces are updated every step; drag and wind once per call (they
-        change slowly; a call spans one flight-controller period)."""
+        change slowly; a call spans one flight-controller period). Plain floats, not numpy: 800 calls
+        a second under the firmware, and four-element arrays cost more than the JSBSim step itself."""
         p, fdm = self.params, self.fdm
-        u = np.asarray(motor_commands, dtype=float)
-        u = np.minimum(np.maximum(np.where(u == u, u, 0.0), 0.0), 1.0)  # NaN counts as 0
+        full_n = p.max_thrust_per_motor_n
+        target = [min(max(u, 0.0), 1.0) * full_n if u == u else 0.0 for u in map(float, motor_commands)]
         self._update_wind(steps * self.dt_s)
         self._apply_drag()
-        target = u * p.max_thrust_per_motor_n
         keep = p.motor_time_constant_s / (p.motor_time_constant_s + self.dt_s)  # first-order lag per step
         for _ in range(steps):
-            self._thrust = target + keep * (self._thrust - target)
+            self._thrust = [t + keep * (thrust - t) for t, thrust in zip(target, self._thrust)]
             self._apply_rotor_forces()
             fdm.run()
         self.time_s += steps * self.dt_s
 
     def _apply_rotor_forces(self) -> None:
-        thrust_n = self._thrust.tolist()
-        yaw_nm = self.params.yaw_torque_per_thrust_m * sum(s * t for s, t in zip(MOTOR_YAW_SIGN, thrust_n))
+        thrust_n = self._thrust
+        yaw_nm = self.params.yaw_torque_per_thrust_m * sum(s * t for s, t in zip(YAW_SIGNS, thrust_n))
         couple_lbf = yaw_nm / (2 * YAW_COUPLE_ARM_M) * N_TO_LBF  # two equal, opposite side forces
         for node, value in zip(self._rotor_nodes, [t * N_TO_LBF for t in thrust_n] + [couple_lbf, couple_lbf]):
             node.set_double_value(value)
 
     def _apply_drag(self) -> None:
-        p, fdm = self.params, self.fdm
-        v_air = (
-            np.array([fdm["velocities/u-aero-fps"], fdm["velocities/v-aero-fps"], fdm["velocities/w-aero-fps"]]) * FT
-        )
-        drag = (
-            -np.asarray(p.drag_linear_n_per_mps) * v_air
-            - np.asarray(p.drag_quadratic_n_per_mps2) * np.abs(v_air) * v_air
-        ) * N_TO_LBF
-        for node, value in zip(self._drag_nodes, drag.tolist()):
-            node.set_double_value(value)
+        p = self.params
+        for node, air, linear, quadratic in zip(
+            self._drag_nodes, self._air_nodes, p.drag_linear_n_per_mps, p.drag_quadratic_n_per_mps2
+        ):
+            v_mps = air.get_double_value() * FT  # the air-relative velocity along this body axis
+            node.set_double_value((-linear * v_mps - quadratic * abs(v_mps) * v_mps) * N_TO_LBF)
 
     def _update_wind(self, dt_s: float) -> None:
         w = self.wind
         if w.gust_std_mps > 0:
             a = min(dt_s / w.gust_time_constant_s, 1.0)
-            self._gust += -a * self._gust + w.gust_std_mps * np.sqrt(2 * a) * self._rng.normal(size=3)
+            kick = w.gust_std_mps * math.sqrt(2 * a)
+            noise = self._rng.normal(size=3).tolist()
+            self._gust = [g + (-a * g + kick * n) for g, n in zip(self._gust, noise)]
         elif not (w.north_mps or w.east_mps or w.down_mps):
             return  # calm air: nothing to write
-        wind = np.array([w.north_mps, w.east_mps, w.down_mps]) + self._gust
-        for node, value in zip(self._wind_nodes, (wind / FT).tolist()):
-            node.set_double_value(value)
+        for node, steady, gust in zip(self._wind_nodes, (w.north_mps, w.east_mps, w.down_mps), self._gust):
+            node.set_double_value((steady + gust) / FT)
 
     def truth(self) -> VehicleTruth:
         fdm = self.fdm
@@ -220,5 +220,5 @@ class QuadrotorFdm:
             * FT,
             height_agl_m=h_agl,
             on_ground=bool(h_agl < 0.12 and abs(vel[2]) < 0.3),
-            motor_thrust_n=self._thrust.copy(),
+            motor_thrust_n=np.array(self._thrust),
         )
