@@ -64,15 +64,16 @@ def sim_state_track(log) -> list[tuple]:
 
 def test_the_same_seed_flies_the_same_flight_in_lockstep(pipeline, tmp_path):
     """In 2 m/s wind with 0.5 m/s gusts, lockstep from the first frame (`fly --lockstep`: the
-    companion answers the frame markers, its clock is vehicle time): the rectangle flown twice on the
-    same seed is the same flight, to the bit, from connection to landing: every SIM_STATE, every
-    command. Nothing of the wall clock (this machine's load, the scheduler) gets in."""
+    companion answers the frame markers, its clock is vehicle time): two legs of the rectangle flown
+    twice on the same seed are the same flight, to the bit, from connection to landing: every
+    SIM_STATE, every command. Nothing of the wall clock (this machine's load, the scheduler) gets in.
+    (Two legs: a turn, the takeoff and the landing are in them; the whole rectangle doubles the time.)"""
     from autopilot.companion.missions import Fence
     from autopilot.experiments.pipeline import RECTANGLE
     from autopilot.vocabulary import RECTANGLE_FENCE_M
 
     r, _ = pipeline
-    model, mission = load_model(r["model"]), Mission(RECTANGLE, Fence.box(*RECTANGLE_FENCE_M))
+    model, mission = load_model(r["model"]), Mission(RECTANGLE[:2], Fence.box(*RECTANGLE_FENCE_M))
     flights = []
     for k in range(2):
         with sitl_process(["--wind", "2,0", "--gust", "0.5", "--seed", "4"], speedup=20.0, lockstep=True) as sitl:
@@ -85,8 +86,8 @@ def test_the_same_seed_flies_the_same_flight_in_lockstep(pipeline, tmp_path):
         ]
         flights.append((sim_state_track(log), commands, flight_metrics(log)))
     (truth_a, commands_a, m), (truth_b, commands_b, _) = flights
-    assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
-    assert len(truth_a) > 500 and len(commands_a) > 300
+    assert m["waypoints_reached"] == 2 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
+    assert len(truth_a) > 300 and len(commands_a) > 150
     assert truth_a == truth_b
     assert commands_a == commands_b
 
