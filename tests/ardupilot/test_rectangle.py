@@ -11,11 +11,9 @@ import pytest
 from autopilot.companion.flight import collect, fly
 from autopilot.companion.missions import Fence, Mission
 from autopilot.companion.settings import FlightSettings
-from autopilot.companion.training import settings_for, train_and_check, train_from_logs
+from autopilot.companion.training import train_from_logs
 from autopilot.experiments.ardupilot import FENCE_BOX_M
 from autopilot.experiments.pipeline import RECTANGLE
-from autopilot.learning.dataset import load_table
-from autopilot.learning.presets import quadrotor_layout
 from logs.inspect import format_summary, summarize
 from logs.metrics import flight_metrics
 from logs.reader import read_log
@@ -26,16 +24,6 @@ pytestmark = pytest.mark.ardupilot
 DATA = Path(__file__).resolve().parents[1] / "data" / "arducopter_excitation.npz"
 JSBSIM_DATA = DATA.with_name("arducopter_jsbsim_excitation.npz")  # the firmware over our physics
 LOCKSTEP = dict(physics="jsbsim", lockstep=True, speedup=20.0)  # boot and landing free-running at 20x
-
-
-def trained(flip_pitch: bool = False, restarts: int = 3, data: Path = DATA):
-    """The default quadrotor model from the committed ArduCopter data (`JSBSIM_DATA`: the firmware
-    over our physics; pitch target negated: a model with the wrong sign of the pitch effectiveness)."""
-    table = load_table(data)
-    if flip_pitch:
-        table["pitch_target_rad"] = -table["pitch_target_rad"]
-    model, _ = train_and_check(table, quadrotor_layout(), settings_for("quadrotor", num_restarts=restarts))
-    return model
 
 
 def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False, router=None, **process):
@@ -65,10 +53,10 @@ def fly_rectangle(model, instance: int, tmp_path, name: str, force: bool = False
     return summary, log, m
 
 
-def test_learned_mpc_flies_the_rectangle_inside_the_box_and_fence(arducopter_binary, instance, tmp_path):
+def test_learned_mpc_flies_the_rectangle_inside_the_box_and_fence(arducopter_binary, instance, tmp_path, trained):
     """A model trained on 200 s of ArduCopter excitation data (the default VFE, linear prior mean)
     flies the rectangle at real time: every waypoint, true speed within the box, never outside the fence."""
-    model = trained()
+    model = trained(DATA)
     assert model.check["passed"], model.check["reasons"]
     summary, log, m = fly_rectangle(model, instance, tmp_path, "fly")
     assert summary.result == "complete"
@@ -97,11 +85,11 @@ def test_collect_train_fly_on_our_physics_in_lockstep(arducopter_binary, instanc
     assert m["fallbacks"] == 0 and m["leg_time_ratio_max"] <= 1.6
 
 
-def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, instance, tmp_path):
+def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, instance, tmp_path, trained):
     """The pitch target's effect learned with the wrong sign (fly --force): the safety monitor,
     judging measurements only, hands the vehicle to ArduCopter's position hold; SIM_STATE says it
     stayed near the box and inside the fence."""
-    model = trained(flip_pitch=True, restarts=2, data=JSBSIM_DATA)
+    model = trained(JSBSIM_DATA, flip_pitch=True, restarts=2)
     assert not model.check["passed"]
     summary, log, m = fly_rectangle(model, instance, tmp_path, "wrong", force=True, **LOCKSTEP)
     assert m["truth_source"] == "SIM_STATE"
@@ -119,7 +107,7 @@ def test_monitor_holds_arducopter_flown_on_a_wrong_model(arducopter_binary, inst
     assert texts.index(next(t for t in texts if t.startswith("the autopilot's fence"))) < texts.index("armed")
 
 
-def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_binary, instance, tmp_path):
+def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_binary, instance, tmp_path, trained):
     """MAVProxy between ArduCopter (over our physics, in lockstep) and the companion asks for every
     stream at 4 Hz (again every 15 s); the companion asks again for what it needs and flies the
     rectangle without a safety trip: an attitude that arrives before its position after the gap is
@@ -134,7 +122,7 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
         return f"udpin:127.0.0.1:{port}", lambda: (proxy.terminate(), proxy.wait(timeout=10))
 
     summary, log, m = fly_rectangle(
-        trained(data=JSBSIM_DATA), instance, tmp_path, "mavproxy", router=through_mavproxy, **LOCKSTEP
+        trained(JSBSIM_DATA), instance, tmp_path, "mavproxy", router=through_mavproxy, **LOCKSTEP
     )
     assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["safety_trips"] == []
     assert m["waypoints_reached"] == 4 and m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
@@ -142,10 +130,10 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
     assert any("asking the vehicle again" in t or "asking for the streams again" in t for t in texts)
 
 
-def test_facing_120_degrees_the_disk_speed_limit_holds_on_the_firmware(arducopter_binary, instance, tmp_path):
+def test_facing_120_degrees_the_disk_speed_limit_holds_on_the_firmware(arducopter_binary, instance, tmp_path, trained):
     """The rectangle facing 120 deg with `speed_shape="disk"` over our physics in lockstep: the true
     horizontal speed (SIM_STATE) within the limit, every waypoint, inside the fence."""
-    model = trained(data=JSBSIM_DATA)
+    model = trained(JSBSIM_DATA)
     with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
         mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
         settings = FlightSettings(heading_deg=120.0, speed_shape="disk", lockstep=True)

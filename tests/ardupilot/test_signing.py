@@ -13,14 +13,16 @@ from autopilot.experiments.pipeline import RECTANGLE
 from autopilot.link.codec import read_signing_key
 from logs.metrics import flight_metrics
 from sim.ardupilot import arducopter_process
-from tests.ardupilot.test_rectangle import JSBSIM_DATA, trained
+from tests.ardupilot.test_rectangle import JSBSIM_DATA
 from tests.hostile import HostileLink
 from tests.sitl.conftest import ROOT, free_udp_port
 
 pytestmark = pytest.mark.ardupilot
 
 
-def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(arducopter_binary, instance, tmp_path):
+def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(
+    arducopter_binary, instance, tmp_path, trained
+):
     """`autopilot signing setup` gives ArduCopter a new key over its TCP port (SERIAL0, channel 0: the
     trusted link, where ArduPilot also accepts unsigned frames); the companion then flies the rectangle
     with the key over SERIAL1 (UDP) through the hostile hop. The hop's 20 000 unsigned frames are refused
@@ -28,7 +30,7 @@ def test_with_signing_the_fuzz_is_refused_unsigned_and_changes_nothing_else(ardu
     waypoint inside the box and the fence. The firmware flies our physics, free-running at real time
     (the companion's link does not pass the lockstep router; at twice real time on a loaded 2-core
     machine the companion's 16 ms cycles were 32 ms of vehicle time late, and the speed overshot)."""
-    model, key_file = trained(data=JSBSIM_DATA), tmp_path / "companion.key"
+    model, key_file = trained(JSBSIM_DATA), tmp_path / "companion.key"
     companion_port = free_udp_port()
     with HostileLink(companion_port, frames=20_000) as link:
         serial1 = ["--serial1", f"udpclient:127.0.0.1:{link.vehicle_port}"]
