@@ -10,8 +10,9 @@ from ATTITUDE and LOCAL_POSITION_NED) and the planner's status, and trips on any
 - fence: the point where the vehicle would stop (`stopping_point`: over the reaction time and the
   state's age (TIMESYNC) it keeps the acceleration its measured tilt gives, then it brakes at
   `brake_mps2`), outside the companion's fence, or closer to it than the distance `stop_margin_s`
-  flies at the measured speed, for `fence_cycles` cycles in a row: physics, not the model, so it
-  trips before the fence, in time for the autopilot to brake;
+  flies at the measured speed (or that the stopping point comes closer in that time, when the tilt
+  accelerates it outwards), for `fence_cycles` cycles in a row: physics, not the model, so it trips
+  before the fence, in time for the autopilot to brake;
 - planner: `fallback_cycles` fallbacks in a row (the planner has lost the plot);
 - outside the data: tilt or velocity outside the range the model was trained on (widened by
   `data_margin` of its span) for `data_cycles` cycles: the model's predictions there are guesses;
@@ -254,7 +255,14 @@ class SafetyMonitor:
             n, e = from_heading_frame(x[X], x[Y], self.heading_rad)
             stop_n, stop_e = from_heading_frame(*stopping_point(x, lim, age_s), self.heading_rad)
             inside = self.fence.margin_m(stop_n, stop_e)
-            margin_m = lim.stop_margin_s * float(np.hypot(x[VX], x[VY]))
+            # the distance the stopping point comes closer in stop_margin_s: at the vehicle's speed, or
+            # faster while its tilt accelerates it outwards (a wrong model at 3 m/s on the firmware
+            # tripped with its stopping point at the fence and stopped 0.02 m outside)
+            drift_ne = from_heading_frame(*stopping_point_velocity_mps(x, lim, age_s), self.heading_rad)
+            ahead = self.fence.margin_m(
+                stop_n + lim.stop_margin_s * drift_ne[0], stop_e + lim.stop_margin_s * drift_ne[1]
+            )
+            margin_m = max(lim.stop_margin_s * float(np.hypot(x[VX], x[VY])), inside - ahead)
             s["fence"] = s["fence"] + 1 if inside < margin_m else 0
             if s["fence"] >= lim.fence_cycles:
                 if self.fence.margin_m(n, e) < 0:
@@ -305,6 +313,18 @@ def stopping_point(x: NDArray, lim: MonitorLimits, age_s: float = 0.0) -> tuple[
     w = x[VELOCITY] + accel * t
     stop = x[[X, Y]] + x[VELOCITY] * t + 0.5 * accel * t * t + w * float(np.hypot(*w)) / (2.0 * lim.brake_mps2)
     return float(stop[0]), float(stop[1])
+
+
+def stopping_point_velocity_mps(x: NDArray, lim: MonitorLimits, age_s: float = 0.0) -> NDArray:
+    """How fast `stopping_point` moves (heading frame, m/s) while the measured tilt's acceleration a
+    holds: the time derivative of p + v t + a t^2 / 2 + w |w| / (2 a_brake) with dv/dt = dw/dt = a,
+    that is w + (a |w| + w (w . a) / |w|) / (2 a_brake). Level, it is the velocity."""
+    accel = tilt_acceleration_mps2(x)
+    w = x[VELOCITY] + accel * (lim.reaction_s + max(age_s, 0.0))
+    w_mps = float(np.hypot(*w))
+    if w_mps == 0.0:
+        return w
+    return w + (accel * w_mps + w * float(w @ accel) / w_mps) / (2.0 * lim.brake_mps2)
 
 
 def stopping_row_margins_m(velocity_mps: NDArray, rows: NDArray, lim: MonitorLimits) -> NDArray:

@@ -267,6 +267,47 @@ def test_the_limited_speed_is_the_largest_axis_for_the_box_and_the_norm_for_the_
         limited_speed_mps(1.0, 1.0, "circle")
 
 
+def test_the_stopping_points_speed_is_its_time_derivative_under_the_tilts_acceleration():
+    """Against finite differences: the vehicle flown forward 1 us at the acceleration its tilt gives
+    (v += a dt, p += v dt), its stopping point moves by `stopping_point_velocity_mps` x 1 us; level it
+    is the vehicle's velocity."""
+    from autopilot.companion.monitor import stopping_point, stopping_point_velocity_mps, tilt_acceleration_mps2
+
+    lim = MonitorLimits()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = state(vx=rng.normal(), vy=rng.normal(), roll=0.2 * rng.normal(), pitch=0.2 * rng.normal(), x=1.0)
+        age, dt = 0.05 * rng.random(), 1e-6
+        a = tilt_acceleration_mps2(x)
+        later = x.copy()
+        later[6:8] += x[4:6] * dt + 0.5 * a * dt * dt
+        later[4:6] += a * dt
+        moved = np.subtract(stopping_point(later, lim, age), stopping_point(x, lim, age)) / dt
+        assert stopping_point_velocity_mps(x, lim, age) == pytest.approx(moved, rel=1e-4, abs=1e-6)
+    assert stopping_point_velocity_mps(state(vx=0.6, vy=0.8), lim) == pytest.approx([0.6, 0.8])
+
+
+def test_a_vehicle_accelerating_at_the_fence_trips_on_the_stopping_points_speed():
+    """0.87 m/s towards the north fence and pitched down 0.13 rad (a wrong model's flight on the
+    firmware): its stopping point comes closer at 1.9 m/s, so the margin is 0.19 m, not the 0.09 m its
+    speed flies in 0.1 s. A stopping point 0.15 m inside trips; level at the same speed it flies on;
+    tilted the same way but flying along the fence (east), the stopping point comes no closer: it
+    flies on too."""
+    from autopilot.companion.monitor import stopping_point
+
+    lim = MonitorLimits()
+    tilted = state(vx=0.87, pitch=-0.13)
+    x = 3.0 - 0.15 - stopping_point(tilted, lim)[0]  # the stopping point 0.15 m inside
+    tripped = run(SafetyMonitor(0.0, FENCE), [state(vx=0.87, pitch=-0.13, x=x)] * 2)[-1]
+    assert tripped.action == "hold" and "would stop 0.15 m inside the fence (closer than 0.19 m" in tripped.reason
+    level_x = 3.0 - 0.15 - stopping_point(state(vx=0.87), lim)[0]
+    assert [v.action for v in run(SafetyMonitor(0.0, FENCE), [state(vx=0.87, x=level_x)] * 3)] == ["fly"] * 3
+    along = state(vy=0.87, roll=0.13)  # accelerating east, 1.5 m from the east fence (4 m)
+    y = 4.0 - 1.5 - stopping_point(along, lim)[1]
+    near_north = [state(vy=0.87, roll=0.13, x=2.85, y=y)] * 3  # 0.15 m from the north fence, flying along it
+    assert [v.action for v in run(SafetyMonitor(0.0, FENCE), near_north)] == ["fly"] * 3
+
+
 def test_the_stopping_point_counts_the_states_age():
     """A state 0.1 s old when the hold reaches the autopilot: the vehicle has flown on 0.1 s at its
     speed meanwhile. 1 m/s north at 2.32 m stops at 2.82 m (0.18 m inside the 3 m fence: flies)
