@@ -262,7 +262,8 @@ class SafetyMonitor:
             ahead = self.fence.margin_m(
                 stop_n + lim.stop_margin_s * drift_ne[0], stop_e + lim.stop_margin_s * drift_ne[1]
             )
-            margin_m = max(lim.stop_margin_s * float(np.hypot(x[VX], x[VY])), inside - ahead)
+            speed_margin_m = lim.stop_margin_s * float(np.hypot(x[VX], x[VY]))
+            margin_m = max(speed_margin_m, inside - ahead)
             s["fence"] = s["fence"] + 1 if inside < margin_m else 0
             if s["fence"] >= lim.fence_cycles:
                 if self.fence.margin_m(n, e) < 0:
@@ -270,7 +271,9 @@ class SafetyMonitor:
                 elif inside < 0:
                     words = f"would stop outside the fence ({-inside:.2f} m beyond at its stopping point)"
                 else:
-                    words = f"would stop {inside:.2f} m inside the fence (closer than {margin_m:.2f} m at its speed)"
+                    closing = margin_m > speed_margin_m + 1e-6  # level, the two are the same distance
+                    why = "as fast as its stopping point comes closer" if closing else "at its speed"
+                    words = f"would stop {inside:.2f} m inside the fence (closer than {margin_m:.2f} m {why})"
                 reasons.append(f"the vehicle {words}")
         s["fallback"] = s["fallback"] + 1 if planner_status == PlanStatus.FALLBACK else 0
         if s["fallback"] >= lim.fallback_cycles:

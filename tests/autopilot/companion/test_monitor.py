@@ -299,7 +299,11 @@ def test_a_vehicle_accelerating_at_the_fence_trips_on_the_stopping_points_speed(
     tilted = state(vx=0.87, pitch=-0.13)
     x = 3.0 - 0.15 - stopping_point(tilted, lim)[0]  # the stopping point 0.15 m inside
     tripped = run(SafetyMonitor(0.0, FENCE), [state(vx=0.87, pitch=-0.13, x=x)] * 2)[-1]
-    assert tripped.action == "hold" and "would stop 0.15 m inside the fence (closer than 0.19 m" in tripped.reason
+    assert (
+        tripped.action == "hold"
+        and "would stop 0.15 m inside the fence (closer than 0.19 m as fast as its stopping point comes"
+        in tripped.reason
+    )
     level_x = 3.0 - 0.15 - stopping_point(state(vx=0.87), lim)[0]
     assert [v.action for v in run(SafetyMonitor(0.0, FENCE), [state(vx=0.87, x=level_x)] * 3)] == ["fly"] * 3
     along = state(vy=0.87, roll=0.13)  # accelerating east, 1.5 m from the east fence (4 m)
