@@ -150,8 +150,9 @@ class SitlVehicle:
         return any(ls.link.peers for ls in self.links)
 
     def send_marker(self, time_s: float) -> None:
+        frame = self._markers.encode(marker(self._markers, time_s))
         for ls in self.links:
-            ls.link.send_bytes(self._markers.encode(marker(self._markers, time_s)))  # past the link's faults
+            ls.link.send_bytes(frame)  # past the link's faults
 
     def lockstep_engaged(self) -> bool:
         """Lockstep holds time while a guided mode is active and attitude targets are streaming."""

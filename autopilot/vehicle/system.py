@@ -94,9 +94,8 @@ class Vehicle:
             if left <= 0:
                 await link.close()
                 raise VehicleError(f"no autopilot heartbeat on {url} within {timeout_s} s")
-            if (
-                time.monotonic() - beat_s >= 1.0
-            ):  # speak first (a udpin autopilot learns its peers from it), once a second
+            # speak first (a udpin autopilot learns its peers from it), once a second
+            if time.monotonic() - beat_s >= 1.0:
                 beat_s = time.monotonic()
                 link.send(
                     link.codec.mav.heartbeat_encode(
