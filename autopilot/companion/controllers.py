@@ -449,7 +449,7 @@ class WaypointController:
         # a fallback plan is the previous plan shifted: fine for a few cycles (the planner only ran
         # out of time once); persistent trouble -> the level hover target
         self.fallbacks_in_row = self.fallbacks_in_row + 1 if plan.status == PlanStatus.FALLBACK else 0
-        ok = self.fallbacks_in_row <= self.max_stale_cycles and np.all(np.isfinite(a))
+        ok = self.fallbacks_in_row <= self.max_stale_cycles and np.isfinite(a).all()
         action = np.clip(a, pr.action_lower, pr.action_upper) if ok else np.zeros(2)
         message = plan.message
         if plan.status == PlanStatus.FALLBACK:

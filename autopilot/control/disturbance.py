@@ -45,7 +45,7 @@ class DisturbanceEstimator:
 
     def update(self, x: NDArray) -> NDArray:
         """Take the measured state x_k; returns d [p] for this cycle's plan."""
-        if self._predicted is not None and np.all(np.isfinite(x)):
+        if self._predicted is not None and np.isfinite(x).all():
             e = np.asarray(x, dtype=float)[self.states] - self._predicted[self.states]
             self.last_error = e
             s = self.states
@@ -55,7 +55,7 @@ class DisturbanceEstimator:
 
     def predicted(self, x_next: NDArray) -> None:
         """The model's own prediction f(x_k, a_k) (without d) of the next state, for the next update."""
-        self._predicted = np.asarray(x_next, dtype=float) if np.all(np.isfinite(x_next)) else None
+        self._predicted = np.asarray(x_next, dtype=float) if np.isfinite(x_next).all() else None
 
 
 @dataclass(frozen=True)

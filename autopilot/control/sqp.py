@@ -112,11 +112,11 @@ class SqpPlanner:
         x0 = np.asarray(state, dtype=float).reshape(-1)
         if x0.shape != (pr.p,):
             raise ValueError(f"state must have {pr.p} entries ({', '.join(pr.state_names)}), got {x0.shape[0]}")
-        if not np.all(np.isfinite(x0)):
+        if not np.isfinite(x0).all():
             bad = [n for n, v in zip(pr.state_names, x0) if not np.isfinite(v)]
             raise ValueError(f"state contains NaN or inf in {bad}; refusing to plan on it")
         d = np.zeros(pr.p) if disturbance is None else np.asarray(disturbance, dtype=float).reshape(-1)
-        if d.shape != (pr.p,) or not np.all(np.isfinite(d)):
+        if d.shape != (pr.p,) or not np.isfinite(d).all():
             raise ValueError(f"disturbance must be {pr.p} finite numbers")
         for qp in (self.qp, self._soft_qp):
             if qp is not None:
@@ -247,7 +247,7 @@ class SqpPlanner:
         t = time.perf_counter()
         f = self.model.predict(X[:-1], A)
         stats["lin_s"] += time.perf_counter() - t
-        if not np.all(np.isfinite(f)):
+        if not np.isfinite(f).all():
             raise ValueError("the model's prediction contains NaN or inf; refusing to plan on it")
         return f
 
@@ -278,7 +278,7 @@ class SqpPlanner:
         if Fx.shape != (T, p, p) or Fa.shape != (T, p, q) or f.shape != (T, p):
             raise ValueError(f"model.linearize returned shapes {Fx.shape}, {Fa.shape}, {f.shape}")
         for name, arr in (("F_x", Fx), ("F_a", Fa), ("f", f)):
-            if not np.all(np.isfinite(arr)):
+            if not np.isfinite(arr).all():
                 raise ValueError(f"the model's {name} contains NaN or inf; refusing to plan on it")
         outside = np.abs(np.concatenate([Fx, Fa], axis=2)[:, ~self.jac_mask])
         if outside.size and outside.max() > 1e-12:
@@ -334,7 +334,7 @@ class SqpPlanner:
         x = f[0] + d
         cone = self.qp.cone
         for t in range(1, self.block + 1):
-            if np.any(x > ub[t - 1] + tol) or np.any(x < lb[t - 1] - tol):
+            if (x > ub[t - 1] + tol).any() or (x < lb[t - 1] - tol).any():
                 return True
             if cone is not None and np.hypot(x[cone[0]], x[cone[1]]) > self.qp.cone_limit_T[t - 1] + tol:
                 return True

@@ -339,7 +339,7 @@ class StagewiseQp:
                 self.cone_limit_T = self._cone_base.copy()
         else:
             m = np.asarray(state_margin, dtype=float)
-            if m.shape != (T, p) or not np.all(np.isfinite(m)) or np.any(m < 0):
+            if m.shape != (T, p) or not np.isfinite(m).all() or (m < 0).any():
                 raise ValueError(f"state_margin must be [{T}, {p}] finite numbers >= 0")
             m = m[self.ends - 1]
             if self.cone is not None:  # never past half the bound
@@ -351,7 +351,7 @@ class StagewiseQp:
             self._row_margin = None
         else:
             r = np.asarray(row_margin, dtype=float)
-            if r.shape != (T, ng) or not np.all(np.isfinite(r)) or np.any(r < 0):
+            if r.shape != (T, ng) or not np.isfinite(r).all() or (r < 0).any():
                 raise ValueError(f"row_margin must be [{T}, {ng}] finite numbers >= 0")
             self._row_margin = r[self.starts]
 
@@ -479,7 +479,7 @@ class StagewiseQp:
         self._clock_excess_s = max(0.0, sol.solve_time - (time.perf_counter() - t_solve))
         status = sol.status
         x = np.asarray(sol.x)
-        ok = status in OK and np.all(np.isfinite(x))
+        ok = status in OK and np.isfinite(x).all()
         T, q = self.T, self.q
         dX = dA = None
         slack_stages = last_slack_stage = 0

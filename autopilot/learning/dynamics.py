@@ -155,14 +155,11 @@ class DynamicsModel:
     def predict(self, X: NDArray, A: NDArray) -> NDArray:
         """Predicted next states [T, p] for states X [T, p] and actions A [T, q] (no Jacobians)."""
         Z = self._joint(X, A)
+        g = self._stacked
+        _, k = g.kernel(Z)
         f = Z[:, : self.layout.p].copy()
-        dt, idx = self.layout.dt_s, self.layout.index
-        for r, gp, c in zip(self.layout.learned, self.gps, self._cols):
-            f[:, idx(r.state)] += dt * gp.mean(Z[:, c])
-        for state, rate in self.layout.kinematics:
-            f[:, idx(state)] += dt * Z[:, idx(rate)]
-        for state, source in self.layout.delays:
-            f[:, idx(state)] = Z[:, idx(source)]
+        f[:, g.rows] += self.layout.dt_s * g.rates(Z, k).T
+        self._add_known(f, Z)
         return f
 
     def linearize(self, X: NDArray, A: NDArray) -> tuple[NDArray, NDArray, NDArray]:
@@ -174,80 +171,63 @@ class DynamicsModel:
         """
         Z = self._joint(X, A)
         T, p = X.shape
-        dt, idx = self.layout.dt_s, self.layout.index
+        dt, g = self.layout.dt_s, self._stacked
+        u, k = g.kernel(Z)
         f = Z[:, :p].copy()
+        f[:, g.rows] += dt * g.rates(Z, k).T
+        self._add_known(f, Z)
         J = np.zeros((T, p, Z.shape[1]))
         J[:, np.arange(p), np.arange(p)] = 1.0
-        for r, gp, c in zip(self.layout.learned, self.gps, self._cols):
-            mean, jac = gp.mean_and_jacobian(Z[:, c])
-            i = idx(r.state)
-            f[:, i] += dt * mean
-            J[:, i, c] += dt * jac
-        for state, rate in self.layout.kinematics:
-            i, j = idx(state), idx(rate)
-            f[:, i] += dt * Z[:, j]
-            J[:, i, j] += dt
-        for state, source in self.layout.delays:
-            i, j = idx(state), idx(source)
-            f[:, i] = Z[:, j]
-            J[:, i, i] = 0.0
-            J[:, i, j] = 1.0
+        J[:, g.rows, :] += dt * g.jacobian(u, k).transpose(1, 0, 2)  # zero outside each GP's inputs
+        kin_i, kin_j, delay_i, delay_j = self._known_indices
+        J[:, kin_i, kin_j] += dt
+        J[:, delay_i, delay_i] = 0.0
+        J[:, delay_i, delay_j] = 1.0
         return J[:, :, :p], J[:, :, p:], f
+
+    def _add_known(self, f: NDArray, Z: NDArray) -> None:
+        """The known physics on top of the learned rates: Euler kinematics, then the delays' shifts."""
+        kin_i, kin_j, delay_i, delay_j = self._known_indices
+        f[:, kin_i] += self.layout.dt_s * Z[:, kin_j]
+        f[:, delay_i] = Z[:, delay_j]
 
     def rollout(self, x0: NDArray, A: NDArray, disturbance: NDArray | None = None) -> NDArray:
         """States [T + 1, p] from x0 [p] under actions A [T, q]: the same as T calls of `predict`,
         with the per-step numpy overhead cut (a fallback plan must be cheap: the planner keeps its
         time free in every cycle's budget); `disturbance` [p] is added to every predicted next state
-        (the planner's offset-free correction). All GPs' means at once per step (eq. 6): each GP's
-        inputs and inducing points padded to the whole [x, a] with zero weight on the others."""
+        (the planner's offset-free correction)."""
         A = np.asarray(A, dtype=float)
         x0 = np.asarray(x0, dtype=float)
         joint_inputs(self.layout, x0[None, :], A[:1])  # shape and NaN checks
-        if not np.all(np.isfinite(A)):
+        if not np.isfinite(A).all():
             raise ValueError("actions contain NaN or inf")
-        rows, mean, inv_scale, U, w, lin_w, lin_b, y_mean, y_std = self._rollout_terms
-        kin_i, kin_j, delay_i, delay_j = self._rollout_indices
+        g = self._stacked
+        kin_i, kin_j, delay_i, delay_j = self._known_indices
         dt = self.layout.dt_s
         X = np.empty((len(A) + 1, self.layout.p))
         X[0] = x0
         for t in range(len(A)):
             z = np.concatenate([X[t], A[t]])
-            u = (z - mean) * inv_scale  # [G, p + q]: each GP's scaled inputs (0 where it has none)
-            k = np.exp(-0.5 * ((U - u[:, None, :]) ** 2).sum(2))  # [G, m]
-            rates = y_mean + y_std * ((w * k).sum(1) + lin_w @ z - lin_b)
+            u = (z - g.mean) * g.inv_scale  # [G, p + q]: each GP's scaled inputs (0 where it has none)
+            k = np.exp(-0.5 * ((g.U - u[:, None, :]) ** 2).sum(2))  # [G, m]
+            rates = g.y_mean + g.y_std * ((g.w * k).sum(1) + g.lin_w @ z - g.lin_b)
             nxt = X[t].copy()
-            nxt[rows] += dt * rates
+            nxt[g.rows] += dt * rates
             nxt[kin_i] += dt * z[kin_j]
             nxt[delay_i] = z[delay_j]
             X[t + 1] = nxt if disturbance is None else nxt + disturbance
         return X
 
     @cached_property
-    def _rollout_indices(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    def _known_indices(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """(kinematics' targets, their sources, delays' targets, their sources) as state indices."""
         idx = self.layout.index
         kin, delays = self.layout.kinematics, self.layout.delays
         return tuple(np.array([idx(pair[k]) for pair in pairs], dtype=int) for pairs in (kin, delays) for k in (0, 1))
 
     @cached_property
-    def _rollout_terms(self) -> tuple:
-        """Every GP's mean as arrays over the whole [x, a] (see `rollout`), built once per model."""
-        G, nz = len(self.gps), self.layout.p + self.layout.q
-        m = max(len(gp.mean_weights) for gp in self.gps)
-        mean, inv_scale = np.zeros((G, nz)), np.zeros((G, nz))
-        U, w = np.zeros((G, m, nz)), np.zeros((G, m))
-        lin_w, lin_b = np.zeros((G, nz)), np.zeros(G)
-        for g, (gp, c) in enumerate(zip(self.gps, self._cols)):
-            mean[g, c] = gp.x_mean
-            inv_scale[g, c] = 1.0 / (gp.x_std * gp.kernel.lengthscales)
-            U[g, : len(gp.mean_weights)][:, c] = gp.inducing_std / gp.kernel.lengthscales
-            w[g, : len(gp.mean_weights)] = gp.kernel.sigma_f2 * gp.mean_weights
-            lin_w[g, c] = gp.linear / gp.x_std  # the linear mean on the standardized inputs
-            lin_b[g] = (gp.x_mean / gp.x_std) @ gp.linear
-        rows = np.array([self.layout.index(r.state) for r in self.layout.learned], dtype=int)
-        y_mean = np.array([gp.y_mean for gp in self.gps], dtype=float)
-        y_std = np.array([gp.y_std for gp in self.gps], dtype=float)
-        return rows, mean, inv_scale, U, w, lin_w, lin_b, y_mean, y_std
+    def _stacked(self) -> StackedGps:
+        return StackedGps(self.gps, self._cols, self.layout.p + self.layout.q, self.layout)
 
     def jacobian_pattern(self) -> NDArray:
         """Structural nonzeros [p, p + q] of [F_x, F_a]: identity, each GP's inputs, kinematics, delays."""
@@ -265,10 +245,80 @@ class DynamicsModel:
     def std(self, X: NDArray, A: NDArray, include_noise: bool = True) -> NDArray:
         """Predictive standard deviation [T, p] of each next-state component (0 for kinematics and delays)."""
         Z = self._joint(X, A)
+        g = self._stacked
+        _, k = g.kernel(Z)
         out = np.zeros((Z.shape[0], self.layout.p))
-        for r, gp, c in zip(self.layout.learned, self.gps, self._cols):
-            out[:, self.layout.index(r.state)] = self.layout.dt_s * np.sqrt(gp.variance(Z[:, c], include_noise))
+        out[:, g.rows] = self.layout.dt_s * np.sqrt(g.variance(k, include_noise)).T
         return out
+
+
+class StackedGps:
+    """A model's GPs side by side over the whole joint input z = [x, a] (G GPs, m inducing points,
+    nz = p + q inputs), so that one set of array operations serves all of them: the means (4), their
+    input Jacobians and the variances (5) of `FitcPredictor`, which stays the reference. Each GP's
+    inputs are scaled by 1 / (x_std l) and the others by 0; a GP with fewer inducing points is
+    padded with ones of zero weight. A planning cycle asks for two points at a time, where four GPs'
+    calls were mostly per-call overhead."""
+
+    def __init__(self, gps, cols, nz: int, layout) -> None:
+        G, m = len(gps), max(len(gp.mean_weights) for gp in gps)
+        self.rows = np.array([layout.index(r.state) for r in layout.learned], dtype=int)
+        self.mean, self.inv_scale = np.zeros((G, nz)), np.zeros((G, nz))
+        self.U, self.w = np.zeros((G, m, nz)), np.zeros((G, m))
+        self.lin_w, self.lin_b = np.zeros((G, nz)), np.zeros(G)
+        self.proj = np.zeros((G, m, 2 * m))  # sigma_f^2 [L_u^-T, (L_B^-1 L_u^-1)^T], as FitcPredictor.variance's
+        self.sigma_f2, self.noise_var = np.zeros(G), np.zeros(G)
+        for g, (gp, c) in enumerate(zip(gps, cols)):
+            n, kern = len(gp.mean_weights), gp.kernel
+            self.mean[g, c] = gp.x_mean
+            self.inv_scale[g, c] = 1.0 / (gp.x_std * kern.lengthscales)
+            self.U[g, :n][:, c] = gp.inducing_std / kern.lengthscales
+            self.w[g, :n] = kern.sigma_f2 * gp.mean_weights
+            self.lin_w[g, c] = gp.linear / gp.x_std  # the linear mean on the standardized inputs
+            self.lin_b[g] = (gp.x_mean / gp.x_std) @ gp.linear
+            self.proj[g, :n, :n] = kern.sigma_f2 * gp.Lu_inv.T
+            self.proj[g, :n, m : m + n] = kern.sigma_f2 * gp.LB_inv_Lu_inv.T
+            self.sigma_f2[g] = kern.sigma_f2
+            self.noise_var[g] = np.exp(2.0 * gp.theta[-1])
+        self.Ut = self.U.transpose(0, 2, 1).copy()  # [G, nz, m]
+        self.U_sq = (self.U**2).sum(2)  # [G, m]
+        self.y_mean = np.array([gp.y_mean for gp in gps], dtype=float)
+        self.y_std = np.array([gp.y_std for gp in gps], dtype=float)
+
+    def kernel(self, Z: NDArray) -> tuple[NDArray, NDArray]:
+        """(u [G, N, nz] the scaled inputs, k [G, N, m] the kernel over sigma_f^2) at Z [N, nz], eq. (3)."""
+        u = (Z[None, :, :] - self.mean[:, None, :]) * self.inv_scale[:, None, :]
+        d2 = u @ self.Ut
+        d2 *= -2.0
+        d2 += (u * u).sum(2)[:, :, None]
+        d2 += self.U_sq[:, None, :]
+        np.maximum(d2, 0.0, out=d2)  # |u|^2 + |U|^2 - 2 u.U, never negative (as `scaled_sqdist`)
+        d2 *= -0.5
+        return u, np.exp(d2, out=d2)
+
+    def rates(self, Z: NDArray, k: NDArray) -> NDArray:
+        """The GPs' means [G, N] (4), with their linear prior means."""
+        gp = (k @ self.w[:, :, None])[:, :, 0] + self.lin_w @ Z.T - self.lin_b[:, None]
+        return self.y_mean[:, None] + self.y_std[:, None] * gp
+
+    def jacobian(self, u: NDArray, k: NDArray) -> NDArray:
+        """d mean / d z [G, N, nz]: -sum_j w_j k_j (u - U_j) / (x_std l) + the prior mean's slope."""
+        Kw = k * self.w[:, None, :]
+        grad = Kw @ self.U
+        grad -= Kw.sum(2)[:, :, None] * u
+        grad *= self.inv_scale[:, None, :]
+        grad += self.lin_w[:, None, :]
+        return grad * self.y_std[:, None, None]
+
+    def variance(self, k: NDArray, include_noise: bool) -> NDArray:
+        """The GPs' predictive variances [G, N] (5), original units."""
+        m = self.w.shape[1]
+        PS = k @ self.proj  # [G, N, 2m]
+        PS *= PS
+        var = np.maximum(self.sigma_f2[:, None] - PS[:, :, :m].sum(2) + PS[:, :, m:].sum(2), 0.0)
+        if include_noise:
+            var += self.noise_var[:, None]
+        return var * (self.y_std**2)[:, None]
 
 
 def joint_inputs(layout: DynamicsLayout, X: NDArray, A: NDArray) -> NDArray:
@@ -279,7 +329,7 @@ def joint_inputs(layout: DynamicsLayout, X: NDArray, A: NDArray) -> NDArray:
     if X.ndim != 2 or A.ndim != 2 or X.shape[1] != p or A.shape[1] != q or X.shape[0] != A.shape[0]:
         raise ValueError(f"expected X [T, {p}] and A [T, {q}], got {X.shape} and {A.shape}")
     Z = np.concatenate([X, A], axis=1)
-    if not np.all(np.isfinite(Z)):
+    if not np.isfinite(Z).all():
         raise ValueError("state or action contains NaN or inf")
     return Z
 
@@ -303,7 +353,7 @@ def train_dynamics(
     Z = joint_inputs(layout, X, A)
     if X_next.shape != (Z.shape[0], layout.p):
         raise ValueError(f"X_next must be [{Z.shape[0]}, {layout.p}], got {X_next.shape}")
-    if not np.all(np.isfinite(X_next)):
+    if not np.isfinite(X_next).all():
         raise ValueError("next states contain NaN or inf")
     if Z.shape[0] == 0:
         raise ValueError("no transitions to train on")

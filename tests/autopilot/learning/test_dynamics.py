@@ -173,3 +173,36 @@ def test_the_gp_switched_off_leaves_the_least_squares_plane_of_its_prior_mean():
     assert curve_error(model) < 0.5 * curve_error(plain)  # the GP adds the curve
     with pytest.raises(ValueError, match="zero prior mean"):
         mean_only(train_dynamics(layout, X, A, Xn, FitcSettings(num_restarts=1, seed=0)))
+
+
+def test_the_stacked_gps_equal_each_fitc_predictor(cartpole_model):
+    """`StackedGps` (all GPs in one set of array operations) against each `FitcPredictor` alone, the
+    reference: means, Jacobians and variances, with one GP of fewer inducing points (padded) and a
+    linear prior mean on it, the other without."""
+    import dataclasses
+
+    from autopilot.learning.fitc import fitc_posterior
+
+    rng = np.random.default_rng(7)
+    gp0, c0 = cartpole_model.gps[0], cartpole_model._cols[0]
+    Zd = rng.normal(size=(200, len(c0)))
+    small = fitc_posterior(
+        Zd, Zd @ rng.normal(size=len(c0)), Zd[:13], gp0.theta, linear_weights=rng.normal(size=len(c0))
+    )
+    model = dataclasses.replace(cartpole_model, gps=(small, *cartpole_model.gps[1:]))
+    assert len(small.mean_weights) == 13 < len(model.gps[1].mean_weights) and model.gps[1].linear_weights is None
+    X = rng.normal(size=(9, 4)) * [0.5, 0.5, 0.1, 0.5]
+    A = rng.uniform(-5, 5, size=(9, 1))
+    Fx, Fa, f = model.linearize(X, A)
+    Z, dt, idx = np.concatenate([X, A], axis=1), model.layout.dt_s, model.layout.index
+    J = np.concatenate([Fx, Fa], axis=2)
+    std = model.std(X, A)
+    for r, gp, c in zip(model.layout.learned, model.gps, model._cols):
+        mean, jac = gp.mean_and_jacobian(Z[:, c])
+        i = idx(r.state)
+        assert np.allclose(f[:, i], X[:, i] + dt * mean, rtol=1e-9, atol=1e-9)  # sums in another order
+        assert np.allclose(J[:, i, c] - (np.arange(J.shape[2])[c] == i), dt * jac, rtol=1e-9, atol=1e-9)
+        assert np.all(np.delete(J[:, i, :], np.append(c, i), axis=1) == 0.0)
+        assert np.allclose(std[:, i], dt * np.sqrt(gp.variance(Z[:, c], include_noise=True)), rtol=1e-10)
+    assert np.allclose(model.predict(X, A), f, rtol=0, atol=1e-14)
+    assert np.allclose(model.rollout(X[0], A)[1], f[0], rtol=0, atol=1e-12)
