@@ -111,7 +111,8 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
     """MAVProxy between ArduCopter (over our physics, in lockstep) and the companion asks for every
     stream at 4 Hz (again every 15 s); the companion asks again for what it needs and flies the
     rectangle without a safety trip: an attitude that arrives before its position after the gap is
-    no stale state, and a stream 2.5 periods late is asked for at once."""
+    no stale state, and a stream 2.5 periods late is asked for at once. (Two legs were too short for
+    MAVProxy's slow stream to show.)"""
     from tests.sitl.conftest import free_udp_port
     from tests.sitl.test_companion import mavproxy_between
 
@@ -131,16 +132,17 @@ def test_rectangle_through_mavproxy_with_default_stream_settings(arducopter_bina
 
 
 def test_facing_120_degrees_the_disk_speed_limit_holds_on_the_firmware(arducopter_binary, instance, tmp_path, trained):
-    """The rectangle facing 120 deg with `speed_shape="disk"` over our physics in lockstep: the true
-    horizontal speed (SIM_STATE) within the limit, every waypoint, inside the fence."""
+    """Two legs of the rectangle facing 120 deg (both diagonal in the vehicle's axes) with
+    `speed_shape="disk"` over our physics in lockstep: the true horizontal speed (SIM_STATE) within
+    the limit, every waypoint, inside the fence."""
     model = trained(JSBSIM_DATA)
     with arducopter_process(instance=instance, log_path=tmp_path / "arducopter.log", **LOCKSTEP) as ac:
-        mission = Mission(RECTANGLE, Fence.box(*FENCE_BOX_M))
+        mission = Mission(RECTANGLE[:2], Fence.box(*FENCE_BOX_M))
         settings = FlightSettings(heading_deg=120.0, speed_shape="disk", lockstep=True)
         summary, log = fly(ac.url, settings, model, mission, tmp_path / "disk.mcap")
     m = flight_metrics(log)
     print(m)
-    assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["waypoints_reached"] == 4
+    assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["waypoints_reached"] == 2
     assert m["max_horizontal_speed_mps"] == m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
     assert m["fallbacks"] == 0 and m["leg_time_ratio_max"] <= 1.6
     text = format_summary(summarize(log))

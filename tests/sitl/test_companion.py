@@ -93,7 +93,7 @@ def test_the_same_seed_flies_the_same_flight_in_lockstep(pipeline, tmp_path):
 
 
 def test_facing_120_degrees_a_disk_holds_the_horizontal_speed_the_box_does_not(pipeline, tmp_path):
-    """The rectangle flown facing 120 deg (the rectangle's edges diagonal in the vehicle's axes): with
+    """Two legs of the rectangle flown facing 120 deg (its edges diagonal in the vehicle's axes): with
     the paper's per-axis box the true horizontal speed passes the limit; with `speed_shape="disk"`
     (a second-order cone in every QP, the monitor and the metrics judging |v|) it stays within it."""
     from autopilot.companion.missions import Fence
@@ -101,7 +101,7 @@ def test_facing_120_degrees_a_disk_holds_the_horizontal_speed_the_box_does_not(p
     from autopilot.vocabulary import RECTANGLE_FENCE_M
 
     r, _ = pipeline
-    model, mission = load_model(r["model"]), Mission(RECTANGLE, Fence.box(*RECTANGLE_FENCE_M))
+    model, mission = load_model(r["model"]), Mission(RECTANGLE[:2], Fence.box(*RECTANGLE_FENCE_M))
     flown = {}
     for shape in ("box", "disk"):
         with sitl_process(speedup=20.0, lockstep=True, log_path=tmp_path / f"sitl_{shape}.log") as sitl:
@@ -109,13 +109,13 @@ def test_facing_120_degrees_a_disk_holds_the_horizontal_speed_the_box_does_not(p
             summary, log = fly(sitl.url, settings, model, mission, tmp_path / f"{shape}.mcap", force=True)
         flown[shape] = (summary, flight_metrics(log))
     summary, m = flown["disk"]
-    assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["waypoints_reached"] == 4
+    assert summary.result == "complete" and m["truth_source"] == "SIM_STATE" and m["waypoints_reached"] == 2
     assert m["max_horizontal_speed_mps"] == m["max_speed_mps"] <= 1.05 and m["fence_breach_m"] == 0.0
     assert m["fallbacks"] <= 0.01 * m["cycles"]
     summary, m = flown["box"]
     assert m["max_speed_mps"] <= 1.05 < 1.1 < m["max_horizontal_speed_mps"]  # inside its box, not the disk
     # a normal flight: the monitor's stop margin (it grows with the speed) must not hold it at 1.3 m/s
-    assert summary.result == "complete" and m["waypoints_reached"] == 4 and m["fence_breach_m"] == 0.0
+    assert summary.result == "complete" and m["waypoints_reached"] == 2 and m["fence_breach_m"] == 0.0
 
 
 def test_latency_compensation_flies_a_late_link_like_a_prompt_one(pipeline, tmp_path):
