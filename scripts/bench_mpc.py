@@ -36,6 +36,7 @@ from autopilot.control.presets import (  # noqa: E402
     quadrotor_problem,
     waypoint_objective,
 )
+from autopilot.control.problem import PlannerSettings  # noqa: E402
 from autopilot.control.sqp import SqpPlanner  # noqa: E402
 from autopilot.experiments.cartpole import random_force_episodes  # noqa: E402
 from autopilot.learning.dynamics import train_dynamics  # noqa: E402
@@ -218,12 +219,17 @@ def bench_quad_companion(args, model, truth, problem):
     }
 
 
+def cartpole_settings(args) -> PlannerSettings:
+    """The cart pole's planner: eq. (8) as written (the paper's experiment), or with condensed blocks."""
+    return PlannerSettings(blocks_after_step=args.cartpole_blocks_after, block_steps=args.cartpole_block_steps)
+
+
 def bench_cartpole(args, prefix, model, problem):
     truth = CartPoleModel()
     rng = np.random.default_rng(args.seed)
     plans, Xs, As, final = [], [], [], []
     for r in range(args.runs):
-        planner = SqpPlanner(problem, model)
+        planner = SqpPlanner(problem, model, cartpole_settings(args))
         objective = cartpole_objective()
         x0 = np.array([rng.uniform(-1, 1), 0.0, np.deg2rad(rng.uniform(-10, 10)), 0.0])
         X, A, p, _ = closed_loop(
@@ -310,7 +316,20 @@ def main() -> None:
         metavar="N",
         help=f"model steps per condensed block (default {QUAD_PLANNER_SETTINGS.block_steps})",
     )
+    ap.add_argument(
+        "--cartpole-blocks-after",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="condensed blocks in the cart pole's QPs after this many single steps (default 0: none, "
+        "eq. 8 as written, as the paper's experiment plans it; at least 10 otherwise)",
+    )
+    ap.add_argument(
+        "--cartpole-block-steps", type=int, default=3, metavar="N", help="model steps per cart pole block (default 3)"
+    )
     args = ap.parse_args()
+    if 0 < args.cartpole_blocks_after < 10 or not 1 <= args.cartpole_block_steps <= 10:
+        ap.error("--cartpole-blocks-after takes 0 (no blocks) or at least 10 steps, --cartpole-block-steps 1..10")
     if 0 < args.blocks_after < 10 or not 1 <= args.block_steps <= 10:
         ap.error("--blocks-after takes 0 (no blocks) or at least 10 steps, --block-steps 1..10")
     if not 10 <= args.quad_horizon <= 400:
@@ -328,6 +347,7 @@ def main() -> None:
     result["state_age_s"] = args.state_age
     result["quad_horizon"] = args.quad_horizon
     result["quad_dense_dynamics"] = args.dense_dynamics
+    result["cartpole_stage_steps"] = list(cartpole_settings(args).stage_steps(100))
     result["quad_blocks_after_step"] = args.blocks_after
     result["quad_block_steps"] = args.block_steps
     cp_problem = cartpole_problem()

@@ -18,6 +18,7 @@ def test_bench_mpc_prints_one_json_object_with_every_system():
     for prefix in ("analytic_cartpole_", "cartpole_", "analytic_quad_", "quad_", "companion_quad_"):
         assert result[f"{prefix}cycle_ms_median"] > 0
     assert set(result["companion_quad_status_counts"]) == {"optimal", "relaxed", "fallback"}
+    assert result["cartpole_stage_steps"] == [1] * 100  # eq. (8) as written, as the paper's experiment plans it
 
 
 def companion_bench(*options: str) -> tuple[dict, list[str]]:
@@ -76,3 +77,14 @@ def test_bench_mpc_condenses_the_companions_qp_by_default_and_plans_without_bloc
     assert default["companion_quad_max_speed_mps"] < 1.02
     bad = subprocess.run(cmd[:-1] + ["5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--blocks-after takes 0 (no blocks) or at least 10 steps" in bad.stderr
+
+
+def test_bench_mpc_plans_the_cart_pole_as_written_by_default_and_with_blocks_on_request():
+    cmd = [sys.executable, "scripts/bench_mpc.py", "--runs", "1", "--quad-cycles", "5", "--cartpole-cycles", "20"]
+    cmd += ["--quad-samples", "300", "--cpu", "-1", "--cartpole-blocks-after", "25"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    result = json.loads(out.stdout)
+    assert result["cartpole_stage_steps"] == [1] * 25 + [3] * 25 and result["cartpole_cycle_ms_median"] > 0
+    bad = subprocess.run(cmd[:-1] + ["5"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--cartpole-blocks-after takes 0 (no blocks) or at least 10 steps" in bad.stderr
