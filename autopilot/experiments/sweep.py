@@ -255,7 +255,10 @@ def _run_ray(
         raise RuntimeError("the ray engine needs the cluster extra: pip install -e '.[cluster]'") from None
     started_here = not ray.is_initialized()
     if started_here:
-        init = {"address": address} if address else {"num_cpus": workers or os.cpu_count(), "include_dashboard": False}
+        # without an address, a Ray instance of its own ("local"), even where a cluster already runs
+        # on this machine (ray.init would join that one and refuse num_cpus)
+        local = {"address": "local", "num_cpus": workers or os.cpu_count(), "include_dashboard": False}
+        init = {"address": address} if address else local
         ray.init(**init, runtime_env={"env_vars": PINNED_ENV}, log_to_driver=False, configure_logging=False)
     try:
         task = ray.remote(max_retries=0)(run_job)

@@ -146,3 +146,17 @@ def test_processes_run_as_many_jobs_at_once_as_their_cores_fit(tmp_path):
     (_, first_end), (second_start, _) = sorted((r["start"], r["end"]) for r in out.ordered(jobs))
     assert second_start >= first_end  # two cores each: one at a time
     assert Job("m:f", {"x": 1}, cpus=2).key == Job("m:f", {"x": 1}).key  # resources are not the job
+
+
+def test_a_sweep_without_an_address_runs_on_a_ray_of_its_own_beside_a_running_cluster(tmp_path, ray_cluster):
+    """A Ray cluster already running on this machine (another user's, another test's): a sweep without
+    `--address` starts its own local instance (ray.init would join the cluster and refuse num_cpus)."""
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()  # as a fresh `scripts/quad_sweep.py` process starts
+    calls = tmp_path / "calls"
+    calls.mkdir()
+    out = run_sweep(squares(3, calls), tmp_path / "runs.jsonl", engine="ray", workers=1, progress=False)
+    assert [r["square"] for r in out.ordered(squares(3, calls))] == [0, 1, 4] and not out.failed
+    assert not ray.is_initialized()  # its own instance, shut down after the sweep
