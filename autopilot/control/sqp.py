@@ -74,6 +74,7 @@ class SqpPlanner:
         self._objective: Objective | None = None
         self._resolved: Objective | None = None
         self._relaxed = 0
+        self._relax_hold = 0  # cycles left that start with the first block relaxed (see the end of `plan`)
         self._a_prev = np.clip(np.zeros(self.problem.q), self.problem.action_lower, self.problem.action_upper)
         self._iter_s = 0.0  # running estimate of one SQP iteration's time
         self._qp_solve_s = 0.0  # running estimate of one successful QP solve's time
@@ -135,6 +136,10 @@ class SqpPlanner:
             A = np.vstack([self._A[1:], self._A[-1:]])
             relaxed = max(0, self._relaxed - 1)
             budget = st.num_linearizations
+        if self._relax_hold > 0:
+            relaxed = max(relaxed, self.block)
+            self._relax_hold -= 1
+        relaxed_at_start = relaxed
         consistent_delays(X, A, self.delays)  # the QP has no rows for them: they hold exactly
         if self.qp.objective is not resolved:  # also undoes an objective whose cycle raised
             self.qp.set_objective(resolved)
@@ -209,6 +214,13 @@ class SqpPlanner:
         # leave their bounds (within a cycle relaxation only grows: with the exact penalty a
         # relaxed stage that could stay inside does, and re-detecting infeasibility is costly).
         keep = 0 if soft else min(relaxed, self.block * math.ceil(last_slack / self.block))
+        # ... except after this cycle found the first block unable to stay inside (a hard QP primal
+        # infeasible, or the leading stages outside): the next `block` cycles start with it relaxed,
+        # until the steps that were infeasible have shifted out of it. The plans are the same (exact
+        # penalty), but the hard QPs of those cycles were often infeasible by a hair and Clarabel took
+        # 22-32 iterations to say so (bench_mpc's companion: iterations p99 36 -> 16, docs/companion_computer.md)
+        if relaxed > relaxed_at_start:
+            self._relax_hold = self.block
         self._X, self._A, self._relaxed = X, A, keep
         self._lin = lin if any_accepted else None
         self._objective, self._resolved = objective, resolved
