@@ -145,6 +145,35 @@ def test_start_outside_the_box_gives_relaxed_plan_that_returns_inside():
     assert np.allclose(plan.states, rollout(model, plan.states[0], plan.actions), atol=1e-6)
 
 
+def test_after_the_first_block_could_not_stay_inside_the_next_cycles_start_relaxed_and_plan_as_hard_ones():
+    """A cycle that had to relax its first block (here: it starts outside the box) leaves the next
+    `block` cycles starting with it relaxed; with the exact penalty their plans are those of the
+    hard QP (an independent planner's from the same state), in one solve each."""
+    model = double_integrator()
+    problem = PlannerProblem(
+        ("x_m", "v_mps"),
+        ("acc_mps2",),
+        horizon=40,
+        state_lower=[-np.inf, -0.5],
+        state_upper=[np.inf, 0.5],
+        action_lower=[-1.0],
+        action_upper=[1.0],
+    )
+    objective = Objective([3.0, 0.0], [1.0, 0.0])
+    planner = SqpPlanner(problem, model, TIGHT)
+    assert planner.plan(np.array([0.0, 0.8]), objective).status == "relaxed"
+    assert planner._relax_hold == planner.block == 2
+    x = np.array([0.1, 0.45])  # inside, accelerating to the bound: the hard QP is feasible, its bound active
+    for _ in range(planner.block):
+        held = planner.plan(x, objective)
+        hard = SqpPlanner(problem, model, TIGHT).plan(x, objective)
+        assert held.status == hard.status == "optimal" and held.qp_solves == 1
+        assert np.allclose(held.actions, hard.actions, atol=1e-6)
+        assert np.max(held.states[1:, 1]) <= 0.5 + 1e-6
+        x = held.states[1]
+    assert planner._relax_hold == 0
+
+
 def test_objective_change_takes_effect_next_cycle_without_rebuilding():
     model = double_integrator()
     problem = PlannerProblem(("x_m", "v_mps"), ("acc_mps2",), horizon=50, action_lower=[-1.0], action_upper=[1.0])
