@@ -155,12 +155,7 @@ class DynamicsModel:
     def predict(self, X: NDArray, A: NDArray) -> NDArray:
         """Predicted next states [T, p] for states X [T, p] and actions A [T, q] (no Jacobians)."""
         Z = self._joint(X, A)
-        g = self._stacked
-        _, k = g.kernel(Z)
-        f = Z[:, : self.layout.p].copy()
-        f[:, g.rows] += self.layout.dt_s * g.rates(Z, k).T
-        self._add_known(f, Z)
-        return f
+        return self._next_states(Z, self._stacked.kernel(Z)[1])
 
     def linearize(self, X: NDArray, A: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """Linearize the model along a trajectory.
@@ -173,9 +168,7 @@ class DynamicsModel:
         T, p = X.shape
         dt, g = self.layout.dt_s, self._stacked
         u, k = g.kernel(Z)
-        f = Z[:, :p].copy()
-        f[:, g.rows] += dt * g.rates(Z, k).T
-        self._add_known(f, Z)
+        f = self._next_states(Z, k)
         J = np.zeros((T, p, Z.shape[1]))
         J[:, np.arange(p), np.arange(p)] = 1.0
         J[:, g.rows, :] += dt * g.jacobian(u, k).transpose(1, 0, 2)  # zero outside each GP's inputs
@@ -185,34 +178,37 @@ class DynamicsModel:
         J[:, delay_i, delay_j] = 1.0
         return J[:, :, :p], J[:, :, p:], f
 
-    def _add_known(self, f: NDArray, Z: NDArray) -> None:
-        """The known physics on top of the learned rates: Euler kinematics, then the delays' shifts."""
+    def _next_states(self, Z: NDArray, k: NDArray) -> NDArray:
+        """The next states [N, p] at the checked joint inputs Z [N, p + q], given the stacked kernel k:
+        the learned rates Euler-integrated, the kinematics, then the delays' shifts."""
+        g, dt = self._stacked, self.layout.dt_s
         kin_i, kin_j, delay_i, delay_j = self._known_indices
-        f[:, kin_i] += self.layout.dt_s * Z[:, kin_j]
+        f = Z[:, : self.layout.p].copy()
+        f[:, g.rows] += dt * g.rates(Z, k).T
+        f[:, kin_i] += dt * Z[:, kin_j]
         f[:, delay_i] = Z[:, delay_j]
+        return f
 
     def rollout(self, x0: NDArray, A: NDArray, disturbance: NDArray | None = None) -> NDArray:
         """States [T + 1, p] from x0 [p] under actions A [T, q]: the same as T calls of `predict`,
-        with the per-step numpy overhead cut (a fallback plan must be cheap: the planner keeps its
-        time free in every cycle's budget); `disturbance` [p] is added to every predicted next state
+        with the inputs checked once (a fallback plan must be cheap: the planner keeps its time free
+        in every cycle's budget); `disturbance` [p] is added to every predicted next state
         (the planner's offset-free correction)."""
         A = np.asarray(A, dtype=float)
         x0 = np.asarray(x0, dtype=float)
         joint_inputs(self.layout, x0[None, :], A[:1])  # shape and NaN checks
         if not np.isfinite(A).all():
             raise ValueError("actions contain NaN or inf")
-        g = self._stacked
+        g, dt = self._stacked, self.layout.dt_s
         kin_i, kin_j, delay_i, delay_j = self._known_indices
-        dt = self.layout.dt_s
         X = np.empty((len(A) + 1, self.layout.p))
         X[0] = x0
-        for t in range(len(A)):
+        for t in range(len(A)):  # `_next_states` on one point, in 1-D (the 2-D one costs a third more here)
             z = np.concatenate([X[t], A[t]])
             u = (z - g.mean) * g.inv_scale  # [G, p + q]: each GP's scaled inputs (0 where it has none)
             k = np.exp(-0.5 * ((g.U - u[:, None, :]) ** 2).sum(2))  # [G, m]
-            rates = g.y_mean + g.y_std * ((g.w * k).sum(1) + g.lin_w @ z - g.lin_b)
             nxt = X[t].copy()
-            nxt[g.rows] += dt * rates
+            nxt[g.rows] += dt * (g.y_mean + g.y_std * ((g.w * k).sum(1) + g.lin_w @ z - g.lin_b))
             nxt[kin_i] += dt * z[kin_j]
             nxt[delay_i] = z[delay_j]
             X[t + 1] = nxt if disturbance is None else nxt + disturbance
@@ -227,7 +223,7 @@ class DynamicsModel:
 
     @cached_property
     def _stacked(self) -> StackedGps:
-        return StackedGps(self.gps, self._cols, self.layout.p + self.layout.q, self.layout)
+        return StackedGps(self.gps, self._cols, self.layout)
 
     def jacobian_pattern(self) -> NDArray:
         """Structural nonzeros [p, p + q] of [F_x, F_a]: identity, each GP's inputs, kinematics, delays."""
@@ -260,8 +256,8 @@ class StackedGps:
     padded with ones of zero weight. A planning cycle asks for two points at a time, where four GPs'
     calls were mostly per-call overhead."""
 
-    def __init__(self, gps, cols, nz: int, layout) -> None:
-        G, m = len(gps), max(len(gp.mean_weights) for gp in gps)
+    def __init__(self, gps, cols, layout: DynamicsLayout) -> None:
+        G, m, nz = len(gps), max(len(gp.mean_weights) for gp in gps), layout.p + layout.q
         self.rows = np.array([layout.index(r.state) for r in layout.learned], dtype=int)
         self.mean, self.inv_scale = np.zeros((G, nz)), np.zeros((G, nz))
         self.U, self.w = np.zeros((G, m, nz)), np.zeros((G, m))

@@ -124,9 +124,9 @@ def test_cartpole_sqp_converges_and_keeps_constraints():
     assert statuses.count("fallback") == 0
 
 
-def test_start_outside_the_box_gives_relaxed_plan_that_returns_inside():
-    model = double_integrator()
-    problem = PlannerProblem(
+def speed_box_problem() -> PlannerProblem:
+    """The double integrator's speed within +-0.5 m/s and its acceleration within +-1 m/s^2, T = 40."""
+    return PlannerProblem(
         ("x_m", "v_mps"),
         ("acc_mps2",),
         horizon=40,
@@ -135,6 +135,11 @@ def test_start_outside_the_box_gives_relaxed_plan_that_returns_inside():
         action_lower=[-1.0],
         action_upper=[1.0],
     )
+
+
+def test_start_outside_the_box_gives_relaxed_plan_that_returns_inside():
+    model = double_integrator()
+    problem = speed_box_problem()
     planner = SqpPlanner(problem, model)
     plan = planner.plan(np.array([0.0, 0.8]), Objective([3.0, 0.0], [1.0, 0.0]))
     assert plan.status == "relaxed" and plan.relaxed_stages >= 1 and plan.violating_stages >= 1
@@ -150,15 +155,7 @@ def test_after_the_first_block_could_not_stay_inside_the_next_cycles_start_relax
     `block` cycles starting with it relaxed; with the exact penalty their plans are those of the
     hard QP (an independent planner's from the same state), in one solve each."""
     model = double_integrator()
-    problem = PlannerProblem(
-        ("x_m", "v_mps"),
-        ("acc_mps2",),
-        horizon=40,
-        state_lower=[-np.inf, -0.5],
-        state_upper=[np.inf, 0.5],
-        action_lower=[-1.0],
-        action_upper=[1.0],
-    )
+    problem = speed_box_problem()
     objective = Objective([3.0, 0.0], [1.0, 0.0])
     planner = SqpPlanner(problem, model, TIGHT)
     assert planner.plan(np.array([0.0, 0.8]), objective).status == "relaxed"
